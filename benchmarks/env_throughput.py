@@ -1,0 +1,119 @@
+"""Environment throughput against its anchors, measured in one run on one machine.
+
+* single env through ``gym.make`` (steps/s) vs ``CartPole-v1`` through ``gym.make``;
+* native vector env at N = 1, 64, 1024 (env-steps/s) vs Gymnasium's
+  ``CartPoleVectorEnv`` (``gym.make_vec(..., vectorization_mode="vector_entry_point")``)
+  and vs ``SyncVectorEnv`` of our single env.
+
+Actions are drawn once, up front (uniform in [-0.02, 0.02]: the open loop lives
+a few hundred steps, so resets are part of the measurement, as in training).
+Run::
+
+    python benchmarks/env_throughput.py [--seconds 2] [--json results/throughput.json]
+
+Single-threaded: numba kernels run on one core; set ``OMP_NUM_THREADS=1`` if
+you compare with other tools.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import maglev_gym  # noqa: F401
+
+
+def _rate(step, n_per_call: int, seconds: float) -> float:
+    for _ in range(50):  # warm up (numba compile, caches)
+        step()
+    calls, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(100):
+            step()
+        calls += 100
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return calls * n_per_call / dt
+
+
+def single_rate(env_id: str, seconds: float, action_fn) -> float:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    acts = [action_fn() for _ in range(1000)]
+    k = [0]
+
+    def step():
+        _, _, te, tr, _ = env.step(acts[k[0] % 1000])
+        k[0] += 1
+        if te or tr:
+            env.reset()
+
+    return _rate(step, 1, seconds)
+
+
+def vector_rate(venv, seconds: float, n: int, continuous: bool) -> float:
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    if continuous:
+        acts = [rng.uniform(-0.02, 0.02, (n, 1)) for _ in range(64)]
+    else:
+        acts = [rng.integers(0, 2, n) for _ in range(64)]
+    k = [0]
+
+    def step():
+        venv.step(acts[k[0] & 63])
+        k[0] += 1
+
+    return _rate(step, n, seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per case")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024])
+    ap.add_argument("--json", default=None, help="write the results here")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    rows = {}
+    ours = single_rate("MaglevEMS-v0", args.seconds,
+                       lambda: rng.uniform(-0.02, 0.02, 1).astype(np.float32))
+    cart = single_rate("CartPole-v1", args.seconds, lambda: int(rng.integers(0, 2)))
+    rows["single"] = {"maglev": ours, "cartpole": cart}
+    print(f"{'case':<28}{'MaglevEMS':>14}{'anchor':>14}{'ratio':>9}")
+    print(f"{'single env, gym.make':<28}{ours:>14,.0f}{cart:>14,.0f}{ours / cart:>9.2f}"
+          f"   (CartPole-v1; step cost ratio {cart / ours:.2f}x... ours/cartpole time "
+          f"{cart / ours:.2f})")
+    for n in args.sizes:
+        native = vector_rate(
+            gym.make_vec("MaglevEMS-v0", num_envs=n, vectorization_mode="vector_entry_point"),
+            args.seconds, n, True)
+        cp = vector_rate(
+            gym.make_vec("CartPole-v1", num_envs=n, vectorization_mode="vector_entry_point"),
+            args.seconds, n, False)
+        sync = vector_rate(
+            gym.make_vec("MaglevEMS-v0", num_envs=n, vectorization_mode="sync"),
+            min(args.seconds, 1.0), n, True)
+        rows[f"vector_{n}"] = {"maglev_native": native, "cartpole_vector": cp,
+                               "maglev_sync": sync}
+        print(f"{f'native vector N={n}':<28}{native:>14,.0f}{cp:>14,.0f}{native / cp:>9.2f}"
+              "   (CartPoleVectorEnv)")
+        print(f"{'':<28}{'':>14}{sync:>14,.0f}{native / sync:>9.1f}"
+              "   (SyncVectorEnv of MaglevEMS-v0)")
+    meta = {"python": platform.python_version(), "machine": platform.machine(),
+            "cpus": os.cpu_count(), "gymnasium": gym.__version__, "seconds": args.seconds}
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        tmp = args.json + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump({"meta": meta, "rates": rows}, f, indent=2)
+        os.replace(tmp, args.json)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,254 @@
+"""Native batched ``MaglevEMS-v0``: N quarter-cars stepped in one compiled kernel."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from maglev_gym.config import OptionsError, resolve_options
+from maglev_gym.engine import BatchEngine
+from maglev_gym.env import ActionError, build_base_config, check_dt
+from maglev_gym.reward import RewardSpec
+
+__all__ = ["MaglevEMSVectorEnv"]
+
+
+class MaglevEMSVectorEnv(VectorEnv):
+    """``num_envs`` independent :class:`~maglev_gym.env.MaglevEMSEnv` in one batch.
+
+    The same physics kernel, sensors, faults, reward and termination as the
+    single env (both run on :class:`~maglev_gym.engine.BatchEngine`): sub-env
+    ``i`` seeded with ``seed + i`` reproduces, step for step, a single env
+    seeded with ``seed + i`` that is reset (without a seed) whenever its
+    episode ends.
+
+    Autoreset: Gymnasium's ``NEXT_STEP`` mode. The step after a sub-env
+    terminates or is truncated resets it (its action is ignored) and returns
+    its first observation with reward 0 and both flags False. The time limit
+    (``max_episode_steps``, 5000 by default, as registered) is applied here,
+    with :class:`gymnasium.wrappers.TimeLimit` semantics.
+
+    Per-env configuration: the constructor arguments are those of the single
+    env, except that ``scenario`` may be a list with one entry per sub-env.
+    ``reset(options=...)`` takes the single env's option dict (applied to every
+    sub-env) or ``{"per_env": [options_0, ..., options_{n-1}]}``. Options hold
+    for that episode only; autoresets use the constructor's configuration (or
+    draw from ``scenario_sampler``), as ``reset()`` without options does in the
+    single env.
+
+    ``info`` is a dict of arrays of length ``num_envs`` with the single env's
+    keys (``state`` is (n, 3); per-sensor entries are (n, n_sensors);
+    ``termination_reason`` is an object array, "" where not terminated), and
+    Gymnasium's boolean ``_key`` masks.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        render_mode: str | None = None,
+        *,
+        max_episode_steps: int | None = 5000,
+        dt: float = 1e-3,
+        n_substeps: int = 1,
+        params=None,
+        sensors=None,
+        track=None,
+        faults=None,
+        scenario: Any = None,
+        scenario_sampler: Callable[[np.random.Generator], Any] | None = None,
+        initial_state=None,
+        reward=None,
+        u_span: float = 300.0,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise OptionsError(f"num_envs = {num_envs!r} must be an integer >= 1")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise OptionsError(f"max_episode_steps = {max_episode_steps!r} must be None or >= 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise OptionsError(
+                f"render_mode {render_mode!r} unsupported; allowed: {self.metadata['render_modes']}"
+            )
+        check_dt(dt, n_substeps, u_span)
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.max_episode_steps = max_episode_steps
+        self.dt = float(dt)
+        self.n_substeps = int(n_substeps)
+        self.u_span = float(u_span)
+        self.reward_spec = RewardSpec.from_dict(reward)
+        self.gap_limits = (self.reward_spec.gap_min, self.reward_spec.gap_max)
+        scenarios = scenario if isinstance(scenario, (list, tuple)) else [scenario] * self.num_envs
+        if len(scenarios) != self.num_envs:
+            raise OptionsError(
+                f"scenario list has {len(scenarios)} entries, expected num_envs = {self.num_envs}"
+            )
+        self.base_configs = [
+            build_base_config(params, sensors, track, faults, initial_state, sc, self.gap_limits)
+            for sc in scenarios
+        ]
+        self.scenario_sampler = scenario_sampler
+        s = self.base_configs[0].sensors
+        self.sensor_names = s.names
+        self.single_observation_space = gym.spaces.Box(s.low, s.high, dtype=np.float64)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n = self.num_envs
+        self._engine = BatchEngine(n, self.dt, self.n_substeps, self.u_span, self.reward_spec,
+                                   s.n)
+        self._rngs: list[np.random.Generator] | None = None
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._needs_reset = True
+        self._action = np.zeros(n)
+        self.configs = list(self.base_configs)
+        self._true = np.ones(n, dtype=bool)
+
+    # ----------------------------------------------------------------- reset
+    def _reset_env(self, i: int, options: dict | None) -> None:
+        rng = self._rngs[i]
+        if options is None and self.scenario_sampler is not None:
+            options = {"scenario": self.scenario_sampler(rng)}
+        cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
+        self.configs[i] = cfg
+        self._engine.reset_row(i, cfg, rng)
+        self._steps[i] = 0
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None):
+        """Reset every sub-env; ``seed`` is an int (env ``i`` gets ``seed + i``) or a list."""
+        super().reset(seed=seed)
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        elif isinstance(seed, (list, tuple)) and len(seed) == n:
+            seeds = list(seed)
+        else:
+            raise OptionsError(f"seed must be None, an int or a list of {n} seeds, got {seed!r}")
+        if self._rngs is None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        else:
+            for i, s in enumerate(seeds):
+                if s is not None:
+                    self._rngs[i] = seeding.np_random(s)[0]
+        if options is not None and not isinstance(options, dict):
+            raise OptionsError(f"options must be a dict or None, got {type(options).__name__}")
+        if options is not None and "per_env" in options:
+            per_env = options["per_env"]
+            if set(options) != {"per_env"}:
+                raise OptionsError("'per_env' cannot be combined with other option keys")
+            if not isinstance(per_env, (list, tuple)) or len(per_env) != n:
+                raise OptionsError(f"options['per_env'] must be a list of {n} option dicts")
+        else:
+            per_env = [options] * n
+        for i in range(n):
+            self._reset_env(i, per_env[i])
+        self._autoreset[:] = False
+        self._needs_reset = False
+        return self._engine.observation(), self._info(None)
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions):
+        """Step every sub-env (NEXT_STEP autoreset); returns the batched 5-tuple."""
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        n = self.num_envs
+        if a.shape not in ((n, 1), (n,)):
+            raise ActionError(f"actions must have shape ({n}, 1), got {a.shape}")
+        a = a.reshape(n)
+        if not np.isfinite(a).all():
+            bad = int(np.flatnonzero(~np.isfinite(a))[0])
+            raise ActionError(f"action of env {bad} is {a[bad]!r}; allowed range [-1, 1]")
+        np.clip(a, -1.0, 1.0, out=self._action)
+        eng = self._engine
+        resetting = self._autoreset
+        if resetting.any():
+            active = ~resetting
+            for i in np.flatnonzero(resetting):
+                self._reset_env(i, None)
+        else:
+            active = self._true
+        eng.step(self._action, active)
+        self._steps[active] += 1
+        terminated = eng.term != 0
+        if self.max_episode_steps is not None:
+            truncated = self._steps >= self.max_episode_steps
+        else:
+            truncated = np.zeros(n, dtype=bool)
+        rewards = eng.reward.copy()
+        if resetting.any():
+            terminated[resetting] = False
+            truncated[resetting] = False
+            rewards[resetting] = 0.0
+        self._autoreset = terminated | truncated
+        return eng.observation(), rewards, terminated, truncated, self._info(terminated)
+
+    def _info(self, terminated: np.ndarray | None) -> dict[str, Any]:
+        eng = self._engine
+        n = self.num_envs
+        g_o = eng.P[:, 3]
+        info: dict[str, Any] = {
+            "time": eng.t.copy(),
+            "true_gap": eng.x[:, 2].copy(),
+            "gap_deviation": eng.x[:, 2] - g_o,
+            "zddot": eng.aux[:, 3].copy(),
+            "flux": eng.aux[:, 4].copy(),
+            "current": eng.x[:, 0].copy(),
+            "velocity": eng.x[:, 1].copy(),
+            "state": eng.x.copy(),
+            "voltage": eng.aux[:, 0].copy(),
+            "voltage_command": eng.aux[:, 1].copy(),
+            "rail_velocity": eng.aux[:, 2].copy(),
+            "fault_active": eng.fault_active.copy(),
+            "fault_label": eng.fault_label.copy(),
+            "fault_onset": eng.fault_onset.copy(),
+        }
+        if eng._faulty.any():
+            info["fault_type"] = np.array([eng.fault_types(i) for i in range(n)], dtype=object)
+        else:
+            info["fault_type"] = np.full((n, eng.n_sensors), "none", dtype=object)
+        info["scenario"] = np.array([c.scenario for c in self.configs], dtype=object)
+        mask = np.ones(n, dtype=bool)
+        for k in list(info):
+            info["_" + k] = mask
+        if terminated is not None and terminated.any():
+            reasons = np.full(n, "", dtype=object)
+            for i in np.flatnonzero(terminated):
+                reasons[i] = eng.termination_reason(i)
+            info["termination_reason"] = reasons
+            info["_termination_reason"] = terminated.copy()
+        return info
+
+    def render(self):
+        """A tuple of RGB frames, one per sub-env (use a small ``num_envs``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            return None
+        from maglev_gym.render import render_frame
+
+        eng = self._engine
+        frames = []
+        for i in range(self.num_envs):
+            frames.append(render_frame(
+                time=float(eng.t[i]), gap=float(eng.x[i, 2]), G_o=float(eng.P[i, 3]),
+                rail_z=0.0, flux=float(eng.aux[i, 4]),
+                current=float(eng.x[i, 0]), voltage=float(eng.aux[i, 0]),
+                sensor_names=self.sensor_names, fault_types=eng.fault_types(i), history=(),
+                terminated=bool(eng.term[i] != 0), gap_limits=self.gap_limits))
+        return tuple(frames)
+
