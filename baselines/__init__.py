@@ -1,0 +1,1 @@
+"""Reference controllers and analysis tools for maglev-gym (source: Michail et al.)."""
