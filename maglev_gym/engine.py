@@ -6,11 +6,19 @@ vector env row and a single env given the same seed and actions produce the
 same trajectory bit for bit.
 
 Random numbers. Each row has its own ``numpy.random.Generator`` (the env's
-``np_random``). At a row's reset it draws, in this order: one integer that
-seeds the row's *fault* generator, then a block of ``block x 5`` standard
-normals (roughness, gap, flux, current and accel noise); a new block is drawn
-whenever one is used up. So a row's stream depends only on its own generator
-and on how many steps it has run.
+``np_random``). The row's track roughness and sensor noise come from one
+continuous stream of standard normals drawn from that generator in blocks of
+``block x w``, one column per channel in use (roughness on a rough track, then
+gap, flux, current and accelerometer noise where their std is not zero); a
+new block is drawn when one is used up, when the row gets a new generator (a
+reset with a seed) and when a reset changes the channels in use. A reset
+without a seed otherwise continues the stream, as the generator itself
+continues. At every reset the row also draws one integer that seeds the
+generator of its faults. So a row's randomness depends only on its own
+generator and on how many steps and resets it has run.
+
+Layout: a structure of arrays (one column per env), see
+:mod:`maglev_gym.functional`.
 """
 
 from __future__ import annotations
@@ -20,26 +28,12 @@ from numba import njit
 
 from maglev_gym.config import EpisodeConfig
 from maglev_gym.faults import FaultSet, make_faults
-from maglev_gym.functional import N_NOISE, TERMINATION_REASONS, batch_step
-from maglev_gym.params import PARAM_FIELDS, PARAM_INDEX
-from maglev_gym.physics import _deriv_scalar, _flux_scalar
+from maglev_gym.functional import N_NOISE, TERMINATION_REASONS, batch_step, observe_rows
+from maglev_gym.params import PARAM_FIELDS
 from maglev_gym.reward import RewardSpec
 from maglev_gym.track import roughness_std
 
 __all__ = ["BatchEngine"]
-
-_U_MIN = PARAM_INDEX["u_min"]
-
-
-@njit(cache=True)
-def _observe_rows(x, P, rows, y_out):
-    for r in range(rows.shape[0]):
-        i = rows[r]
-        c, v, g = x[i, 0], x[i, 1], x[i, 2]
-        y_out[i, 0] = g
-        y_out[i, 1] = _flux_scalar(c, g, P[i])[0]
-        y_out[i, 2] = c
-        y_out[i, 3] = _deriv_scalar(c, v, g, 0.0, 0.0, P[i])[1]
 
 
 @njit(cache=True)
@@ -47,12 +41,36 @@ def _clip_rows(y, lo, hi, out):
     for i in range(out.shape[0]):
         for j in range(out.shape[1]):
             v = y[i, j]
-            if v < lo[i, j]:
-                v = lo[i, j]
-            elif v > hi[i, j]:
-                v = hi[i, j]
+            if v < lo[j]:
+                v = lo[j]
+            elif v > hi[j]:
+                v = hi[j]
             out[i, j] = v
     return out
+
+
+class _ConfigArrays:
+    """The columns a configuration writes into the engine, computed once per config."""
+
+    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "width")
+
+    def __init__(self, cfg: EpisodeConfig, dt: float) -> None:
+        p = cfg.params
+        tr = cfg.track
+        s = cfg.sensors
+        self.cfg = cfg  # keep alive: the cache is keyed by id()
+        self.P = p.as_array()
+        self.T = np.array([1.0 if tr.deterministic else 0.0, roughness_std(tr, dt),
+                           tr.final_velocity, tr.accel_limit, tr.jerk_limit, tr.start_time])
+        self.sens_std = np.array([s.gap_noise, s.flux_noise, s.current_noise, s.accel_noise])
+        self.x0 = cfg.initial_vector()
+        self.u_hold = p.R_eff * self.x0[0]  # the voltage that holds the initial current
+        self.saturating = bool(np.isfinite(p.B_sat))
+        used = [self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0, s.current_noise > 0,
+                s.accelerometer and s.accel_noise > 0]
+        self.channels = np.cumsum(used) - 1
+        self.channels[~np.array(used)] = -1
+        self.width = int(sum(used))
 
 
 class BatchEngine:
@@ -64,32 +82,33 @@ class BatchEngine:
         n_substeps: RK4 substeps per period.
         u_span: Volts per unit action.
         reward: Reward and termination settings.
-        n_sensors: Observed sensors (3, or 4 with the accelerometer).
+        sensor_low, sensor_high: Measuring ranges of the observed sensors (the
+            observation space), shape (n_sensors,).
         block: Steps of random numbers drawn at a time per row.
     """
 
     def __init__(self, n: int, dt: float, n_substeps: int, u_span: float, reward: RewardSpec,
-                 n_sensors: int, block: int = 256) -> None:
+                 sensor_low: np.ndarray, sensor_high: np.ndarray, block: int = 256) -> None:
         self.n = n
         self.dt = float(dt)
         self.n_substeps = int(n_substeps)
         self.block = int(block)
-        self.n_sensors = n_sensors
-        self.x = np.zeros((n, 3))
+        self.n_sensors = ns = len(sensor_low)
+        self.lo = np.asarray(sensor_low, dtype=np.float64).copy()
+        self.hi = np.asarray(sensor_high, dtype=np.float64).copy()
+        self.X = np.zeros((3, n))
         self.t = np.zeros(n)
-        self.P = np.zeros((n, len(PARAM_FIELDS)))
-        self.T = np.zeros((n, 6))
-        self.RW = np.tile(reward.as_array(), (n, 1))
+        self.P = np.zeros((len(PARAM_FIELDS), n))
+        self.T = np.zeros((6, n))
+        self.RW = np.ascontiguousarray(np.tile(reward.as_array()[:, None], (1, n)))
         self.noise = np.zeros((n, self.block, N_NOISE))
         self.cursor = np.full(n, self.block, dtype=np.int64)
-        self.sens_std = np.zeros((n, 4))
+        self.CH = np.full((N_NOISE, n), -1, dtype=np.int64)
+        self.width = np.zeros(n, dtype=np.int64)
+        self.sens_std = np.zeros((4, n))
         self.u_span = np.full(n, float(u_span))
-        self.lo = np.zeros((n, n_sensors))
-        self.hi = np.zeros((n, n_sensors))
-        self.y = np.zeros((n, 4))
-        self.clean = np.zeros((n, 4))
-        self.aux = np.zeros((n, 6))
-        self.aux[:, 0] = np.nan
+        self.Y = np.zeros((n, 4))
+        self.AUX = np.zeros((6, n))
         self.reward = np.zeros(n)
         self.term = np.zeros(n, dtype=np.int64)
         self.rngs: list[np.random.Generator | None] = [None] * n
@@ -98,66 +117,81 @@ class BatchEngine:
         self.configs: list[EpisodeConfig | None] = [None] * n
         self._faulty = np.zeros(n, dtype=bool)
         self.any_faulty = False
-        self.fault_active = np.zeros((n, n_sensors), dtype=bool)
-        self.fault_label = np.zeros((n, n_sensors), dtype=np.int64)
-        self.fault_onset = np.full((n, n_sensors), np.inf)
-        self.sensor_names: tuple[str, ...] = ()
+        self._saturating = np.zeros(n, dtype=bool)
+        self.sat = False
+        self.fault_active = np.zeros((n, ns), dtype=bool)
+        self.fault_label = np.zeros((n, ns), dtype=np.int64)
+        self.fault_onset = np.full((n, ns), np.inf)
+        self._cache: dict[int, _ConfigArrays] = {}
+        self._row = np.zeros(1, dtype=np.int64)
+
+    def _arrays(self, cfg: EpisodeConfig) -> _ConfigArrays:
+        arr = self._cache.get(id(cfg))
+        if arr is None or arr.cfg is not cfg:
+            if len(self._cache) > 4096:
+                self._cache.clear()
+            arr = self._cache[id(cfg)] = _ConfigArrays(cfg, self.dt)
+        return arr
 
     # ---------------------------------------------------------------- reset
     def reset_row(self, i: int, cfg: EpisodeConfig, rng: np.random.Generator) -> None:
         """Start a new episode in row ``i`` with configuration ``cfg``."""
-        p = cfg.params
+        arr = self._arrays(cfg)
         self.configs[i] = cfg
-        self.rngs[i] = rng
-        self.sensor_names = cfg.sensors.names
-        self.P[i] = p.as_array()
-        tr = cfg.track
-        self.T[i] = (
-            1.0 if tr.deterministic else 0.0,
-            roughness_std(tr, self.dt),
-            tr.final_velocity,
-            tr.accel_limit,
-            tr.jerk_limit,
-            tr.start_time,
-        )
-        s = cfg.sensors
-        self.sens_std[i] = (s.gap_noise, s.flux_noise, s.current_noise, s.accel_noise)
-        self.lo[i] = s.low
-        self.hi[i] = s.high
-        self.x[i] = cfg.initial_vector()
+        if rng is not self.rngs[i] or arr.width != self.width[i]:
+            # A new generator (reset with a seed) or other channels: a new block.
+            self.rngs[i] = rng
+            self.width[i] = arr.width
+            self.cursor[i] = self.block
+        self.CH[:, i] = arr.channels
+        self.P[:, i] = arr.P
+        self.T[:, i] = arr.T
+        self.sens_std[:, i] = arr.sens_std
+        self.X[:, i] = arr.x0
         self.t[i] = 0.0
-        u_hold = p.R_eff * self.x[i, 0]  # the voltage that holds the initial current
-        self.aux[i] = (u_hold, u_hold, 0.0, 0.0, 0.0, 0.0)
+        self.AUX[:, i] = (arr.u_hold, arr.u_hold, 0.0, 0.0, 0.0, 0.0)
         self.term[i] = 0
         self.reward[i] = 0.0
-        fault_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
-        self.fault_rngs[i] = fault_rng
-        self._refill(i)
+        if self._saturating[i] != arr.saturating:
+            self._saturating[i] = arr.saturating
+            self.sat = bool(self._saturating.any())
+        fault_seed = int(rng.integers(0, 2**63 - 1))
         if cfg.faults:
-            fs = FaultSet(make_faults(list(cfg.faults)), s.names)
+            fault_rng = np.random.default_rng(fault_seed)
+            fs = FaultSet(make_faults(list(cfg.faults)), cfg.sensors.names)
             fs.reset(fault_rng)
+            self.fault_rngs[i] = fault_rng
             self.faultsets[i] = fs
             self._faulty[i] = True
             self.any_faulty = True
             onsets = np.asarray(fs.onsets, dtype=np.float64)
             self.fault_onset[i] = np.where(np.isnan(onsets), np.inf, onsets)
-        else:
+        elif self._faulty[i]:
+            self.fault_rngs[i] = None
             self.faultsets[i] = None
             self._faulty[i] = False
             self.any_faulty = bool(self._faulty.any())
             self.fault_onset[i] = np.inf
+            self.fault_active[i] = False
+            self.fault_label[i] = 0
         # Initial reading at t = 0 (consumes one noise row).
-        rows = np.array([i], dtype=np.int64)
-        _observe_rows(self.x, self.P, rows, self.clean)
-        nz = self.noise[i, self.cursor[i]]
+        if self.cursor[i] >= self.block:
+            self._refill(i)
+        self._row[0] = i
+        observe_rows(self.sat, self.X, self.P, self._row, self.Y, self.AUX)
+        k = self.cursor[i]
         self.cursor[i] += 1
-        self.y[i] = self.clean[i] + self.sens_std[i] * nz[1:]
-        self.aux[i, 4] = self.clean[i, 1]
-        self.aux[i, 3] = self.clean[i, 3]
-        self._apply_faults(rows)
+        for c in range(1, N_NOISE):
+            j = arr.channels[c]
+            if j >= 0:
+                self.Y[i, c - 1] += arr.sens_std[c - 1] * self.noise[i, k, j]
+        if self._faulty[i]:
+            self._apply_faults((i,))
 
     def _refill(self, i: int) -> None:
-        self.noise[i] = self.rngs[i].standard_normal((self.block, N_NOISE))
+        w = self.width[i]
+        if w:
+            self.noise[i, :, :w] = self.rngs[i].standard_normal((self.block, w))
         self.cursor[i] = 0
 
     # ----------------------------------------------------------------- step
@@ -167,13 +201,13 @@ class BatchEngine:
             if self.cursor[0] >= self.block:
                 self._refill(0)
         else:
-            need = active & (self.cursor >= self.block)
+            need = self.cursor >= self.block
             if need.any():
-                for i in np.flatnonzero(need):
+                for i in np.flatnonzero(need & active):
                     self._refill(i)
-        batch_step(self.x, action, self.t, active, self.P, self.T, self.RW, self.noise,
-                   self.cursor, self.sens_std, self.u_span, self.dt, self.n_substeps,
-                   self.x, self.y, self.aux, self.reward, self.term)
+        batch_step(self.sat, self.X, action, self.t, active, self.P, self.T, self.RW,
+                   self.noise, self.CH, self.cursor, self.sens_std, self.u_span, self.dt,
+                   self.n_substeps, self.Y, self.AUX, self.reward, self.term)
         if self.any_faulty:
             faulty = self._faulty & active
             if faulty.any():
@@ -183,12 +217,8 @@ class BatchEngine:
         ns = self.n_sensors
         for i in rows:
             fs = self.faultsets[i]
-            if fs is None:
-                self.fault_active[i] = False
-                self.fault_label[i] = 0
-                continue
             t = self.t[i]
-            self.y[i, :ns] = fs.apply(t, self.y[i, :ns].copy(), self.fault_rngs[i])
+            self.Y[i, :ns] = fs.apply(t, self.Y[i, :ns].copy(), self.fault_rngs[i])
             self.fault_active[i] = fs.active(t)
             self.fault_label[i] = fs.labels(t)
 
@@ -198,7 +228,7 @@ class BatchEngine:
 
         NaN readings (a ``dropout`` fault with ``value="nan"``) stay NaN.
         """
-        return _clip_rows(self.y, self.lo, self.hi, np.empty((self.n, self.n_sensors)))
+        return _clip_rows(self.Y, self.lo, self.hi, np.empty((self.n, self.n_sensors)))
 
     def termination_reason(self, i: int) -> str:
         """Reason string of row ``i``'s terminal code ("" when alive)."""

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -87,7 +88,9 @@ class MaglevEMSEnv(gym.Env):
 
     | Num | Action | Min | Max | Unit |
     |-----|--------|-----|-----|------|
-    | 0 | ``a``, coil voltage ``u = u_o + u_span a`` (``u_o = R I_o`` = 100 V, ``u_span`` = 300 V) | -1 | 1 | - |
+    | 0 | ``a``: coil voltage ``u = u_o + u_span a`` | -1 | 1 | - |
+
+    ``u_o = R I_o`` = 100 V, ``u_span`` = 300 V: ``a = -1 .. 1`` is -200 V .. 400 V.
 
     Values outside [-1, 1] are clipped (the amplifier's command input
     saturates); the applied voltage is further limited to
@@ -103,7 +106,9 @@ class MaglevEMSEnv(gym.Env):
     | 0 | air gap ``G`` (absolute) | -0.01 | 0.06 | m | 0.015 |
     | 1 | flux density ``B`` | -3 | 3 | T | 1.0 |
     | 2 | coil current ``I`` | -100 | 100 | A | 10 |
-    | 3 | vertical acceleration (only with ``sensors={"accelerometer": True}``) | -100 | 100 | m/s^2 | 0 |
+    | 3 | vertical acceleration (accelerometer on) | -100 | 100 | m/s^2 | 0 |
+
+    The accelerometer is off by default: ``sensors={"accelerometer": True}``.
 
     Default white noise: 1.5e-4 m, 0.01 T, 0.1 A, 0.01 m/s^2 (1 % of the
     nominal values; see :mod:`maglev_gym.sensors`). A ``dropout`` fault with
@@ -201,7 +206,7 @@ class MaglevEMSEnv(gym.Env):
         self.observation_space = spaces.Box(s.low, s.high, dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._engine = BatchEngine(1, self.dt, self.n_substeps, self.u_span, self.reward_spec,
-                                   s.n)
+                                   s.low, s.high)
         self._action = np.zeros(1)
         self._active = np.ones(1, dtype=bool)
         self._done = True
@@ -218,7 +223,7 @@ class MaglevEMSEnv(gym.Env):
     @property
     def state(self) -> np.ndarray:
         """True state ``[I (A), zdot (m/s), G (m)]`` (a copy)."""
-        return self._engine.x[0].copy()
+        return self._engine.X[:, 0].copy()
 
     @property
     def time(self) -> float:
@@ -263,15 +268,15 @@ class MaglevEMSEnv(gym.Env):
         if terminated:
             info["termination_reason"] = eng.termination_reason(0)
         if self.render_mode is not None:
-            self._rail_z += eng.aux[0, 2] * self.dt
+            self._rail_z += eng.AUX[2, 0] * self.dt
             self._record(obs)
         return obs, float(eng.reward[0]), terminated, False, info
 
     def _info(self) -> dict[str, Any]:
         eng = self._engine
-        x = eng.x[0]
+        x = eng.X[:, 0]
         current, velocity, gap = x.tolist()
-        u, u_cmd, zt_dot, zddot, flux, t = eng.aux[0].tolist()
+        u, u_cmd, zt_dot, zddot, flux, t = eng.AUX[:, 0].tolist()
         if eng.faultsets[0] is None:
             n = eng.n_sensors
             active = np.zeros(n, dtype=bool)
@@ -284,7 +289,7 @@ class MaglevEMSEnv(gym.Env):
             onset = eng.fault_onset[0].copy()
             types = eng.fault_types(0)
         return {
-            "time": float(eng.t[0]),
+            "time": t,
             "true_gap": gap,
             "gap_deviation": gap - self.config.params.G_o,
             "zddot": zddot,
@@ -306,7 +311,7 @@ class MaglevEMSEnv(gym.Env):
     # -------------------------------------------------------------- render
     def _record(self, obs: np.ndarray) -> None:
         eng = self._engine
-        self._history.append((float(eng.t[0]), float(eng.x[0, 2]), float(obs[0])))
+        self._history.append((float(eng.t[0]), float(eng.X[2, 0]), float(obs[0])))
         if len(self._history) > 2000:
             del self._history[:1000]
 

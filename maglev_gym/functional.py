@@ -17,17 +17,18 @@ One control period for row ``i`` (time ``t`` at the start of the period):
 
 ``n_0 .. n_4`` are standard normals read from a per-row buffer at the row's
 cursor, so that a row's random stream depends only on its own generator.
+The arrays are laid out as a structure of arrays (one column per env) so
+that the RK4 loop (:func:`maglev_gym.physics.rk4_rows`) vectorises.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-from maglev_gym.physics import _deriv_scalar, _flux_scalar, _rk4_scalar
 from maglev_gym.params import PARAM_INDEX
+from maglev_gym.physics import plant_rhs, rk4_rows
 from maglev_gym.track import step_mean_velocity
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "TRACK_FIELDS",
     "REWARD_FIELDS",
     "batch_step",
+    "observe_rows",
     "reward_scalar",
     "terminal_scalar",
 ]
@@ -74,100 +76,116 @@ def terminal_scalar(current, gap, zddot, gap_min, gap_max):
 
 
 @njit(cache=True, inline="always")
-def reward_scalar(gap_dev, zddot, current_dev, rw):
-    """Dense reward in (0, 1] of one alive step.
+def reward_scalar(gap_dev, zddot, current_dev, RW, i):
+    """Dense reward in (0, 1] of one alive step (row ``i`` of the reward columns).
 
     ``exp(-(w_gap (dG/s_gap)^2 + w_acc (zddot/s_acc)^2 + w_current (di/s_i)^2))``.
     """
     c = (
-        rw[0] * (gap_dev / rw[1]) ** 2
-        + rw[2] * (zddot / rw[3]) ** 2
-        + rw[4] * (current_dev / rw[5]) ** 2
+        RW[0, i] * (gap_dev / RW[1, i]) ** 2
+        + RW[2, i] * (zddot / RW[3, i]) ** 2
+        + RW[4, i] * (current_dev / RW[5, i]) ** 2
     )
     return math.exp(-c)
 
 
 @njit(cache=True, inline="always")
-def _deriv_acc(c, v, g, u, zt, p):
-    return _deriv_scalar(c, v, g, u, zt, p)[1]
+def _nz(noise, CH, c, i, k):
+    """Standard normal of channel ``c`` for row ``i`` at buffer row ``k`` (0 if unused)."""
+    j = CH[c, i]
+    return noise[i, k, j] if j >= 0 else 0.0
 
 
 @njit(cache=True)
-def batch_step(x, action, t, active, P, T, RW, noise, cursor, sens_std, u_span, dt, n_sub,
-               x_out, y_out, aux_out, reward_out, term_out):
+def batch_step(sat, X, action, t, active, P, T, RW, noise, CH, cursor, sens_std, u_span, dt,
+               n_sub, Y, AUX, reward_out, term_out):
     """Advance every active row by one control period (in place).
 
+    Layout is a structure of arrays: one column per env.
+
     Args:
-        x: (n, 3) true states [I, zdot, G] at ``t``.
+        sat: Flux-law flag (``physics.plant_rhs``): True if any row saturates.
+        X: (3, n) true states [I, zdot, G] at ``t``; updated in place.
         action: (n,) normalised actions in [-1, 1].
-        t: (n,) time at the start of the period [s].
+        t: (n,) time at the start of the period [s]; advanced by ``dt``.
         active: (n,) bool; inactive rows are left untouched.
-        P: (n, n_params) parameter rows.
-        T: (n, 6) track rows, see :data:`TRACK_FIELDS`.
-        RW: (n, 9) reward rows, see :data:`REWARD_FIELDS`.
-        noise: (n, block, 5) standard normals; ``cursor`` (n,) the next row to read.
-        sens_std: (n, 4) noise std of [gap, flux, current, accel].
+        P: (n_params, n) parameter columns.
+        T: (6, n) track columns, see :data:`TRACK_FIELDS`.
+        RW: (9, n) reward columns, see :data:`REWARD_FIELDS`.
+        noise: (n, block, w) standard normals; ``cursor`` (n,) the next row to read.
+        CH: (5, n) int column of ``noise`` holding each channel (roughness, gap,
+            flux, current, accel noise) of each row, -1 where the channel is
+            unused (zero std): those read 0 and draw nothing.
+        sens_std: (4, n) noise std of [gap, flux, current, accel].
         u_span: (n,) volts per unit action.
         dt: control period [s]; n_sub: RK4 substeps.
-        x_out: (n, 3) next states (may alias ``x``).
-        y_out: (n, 4) noisy readings [G, B, I, zddot] (before faults/clipping).
-        aux_out: (n, 6) [u_applied, u_cmd, zt_dot, zddot, B_true, t_next].
+        Y: (n, 4) noisy readings [G, B, I, zddot] (before faults and clipping).
+        AUX: (6, n) [u_applied, u_cmd, zt_dot, zddot, B_true, t_next].
         reward_out: (n,) rewards; term_out: (n,) terminal codes.
     """
-    for i in range(x.shape[0]):
+    n = X.shape[1]
+    U = AUX[0]
+    ZT = AUX[2]
+    # 1. inputs held over the period
+    for i in range(n):
         if not active[i]:
             continue
-        p = P[i]
-        tr = T[i]
-        rw = RW[i]
         k = cursor[i]
-        nz = noise[i, k]
+        u_cmd = P[_R, i] * P[_IO, i] + u_span[i] * action[i]
+        AUX[1, i] = u_cmd
+        U[i] = min(max(u_cmd, P[_UMIN, i]), P[_UMAX, i])
+        zt = T[1, i] * _nz(noise, CH, 0, i, k)
+        if T[0, i] != 0.0:
+            zt += step_mean_velocity(t[i], dt, T[2, i], T[3, i], T[4, i], T[5, i])
+        ZT[i] = zt
+    # 2. plant (vectorised RK4)
+    rk4_rows(sat, X, U, ZT, P, active, dt, n_sub)
+    # 3. readings, termination, reward
+    for i in range(n):
+        if not active[i]:
+            continue
+        k = cursor[i]
         cursor[i] = k + 1
-        u_o = p[_R] * p[_IO]
-        u_cmd = u_o + u_span[i] * action[i]
-        u = min(max(u_cmd, p[_UMIN]), p[_UMAX])
-        zt = tr[1] * nz[0]
-        if tr[0] != 0.0:
-            zt += step_mean_velocity(t[i], dt, tr[2], tr[3], tr[4], tr[5])
-        c, v, g = _rk4_scalar(x[i, 0], x[i, 1], x[i, 2], u, zt, dt, n_sub, p)
-        x_out[i, 0] = c
-        x_out[i, 1] = v
-        x_out[i, 2] = g
-        if g > 0.0 and math.isfinite(c) and math.isfinite(g) and math.isfinite(v):
-            b, _, _ = _flux_scalar(c, g, p)
-            from_deriv = _deriv_acc(c, v, g, u, zt, p)
+        c = X[0, i]
+        v = X[1, i]
+        g = X[2, i]
+        if g > 0.0 and math.isfinite(c) and math.isfinite(v) and math.isfinite(g):
+            _, acc, _, b = plant_rhs(sat, c, v, g, U[i], ZT[i], P, i)
         else:
+            acc = math.nan
             b = math.nan
-            from_deriv = math.nan
-        code = terminal_scalar(c, g, from_deriv, rw[7], rw[8])
+        code = terminal_scalar(c, g, acc, RW[7, i], RW[8, i])
         term_out[i] = code
         if code == 0:
-            reward_out[i] = reward_scalar(g - p[_GO], from_deriv, c - p[_IO], rw)
-            y_out[i, 0] = g + sens_std[i, 0] * nz[1]
-            y_out[i, 1] = b + sens_std[i, 1] * nz[2]
-            y_out[i, 2] = c + sens_std[i, 2] * nz[3]
-            y_out[i, 3] = from_deriv + sens_std[i, 3] * nz[4]
+            reward_out[i] = reward_scalar(g - P[_GO, i], acc, c - P[_IO, i], RW, i)
+            Y[i, 0] = g + sens_std[0, i] * _nz(noise, CH, 1, i, k)
+            Y[i, 1] = b + sens_std[1, i] * _nz(noise, CH, 2, i, k)
+            Y[i, 2] = c + sens_std[2, i] * _nz(noise, CH, 3, i, k)
+            Y[i, 3] = acc + sens_std[3, i] * _nz(noise, CH, 4, i, k)
         else:
-            reward_out[i] = -rw[6]
-            # Keep readings finite so the observation stays in its space.
-            y_out[i, 0] = g if math.isfinite(g) else 0.0
-            y_out[i, 1] = b if math.isfinite(b) else 0.0
-            y_out[i, 2] = c if math.isfinite(c) else 0.0
-            y_out[i, 3] = from_deriv if math.isfinite(from_deriv) else 0.0
-        aux_out[i, 0] = u
-        aux_out[i, 1] = u_cmd
-        aux_out[i, 2] = zt
-        aux_out[i, 3] = from_deriv
-        aux_out[i, 4] = b
-        aux_out[i, 5] = t[i] + dt
+            reward_out[i] = -RW[6, i]
+            # Keep readings finite so that the observation stays in its space.
+            Y[i, 0] = g if math.isfinite(g) else 0.0
+            Y[i, 1] = b if math.isfinite(b) else 0.0
+            Y[i, 2] = c if math.isfinite(c) else 0.0
+            Y[i, 3] = acc if math.isfinite(acc) else 0.0
+        AUX[3, i] = acc
+        AUX[4, i] = b
         t[i] = t[i] + dt
+        AUX[5, i] = t[i]
 
 
-def empty_outputs(n: int) -> dict[str, np.ndarray]:
-    """Preallocated output arrays for :func:`batch_step`."""
-    return {
-        "y": np.zeros((n, 4)),
-        "aux": np.zeros((n, 6)),
-        "reward": np.zeros(n),
-        "term": np.zeros(n, dtype=np.int64),
-    }
+@njit(cache=True)
+def observe_rows(sat, X, P, rows, Y, AUX):
+    """True readings [G, B, I, zddot] of ``rows`` (no noise), e.g. at a reset."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        c = X[0, i]
+        g = X[2, i]
+        _, acc, _, b = plant_rhs(sat, c, X[1, i], g, 0.0, 0.0, P, i)
+        Y[i, 0] = g
+        Y[i, 1] = b
+        Y[i, 2] = c
+        Y[i, 3] = acc
+        AUX[3, i] = acc
+        AUX[4, i] = b

@@ -28,10 +28,13 @@ With ``h = dB/dB_lin`` the circuit gives::
     dI/dt = (u - R_eff I + N A h k I Gdot / G^2) / (L + N A h k / G)
 
 Integration is classical fixed-step RK4 with ``n_substeps`` per control
-period. The kernels are compiled with numba; each also has a pure-Python
-``.py_func`` with the same code.
+period. The equations are written once, in :func:`plant_rhs`; the kernels are
+compiled with numba and work on a *structure of arrays* (states (3, n),
+parameters (n_params, n), one column per env) so that the batch loop
+vectorises. The public functions below take the natural ``(n, 3)`` states and
+convert.
 
-Parameter rows follow :data:`maglev_gym.params.PARAM_FIELDS`.
+Parameter columns follow :data:`maglev_gym.params.PARAM_FIELDS`.
 """
 
 from __future__ import annotations
@@ -46,6 +49,12 @@ from maglev_gym.params import PARAM_INDEX, EMSParams
 __all__ = [
     "STATE_NAMES",
     "as_param_matrix",
+    "param_columns",
+    "flux_ideal",
+    "flux_saturating",
+    "plant_rhs",
+    "rk4_rows",
+    "outputs_rows",
     "flux_density",
     "magnet_force",
     "derivatives",
@@ -85,119 +94,172 @@ def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float64)
 
 
-# ---------------------------------------------------------------- scalar core
+# ------------------------------------------------------------------ flux laws
+# A flux law maps the ideal (linear) flux density ``B_lin = k I / G`` to the
+# actual ``B`` and returns ``h = dB/dB_lin``. The kernels take a loop-invariant
+# flag ``sat`` choosing the law; LLVM unswitches the loop on it, so the ideal
+# magnet's straight-line code vectorises (SIMD over the batch) while the
+# saturating law's power functions run only where asked for.
 @njit(cache=True, inline="always")
-def _flux_scalar(current, gap, p):
-    """Return (B, dB/dB_lin, B_lin) for one magnet."""
-    b_lin = p[_BO] * p[_GO] / p[_IO] * current / gap
-    bsat = p[_BSAT]
-    if math.isinf(bsat):
-        return b_lin, 1.0, b_lin
-    n = p[_NSAT]
-    r = abs(b_lin) / bsat
-    s = 1.0 + r**n
-    b = b_lin * s ** (-1.0 / n)
-    # d/db_lin [b_lin s^(-1/n)] = s^(-1/n) - b_lin (1/n) s^(-1/n-1) n r^(n-1) sign/bsat
-    h = s ** (-1.0 / n) - r**n * s ** (-1.0 / n - 1.0)
-    return b, h, b_lin
+def flux_ideal(b_lin, b_sat, n_sat):
+    """Ideal magnet: ``B = B_lin``, ``h = 1``."""
+    return b_lin, 1.0
 
 
 @njit(cache=True, inline="always")
-def _deriv_scalar(current, vel, gap, u, zt_dot, p):
-    """Time derivatives (dI/dt, zddot, dG/dt) of one quarter-car."""
-    k = p[_BO] * p[_GO] / p[_IO]
-    b, h, _ = _flux_scalar(current, gap, p)
+def flux_saturating(b_lin, b_sat, n_sat):
+    """Smooth saturation ``B = B_lin / (1 + (|B_lin|/B_sat)^n)^(1/n)`` and ``h``.
+
+    ``h = s^(-1/n) - r^n s^(-1/n - 1)`` with ``r = |B_lin|/B_sat``,
+    ``s = 1 + r^n``; ``B_sat = inf`` gives the ideal magnet.
+    """
+    rn = (abs(b_lin) / b_sat) ** n_sat
+    s = 1.0 + rn
+    f = s ** (-1.0 / n_sat)
+    return b_lin * f, f - rn * f / s
+
+
+def _law(P: np.ndarray) -> bool:
+    """The ``sat`` flag for parameter columns ``P`` (n_params, n): any finite ``B_sat``."""
+    return not bool(np.isinf(P[_BSAT]).all())
+
+
+# ------------------------------------------------------------------ equations
+@njit(cache=True, inline="always")
+def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
+    """The equations of spec section 3 for batch row ``i``.
+
+    Args:
+        sat: Use :func:`flux_saturating` (else :func:`flux_ideal`).
+        current, vel, gap: State ``I`` [A], ``zdot`` [m/s], ``G`` [m].
+        u: Coil voltage [V]; zt_dot: rail velocity [m/s].
+        P: Parameter columns, shape (n_params, n) (structure of arrays).
+        i: Row.
+
+    Returns:
+        ``(dI/dt, zddot, dG/dt, B)``.
+    """
+    b_o = P[_BO, i]
+    k = b_o * P[_GO, i] / P[_IO, i]
+    ginv = 1.0 / gap
+    if sat:
+        b, h = flux_saturating(k * current * ginv, P[_BSAT, i], P[_NSAT, i])
+    else:
+        b, h = flux_ideal(k * current * ginv, P[_BSAT, i], P[_NSAT, i])
     gdot = zt_dot - vel
-    na = p[_N] * p[_A]
-    r_eff = p[_R] * p[_RF]
-    idot = (u - r_eff * current + na * h * k * current * gdot / (gap * gap)) / (
-        p[_L] + na * h * k / gap
+    nahk = P[_N, i] * P[_A, i] * h * k
+    idot = (u - P[_R, i] * P[_RF, i] * current + nahk * current * gdot * ginv * ginv) / (
+        P[_L, i] + nahk * ginv
     )
-    m = p[_MASS] + p[_PAYLOAD]
-    force = p[_FO] * (b / p[_BO]) ** 2
-    zddot = (force + p[_FEXT]) / m - p[_G]
-    return idot, zddot, gdot
+    bb = b / b_o
+    zddot = (P[_FO, i] * bb * bb + P[_FEXT, i]) / (P[_MASS, i] + P[_PAYLOAD, i]) - P[_G, i]
+    return idot, zddot, gdot, b
 
 
 @njit(cache=True)
-def _rk4_scalar(x0, x1, x2, u, zt_dot, dt, n_sub, p):
+def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
+    """Classical RK4 over ``dt`` in ``n_sub`` substeps, in place on active rows.
+
+    Args:
+        sat: Flux-law flag (see :func:`plant_rhs`).
+        X: States, shape (3, n): rows ``I``, ``zdot``, ``G`` (structure of arrays).
+        U, ZT: Held voltage [V] and rail velocity [m/s], shape (n,).
+        P: Parameter columns (n_params, n).
+        active: Bool (n,); inactive rows are left as they are.
+        dt: Period [s]; n_sub: substeps.
+    """
     h = dt / n_sub
+    hh = 0.5 * h
+    h6 = h / 6.0
+    n = X.shape[1]
     for _ in range(n_sub):
-        k1a, k1b, k1c = _deriv_scalar(x0, x1, x2, u, zt_dot, p)
-        k2a, k2b, k2c = _deriv_scalar(
-            x0 + 0.5 * h * k1a, x1 + 0.5 * h * k1b, x2 + 0.5 * h * k1c, u, zt_dot, p
-        )
-        k3a, k3b, k3c = _deriv_scalar(
-            x0 + 0.5 * h * k2a, x1 + 0.5 * h * k2b, x2 + 0.5 * h * k2c, u, zt_dot, p
-        )
-        k4a, k4b, k4c = _deriv_scalar(x0 + h * k3a, x1 + h * k3b, x2 + h * k3c, u, zt_dot, p)
-        x0 = x0 + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        x1 = x1 + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-        x2 = x2 + h / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
-    return x0, x1, x2
+        for i in range(n):
+            a0 = X[0, i]
+            a1 = X[1, i]
+            a2 = X[2, i]
+            u = U[i]
+            z = ZT[i]
+            k1a, k1b, k1c, _ = plant_rhs(sat, a0, a1, a2, u, z, P, i)
+            k2a, k2b, k2c, _ = plant_rhs(sat, a0 + hh * k1a, a1 + hh * k1b, a2 + hh * k1c, u, z,
+                                         P, i)
+            k3a, k3b, k3c, _ = plant_rhs(sat, a0 + hh * k2a, a1 + hh * k2b, a2 + hh * k2c, u, z,
+                                         P, i)
+            k4a, k4b, k4c, _ = plant_rhs(sat, a0 + h * k3a, a1 + h * k3b, a2 + h * k3c, u, z, P, i)
+            on = active[i]
+            X[0, i] = a0 + h6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) if on else a0
+            X[1, i] = a1 + h6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) if on else a1
+            X[2, i] = a2 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c) if on else a2
+
+
+@njit(cache=True)
+def outputs_rows(sat, X, U, ZT, P, zddot_out, b_out):
+    """Acceleration [m/s^2] and flux density [T] of each row (NaN off the domain)."""
+    for i in range(X.shape[1]):
+        c = X[0, i]
+        v = X[1, i]
+        g = X[2, i]
+        if g > 0.0 and math.isfinite(c) and math.isfinite(v) and math.isfinite(g):
+            _, acc, _, b = plant_rhs(sat, c, v, g, U[i], ZT[i], P, i)
+        else:
+            acc = math.nan
+            b = math.nan
+        zddot_out[i] = acc
+        b_out[i] = b
+
+
+@njit(cache=True)
+def _rhs_rows(sat, X, U, ZT, P, out):
+    for i in range(X.shape[1]):
+        a, b, c, _ = plant_rhs(sat, X[0, i], X[1, i], X[2, i], U[i], ZT[i], P, i)
+        out[0, i] = a
+        out[1, i] = b
+        out[2, i] = c
 
 
 # --------------------------------------------------------------- batched API
-@njit(cache=True)
-def _flux_batch(current, gap, P, out):
-    for i in range(current.shape[0]):
-        out[i] = _flux_scalar(current[i], gap[i], P[i])[0]
-    return out
-
-
-@njit(cache=True)
-def _deriv_batch(x, u, zt_dot, P, out):
-    for i in range(x.shape[0]):
-        a, b, c = _deriv_scalar(x[i, 0], x[i, 1], x[i, 2], u[i], zt_dot[i], P[i])
-        out[i, 0] = a
-        out[i, 1] = b
-        out[i, 2] = c
-    return out
-
-
-@njit(cache=True)
-def _transition_batch(x, u, zt_dot, dt, n_sub, P, x_out, zddot_out, b_out):
-    for i in range(x.shape[0]):
-        p = P[i]
-        a, b, c = _rk4_scalar(x[i, 0], x[i, 1], x[i, 2], u[i], zt_dot[i], dt, n_sub, p)
-        x_out[i, 0] = a
-        x_out[i, 1] = b
-        x_out[i, 2] = c
-        if c > 0.0 and math.isfinite(a) and math.isfinite(c):
-            _, acc, _ = _deriv_scalar(a, b, c, u[i], zt_dot[i], p)
-            b_out[i] = _flux_scalar(a, c, p)[0]
-        else:
-            acc = math.nan
-            b_out[i] = math.nan
-        zddot_out[i] = acc
+def param_columns(params, n: int) -> np.ndarray:
+    """Parameters as C-contiguous columns, shape (n_params, n) (the kernels' layout)."""
+    return np.ascontiguousarray(as_param_matrix(params, n).T)
 
 
 def _rows(a, n) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(np.asarray(a, np.float64), (n,)))
 
 
+def _soa(x) -> np.ndarray:
+    x = np.atleast_2d(np.asarray(x, np.float64))
+    if x.shape[-1] != 3:
+        raise ValueError(f"states must have shape (n, 3), got {x.shape}")
+    return np.array(x.T, dtype=np.float64, order="C", copy=True)  # kernels work in place
+
+
 def flux_density(current, gap, params) -> np.ndarray:
     """Flux density B [T] for batched current [A] and gap [m]."""
     current = np.atleast_1d(np.asarray(current, np.float64))
     n = current.shape[0]
-    P = as_param_matrix(params, n)
-    return _flux_batch(_rows(current, n), _rows(gap, n), P, np.empty(n))
+    P = param_columns(params, n)
+    X = np.stack([current, np.zeros(n), _rows(gap, n)])
+    zddot, b = np.empty(n), np.empty(n)
+    outputs_rows(_law(P), X, np.zeros(n), np.zeros(n), P, zddot, b)
+    return b
 
 
 def magnet_force(current, gap, params) -> np.ndarray:
     """Magnet lift force F = F_o (B/B_o)^2 [N], batched."""
     current = np.atleast_1d(np.asarray(current, np.float64))
-    P = as_param_matrix(params, current.shape[0])
-    b = flux_density(current, gap, P)
-    return P[:, _FO] * (b / P[:, _BO]) ** 2
+    M = as_param_matrix(params, current.shape[0])
+    b = flux_density(current, gap, M)
+    return M[:, _FO] * (b / M[:, _BO]) ** 2
 
 
 def derivatives(x, u, zt_dot, params) -> np.ndarray:
     """State derivative ``[dI/dt, zddot, dG/dt]`` for a batch ``x`` of shape (n, 3)."""
-    x = np.ascontiguousarray(np.atleast_2d(np.asarray(x, np.float64)))
-    n = x.shape[0]
-    return _deriv_batch(x, _rows(u, n), _rows(zt_dot, n), as_param_matrix(params, n),
-                        np.empty((n, 3)))
+    X = _soa(x)
+    n = X.shape[1]
+    P = param_columns(params, n)
+    out = np.empty((3, n))
+    _rhs_rows(_law(P), X, _rows(u, n), _rows(zt_dot, n), P, out)
+    return out.T.copy()
 
 
 def rk4_step(x, u, zt_dot, dt: float, n_substeps: int, params) -> np.ndarray:
@@ -222,14 +284,15 @@ def transition(x, u, zt_dot, dt: float, n_substeps: int, params):
         Rows whose state has left the physical domain (G <= 0 or non-finite)
         get NaN acceleration and flux.
     """
-    x = np.ascontiguousarray(np.atleast_2d(np.asarray(x, np.float64)))
-    n = x.shape[0]
-    x_out = np.empty_like(x)
-    zddot = np.empty(n)
-    b = np.empty(n)
-    _transition_batch(x, _rows(u, n), _rows(zt_dot, n), float(dt), int(n_substeps),
-                      as_param_matrix(params, n), x_out, zddot, b)
-    return x_out, zddot, b
+    X = _soa(x)
+    n = X.shape[1]
+    P = param_columns(params, n)
+    U, ZT = _rows(u, n), _rows(zt_dot, n)
+    sat = _law(P)
+    rk4_rows(sat, X, U, ZT, P, np.ones(n, dtype=np.bool_), float(dt), int(n_substeps))
+    zddot, b = np.empty(n), np.empty(n)
+    outputs_rows(sat, X, U, ZT, P, zddot, b)
+    return X.T.copy(), zddot, b
 
 
 # ----------------------------------------------------------- operating point
@@ -254,13 +317,12 @@ def equilibrium_current(params: EMSParams, gap: float | None = None) -> float:
         raise ValueError(
             f"flux {b_need:.3f} T needed for the load exceeds B_sat = {params.B_sat} T"
         )
-    p = params.as_array()
     lo, hi = 0.0, b_need * gap / k
-    while _flux_scalar(hi, gap, p)[0] < b_need:
+    while flux_density(hi, gap, params)[0] < b_need:
         hi *= 2.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        if _flux_scalar(mid, gap, p)[0] < b_need:
+        if flux_density(mid, gap, params)[0] < b_need:
             lo = mid
         else:
             hi = mid

@@ -65,7 +65,7 @@ def render_frame(
     ]
     for k, text in enumerate(lines):
         d.text((20, HEIGHT - 90 + 16 * k), text, fill=(0, 0, 0))
-    faults = [f"{s}: {f}" for s, f in zip(sensor_names, fault_types) if f != "none"]
+    faults = [f"{s}: {f}" for s, f in zip(sensor_names, fault_types, strict=False) if f != "none"]
     d.text((330, HEIGHT - 58), "faults: " + (", ".join(faults) if faults else "none"),
            fill=(200, 0, 0) if faults else (0, 120, 0))
     if terminated:
@@ -86,7 +86,7 @@ def render_frame(
             gy = np.clip(np.nan_to_num(g * 1e3, nan=lo_mm), lo_mm, hi_mm)
             px = x0 + (tt - t[0]) / span_t * (x1 - x0)
             py = y1 - (gy - lo_mm) / (hi_mm - lo_mm) * (y1 - y0)
-            return list(zip(px.tolist(), py.tolist()))
+            return list(zip(px.tolist(), py.tolist(), strict=False))
 
         gy0 = y1 - (G_o * 1e3 - lo_mm) / (hi_mm - lo_mm) * (y1 - y0)
         d.line([x0, gy0, x1, gy0], fill=(0, 160, 0))

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -13,6 +14,7 @@ from gymnasium.vector.utils import batch_space
 from maglev_gym.config import OptionsError, resolve_options
 from maglev_gym.engine import BatchEngine
 from maglev_gym.env import ActionError, build_base_config, check_dt
+from maglev_gym.params import PARAM_INDEX
 from maglev_gym.reward import RewardSpec
 
 __all__ = ["MaglevEMSVectorEnv"]
@@ -68,7 +70,8 @@ class MaglevEMSVectorEnv(VectorEnv):
         reward=None,
         u_span: float = 300.0,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if (isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer))
+                or num_envs < 1):
             raise OptionsError(f"num_envs = {num_envs!r} must be an integer >= 1")
         if max_episode_steps is not None and (
             isinstance(max_episode_steps, bool)
@@ -107,7 +110,12 @@ class MaglevEMSVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
         self._engine = BatchEngine(n, self.dt, self.n_substeps, self.u_span, self.reward_spec,
-                                   s.n)
+                                   s.low, s.high)
+        self._healthy_types = np.full((n, s.n), "none", dtype=object)
+        self._healthy_types.flags.writeable = False
+        self._scenario_names = np.array([c.scenario for c in self.base_configs], dtype=object)
+        self._mask = np.ones(n, dtype=bool)
+        self._mask.flags.writeable = False
         self._rngs: list[np.random.Generator] | None = None
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
@@ -123,6 +131,7 @@ class MaglevEMSVectorEnv(VectorEnv):
             options = {"scenario": self.scenario_sampler(rng)}
         cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
         self.configs[i] = cfg
+        self._scenario_names[i] = cfg.scenario
         self._engine.reset_row(i, cfg, rng)
         self._steps[i] = 0
 
@@ -201,31 +210,30 @@ class MaglevEMSVectorEnv(VectorEnv):
     def _info(self, terminated: np.ndarray | None) -> dict[str, Any]:
         eng = self._engine
         n = self.num_envs
-        g_o = eng.P[:, 3]
+        X, AUX = eng.X, eng.AUX
         info: dict[str, Any] = {
             "time": eng.t.copy(),
-            "true_gap": eng.x[:, 2].copy(),
-            "gap_deviation": eng.x[:, 2] - g_o,
-            "zddot": eng.aux[:, 3].copy(),
-            "flux": eng.aux[:, 4].copy(),
-            "current": eng.x[:, 0].copy(),
-            "velocity": eng.x[:, 1].copy(),
-            "state": eng.x.copy(),
-            "voltage": eng.aux[:, 0].copy(),
-            "voltage_command": eng.aux[:, 1].copy(),
-            "rail_velocity": eng.aux[:, 2].copy(),
+            "true_gap": X[2].copy(),
+            "gap_deviation": X[2] - eng.P[PARAM_INDEX["G_o"]],
+            "zddot": AUX[3].copy(),
+            "flux": AUX[4].copy(),
+            "current": X[0].copy(),
+            "velocity": X[1].copy(),
+            "state": X.T.copy(),
+            "voltage": AUX[0].copy(),
+            "voltage_command": AUX[1].copy(),
+            "rail_velocity": AUX[2].copy(),
             "fault_active": eng.fault_active.copy(),
             "fault_label": eng.fault_label.copy(),
             "fault_onset": eng.fault_onset.copy(),
+            "fault_type": (
+                np.array([eng.fault_types(i) for i in range(n)], dtype=object)
+                if eng.any_faulty else self._healthy_types
+            ),
+            "scenario": self._scenario_names.copy(),
         }
-        if eng._faulty.any():
-            info["fault_type"] = np.array([eng.fault_types(i) for i in range(n)], dtype=object)
-        else:
-            info["fault_type"] = np.full((n, eng.n_sensors), "none", dtype=object)
-        info["scenario"] = np.array([c.scenario for c in self.configs], dtype=object)
-        mask = np.ones(n, dtype=bool)
         for k in list(info):
-            info["_" + k] = mask
+            info["_" + k] = self._mask
         if terminated is not None and terminated.any():
             reasons = np.full(n, "", dtype=object)
             for i in np.flatnonzero(terminated):
@@ -245,9 +253,10 @@ class MaglevEMSVectorEnv(VectorEnv):
         frames = []
         for i in range(self.num_envs):
             frames.append(render_frame(
-                time=float(eng.t[i]), gap=float(eng.x[i, 2]), G_o=float(eng.P[i, 3]),
-                rail_z=0.0, flux=float(eng.aux[i, 4]),
-                current=float(eng.x[i, 0]), voltage=float(eng.aux[i, 0]),
+                time=float(eng.t[i]), gap=float(eng.X[2, i]),
+                G_o=float(eng.P[PARAM_INDEX["G_o"], i]),
+                rail_z=0.0, flux=float(eng.AUX[4, i]),
+                current=float(eng.X[0, i]), voltage=float(eng.AUX[0, i]),
                 sensor_names=self.sensor_names, fault_types=eng.fault_types(i), history=(),
                 terminated=bool(eng.term[i] != 0), gap_limits=self.gap_limits))
         return tuple(frames)

@@ -65,9 +65,9 @@ def test_same_seed_same_episode_and_different_seed_differs():
     a2, _ = _episode(MaglevEMSEnv(), 7, actions, opts)
     a3, _ = _episode(MaglevEMSEnv(), 8, actions, opts)
     assert len(a1) == len(a2)
-    for x, y in zip(a1, a2):
+    for x, y in zip(a1, a2, strict=False):
         np.testing.assert_array_equal(x, y)
-    assert not all(np.array_equal(x, y) for x, y in zip(a1, a3))
+    assert not all(np.array_equal(x, y) for x, y in zip(a1, a3, strict=False))
 
 
 def test_env_pickles_mid_episode_and_continues_identically():
@@ -87,7 +87,7 @@ def test_voltage_held_at_u_o_loses_the_suspension():
     env = gym.make("MaglevEMS-v0")  # default: rough track
     for seed in range(5):
         env.reset(seed=seed)
-        for k in range(5000):
+        for _k in range(5000):
             _, r, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
             if term:
                 break

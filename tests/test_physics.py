@@ -156,3 +156,25 @@ def test_params_replace_and_round_trip():
         P.replace(massx=1.0)
     assert P.K_i == 0.1 and P.K_g == pytest.approx(1 / 0.015) and P.K_b == 19620.0
     assert P.u_o == 100.0 and P.d == pytest.approx(2.1)
+
+
+def test_batched_functions_do_not_mutate_inputs():
+    x = np.array([[10.5, 0.01, 0.0148]])
+    x_copy = x.copy()
+    rk4_step(x, 112.0, 0.2, 1e-3, 2, P)
+    transition(x, 112.0, 0.2, 1e-3, 1, P)
+    derivatives(x, 112.0, 0.2, P)
+    np.testing.assert_array_equal(x, x_copy)
+
+
+def test_batch_rows_are_independent_and_match_single_rows():
+    rng = np.random.default_rng(1)
+    x = np.column_stack([rng.uniform(8, 12, 5), rng.normal(0, 0.01, 5), rng.uniform(0.012,
+                                                                                   0.018, 5)])
+    u = rng.uniform(50, 150, 5)
+    zt = rng.normal(0, 0.1, 5)
+    params = np.stack([P.replace(payload=float(m)).as_array() for m in rng.uniform(0, 300, 5)])
+    batch = rk4_step(x, u, zt, 1e-3, 1, params)
+    for i in range(5):
+        one = rk4_step(x[i : i + 1], u[i], zt[i], 1e-3, 1, params[i])
+        np.testing.assert_array_equal(batch[i], one[0])

@@ -64,7 +64,7 @@ def test_vector_env_time_limit_truncates():
     venv = MaglevEMSVectorEnv(2, max_episode_steps=5, track="none",
                               sensors={"gap_noise": 0, "flux_noise": 0, "current_noise": 0})
     venv.reset(seed=0)
-    for k in range(5):
+    for _k in range(5):
         _, _, te, tr, _ = venv.step(np.zeros((2, 1)))
     assert tr.all() and not te.any()
     obs, r, te, tr, info = venv.step(np.zeros((2, 1)))  # autoreset step
