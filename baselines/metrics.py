@@ -1,0 +1,431 @@
+"""Episode metrics: the one definition of every figure the project reports.
+
+Pure functions over the arrays of one recorded episode (numpy, SI units). Every
+evaluation in the project (:mod:`baselines.evaluate`, training callbacks, the
+README tables) computes its figures here, through :func:`episode_metrics` on an
+:class:`~baselines.rollout.EpisodeRecord` and :func:`aggregate` over seeds.
+
+**Samples.** An episode of ``T`` control steps is recorded at the ``T + 1``
+sample times ``t_k = k dt`` (``k = 0`` is the reset). ``gap`` is the true air
+gap ``G`` [m], ``zddot`` the true carriage acceleration [m/s^2], ``current``
+the true coil current ``I`` [A], ``voltage`` the applied coil voltage ``u`` [V]
+held over the period that ends at ``t_k`` (at ``k = 0`` the steady voltage of
+the initial state). ``alarm[k]`` and ``isolated[k]`` are the policy's
+diagnosis after it has seen the observation at ``t_k``.
+
+**Definitions** (quoted by the README):
+
+* ``zddot_rms`` [m/s^2]: root mean square of the true carriage acceleration
+  ``zddot`` over the samples with ``t >= transient`` (the start-up transient,
+  default :data:`TRANSIENT` = 0.5 s, is excluded). On the rough-track
+  scenarios this is the spec's stochastic ride-quality figure.
+* ``i_rms`` [A]: RMS of the current deviation ``I - I_eq`` over
+  ``t >= transient``, where ``I_eq`` is the equilibrium current of the
+  episode's plant at the nominal gap (``EMSParams.I_eq``; ``I_o`` = 10 A for
+  the nominal plant).
+* ``gap_rms`` [m]: RMS of the gap deviation ``G - G_o`` over ``t >= transient``.
+* ``gap_peak`` [m]: maximum of ``|G - G_o|`` over the whole episode.
+* ``u_peak`` [V]: maximum of ``|u - u_o|`` of the applied voltage over the
+  whole episode, ``u_o = R I_o`` (100 V nominal; the centre of the action
+  range).
+* ``settling_time`` [s]: deterministic (gradient) response only. With
+  ``band = max(settle_frac * gap_peak, settle_floor)`` (defaults 2 % and
+  :data:`SETTLE_FLOOR` = 1 mm), the time from the start of the gradient
+  transition (the track's ``start_time``) until ``|G - G_o|`` enters the band
+  for the last time: ``t_{j+1} - start_time`` where ``j`` is the last sample
+  with ``|G - G_o| > band`` (0 if ``|G - G_o|`` never leaves the band after
+  the start). ``inf`` when the last sample is still outside the band (not
+  settled within the episode, e.g. the suspension was lost); ``NaN`` when
+  the track has no gradient or has roughness as well (track mode ``both``:
+  a rough-track response never settles into a band). The band rule and the start are those of the
+  linear analysis (:mod:`baselines.analysis`), which has no floor:
+  ``settle_floor=0`` on a noise-free response gives its figure. The floor is
+  there because sensor noise alone makes the true gap wander (paper
+  controller, no track input: std 0.17 mm, peaks up to 0.77 mm in 5 s over
+  20 seeds), far more than 2 % of a 7 mm peak; without it the figure would
+  measure the last noise excursion, not the end of the transient.
+* ``survived`` (bool): the episode reached its time limit without
+  termination (no contact, no loss of lift, no non-finite state).
+* ``detection_delay`` [s]: ``t_k - onset`` for the first sample ``k`` with
+  ``alarm[k]`` true and ``t_k >= onset``, where ``onset`` is the earliest fault
+  onset of the scenario. ``NaN`` when the alarm never sounds at or after the
+  onset (missed), when the scenario has no fault, when the fault would start
+  after the episode ended, or when the policy has no diagnoser.
+* ``false_alarms`` (int): number of rising edges of ``alarm`` (samples with
+  ``alarm[k]`` true and ``alarm[k-1]`` false, ``alarm[-1]`` taken as false) at
+  ``t_k < onset``, i.e. before the fault (over the whole episode when there is
+  no fault in it). ``0`` when the policy has no diagnoser.
+* ``isolation_correct`` (bool or ``None``): whether the sensor isolated at
+  the end of the episode (``isolated[-1]``, an index into the observation's
+  sensors, ``-1`` for none) is right: with a fault in the episode, it is one
+  of the faulty sensors; without one, nothing is isolated. ``None`` when the
+  policy has no diagnoser.
+* ``duration`` [s]: time of the last sample (the episode's length).
+
+:func:`aggregate` averages these over seeds (see there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = [
+    "MetricsError",
+    "TRANSIENT",
+    "SETTLE_FRAC",
+    "SETTLE_FLOOR",
+    "METRIC_KEYS",
+    "METRIC_UNITS",
+    "RecordLike",
+    "rms",
+    "window_rms",
+    "zddot_rms",
+    "i_rms",
+    "gap_rms",
+    "gap_peak",
+    "u_peak",
+    "settling_time",
+    "detection_delay",
+    "false_alarms",
+    "isolation_correct",
+    "episode_metrics",
+    "aggregate",
+]
+
+TRANSIENT: float = 0.5
+"""Default start-up transient [s] excluded from the RMS figures."""
+
+SETTLE_FRAC: float = 0.02
+"""Default settling band as a fraction of the peak gap deviation (2 %)."""
+
+SETTLE_FLOOR: float = 1e-3
+"""Default absolute floor of the settling band [m] (1 mm; above the noise-driven gap wander)."""
+
+METRIC_KEYS: tuple[str, ...] = (
+    "zddot_rms",
+    "i_rms",
+    "gap_rms",
+    "gap_peak",
+    "u_peak",
+    "settling_time",
+    "survived",
+    "detection_delay",
+    "false_alarms",
+    "isolation_correct",
+    "duration",
+)
+"""Keys of :func:`episode_metrics`, in table order."""
+
+METRIC_UNITS: dict[str, str] = {
+    "zddot_rms": "m/s^2",
+    "i_rms": "A",
+    "gap_rms": "m",
+    "gap_peak": "m",
+    "u_peak": "V",
+    "settling_time": "s",
+    "survived": "-",
+    "detection_delay": "s",
+    "false_alarms": "-",
+    "isolation_correct": "-",
+    "duration": "s",
+}
+
+
+class MetricsError(ValueError):
+    """Arrays of an episode have the wrong shape, or a bad metric argument."""
+
+
+class RecordLike(Protocol):
+    """What :func:`episode_metrics` reads from a record (:class:`~baselines.rollout.EpisodeRecord`).
+
+    Arrays have one entry per sample (``T + 1``); ``alarm`` / ``isolated`` are
+    ``None`` without a diagnoser.
+    """
+
+    t: np.ndarray
+    gap: np.ndarray
+    zddot: np.ndarray
+    current: np.ndarray
+    voltage: np.ndarray
+    alarm: np.ndarray | None
+    isolated: np.ndarray | None
+    G_o: float
+    I_eq: float
+    u_o: float
+    gradient_start: float | None
+    fault_onset: float
+    fault_sensors: tuple[int, ...]
+    truncated: bool
+    terminated: bool
+
+
+# ------------------------------------------------------------------ helpers
+def _vec(name: str, x: Any) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 1:
+        raise MetricsError(f"{name} must be a 1-D array, got shape {a.shape}")
+    return a
+
+
+def _same_length(t: np.ndarray, **arrays: np.ndarray) -> None:
+    for name, a in arrays.items():
+        if a.shape != t.shape:
+            raise MetricsError(f"{name} has shape {a.shape}; expected {t.shape} like t")
+
+
+def _check_transient(transient: float) -> None:
+    if isinstance(transient, bool) or not isinstance(transient, (int, float, np.floating)) or \
+            not (math.isfinite(transient) and transient >= 0):
+        raise MetricsError(f"transient = {transient!r} s must be a finite number >= 0")
+
+
+def rms(x: Any) -> float:
+    """Root mean square of ``x`` (``NaN`` for an empty array)."""
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.size == 0:
+        return math.nan
+    return float(np.sqrt(np.mean(a * a)))
+
+
+def window_rms(t: Any, x: Any, transient: float = TRANSIENT) -> float:
+    """RMS of ``x`` over the samples with ``t >= transient`` (``NaN`` if there are none).
+
+    Raises:
+        MetricsError: ``t`` and ``x`` differ in shape, or a bad ``transient``.
+    """
+    _check_transient(transient)
+    t = _vec("t", t)
+    x = _vec("x", x)
+    _same_length(t, x=x)
+    return rms(x[t >= transient])
+
+
+# ------------------------------------------------------------ ride figures
+def zddot_rms(t: Any, zddot: Any, transient: float = TRANSIENT) -> float:
+    """RMS true carriage acceleration [m/s^2] after the transient (module docstring)."""
+    return window_rms(t, zddot, transient)
+
+
+def i_rms(t: Any, current: Any, I_eq: float, transient: float = TRANSIENT) -> float:
+    """RMS of ``I - I_eq`` [A] after the transient (module docstring)."""
+    return window_rms(t, _vec("current", current) - float(I_eq), transient)
+
+
+def gap_rms(t: Any, gap: Any, G_o: float, transient: float = TRANSIENT) -> float:
+    """RMS of ``G - G_o`` [m] after the transient (module docstring)."""
+    return window_rms(t, _vec("gap", gap) - float(G_o), transient)
+
+
+def gap_peak(gap: Any, G_o: float) -> float:
+    """Peak ``|G - G_o|`` [m] over the episode (``NaN`` if empty)."""
+    g = _vec("gap", gap)
+    return float(np.max(np.abs(g - float(G_o)))) if g.size else math.nan
+
+
+def u_peak(voltage: Any, u_o: float) -> float:
+    """Peak ``|u - u_o|`` [V] of the applied voltage over the episode (``NaN`` if empty)."""
+    u = _vec("voltage", voltage)
+    return float(np.max(np.abs(u - float(u_o)))) if u.size else math.nan
+
+
+def settling_time(
+    t: Any,
+    gap_dev: Any,
+    start_time: float | None,
+    settle_frac: float = SETTLE_FRAC,
+    settle_floor: float = SETTLE_FLOOR,
+) -> float:
+    """Settling time [s] of the gap deviation, from the start of the gradient transition.
+
+    Args:
+        t: Sample times [s], increasing, shape ``(n,)``.
+        gap_dev: Gap deviation ``G - G_o`` [m], shape ``(n,)``.
+        start_time: Start of the gradient transition [s]; ``None`` when the
+            track has no gradient (or is also rough).
+        settle_frac: Band as a fraction of the peak ``|gap_dev|`` (in (0, 1)).
+        settle_floor: Absolute lower bound of the band [m] (>= 0; 0 gives the
+            pure fractional band of :mod:`baselines.analysis`).
+
+    Returns:
+        ``t[j + 1] - start_time`` with ``j`` the last sample where
+        ``|gap_dev| > max(settle_frac * peak, settle_floor)`` (``0`` if that is
+        before the start or there is none); ``inf`` if the last sample is
+        outside the band or the peak is not finite; ``NaN`` if ``start_time``
+        is ``None`` or there are no samples.
+
+    Raises:
+        MetricsError: bad shapes or arguments.
+    """
+    if not 0.0 < settle_frac < 1.0:
+        raise MetricsError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
+    if not (math.isfinite(settle_floor) and settle_floor >= 0):
+        raise MetricsError(f"settle_floor = {settle_floor!r} m must be finite and >= 0")
+    t = _vec("t", t)
+    g = np.abs(_vec("gap_dev", gap_dev))
+    _same_length(t, gap_dev=g)
+    if start_time is None or t.size == 0:
+        return math.nan
+    peak = float(np.max(g))
+    if not math.isfinite(peak):
+        return math.inf
+    band = max(settle_frac * peak, settle_floor)
+    outside = np.flatnonzero(~(g <= band))
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last >= t.size - 1:
+        return math.inf
+    return max(float(t[last + 1]) - float(start_time), 0.0)
+
+
+# ------------------------------------------------------------ fault figures
+def _alarm_vec(alarm: Any, t: np.ndarray) -> np.ndarray:
+    a = np.asarray(alarm).reshape(-1).astype(bool)
+    if a.shape != t.shape:
+        raise MetricsError(f"alarm has shape {a.shape}; expected {t.shape} like t")
+    return a
+
+
+def _fault_in_episode(t: np.ndarray, onset: float) -> bool:
+    return t.size > 0 and math.isfinite(onset) and onset <= float(t[-1])
+
+
+def detection_delay(t: Any, alarm: Any, onset: float) -> float:
+    """Detection delay [s]: first alarm at or after ``onset`` minus ``onset`` (module docstring).
+
+    Args:
+        t: Sample times [s].
+        alarm: Per-sample alarm flags (bool), same shape as ``t``.
+        onset: Fault onset [s] (``inf`` for no fault).
+
+    Returns:
+        The delay, or ``NaN`` if no fault is in the episode or it is missed.
+    """
+    t = _vec("t", t)
+    a = _alarm_vec(alarm, t)
+    if not _fault_in_episode(t, onset):
+        return math.nan
+    hit = np.flatnonzero(a & (t >= onset))
+    return float(t[hit[0]] - onset) if hit.size else math.nan
+
+
+def false_alarms(t: Any, alarm: Any, onset: float = math.inf) -> int:
+    """Rising edges of ``alarm`` at ``t < onset`` (the whole episode for ``onset = inf``)."""
+    t = _vec("t", t)
+    a = _alarm_vec(alarm, t)
+    rising = a & ~np.concatenate(([False], a[:-1]))
+    return int(np.count_nonzero(rising & (t < onset)))
+
+
+def isolation_correct(
+    isolated: Any, fault_sensors: Sequence[int], fault_in_episode: bool
+) -> bool:
+    """Whether the final isolation is right (module docstring).
+
+    Args:
+        isolated: Per-sample isolated sensor index (``-1`` for none).
+        fault_sensors: Indices of the faulty sensors.
+        fault_in_episode: Whether a fault started within the episode.
+    """
+    iso = np.asarray(isolated).reshape(-1)
+    if iso.size == 0:
+        raise MetricsError("isolated is empty")
+    last = int(iso[-1])
+    if fault_in_episode and fault_sensors:
+        return last in {int(s) for s in fault_sensors}
+    return last < 0
+
+
+# ------------------------------------------------------------------ episode
+def episode_metrics(
+    record: RecordLike,
+    transient: float = TRANSIENT,
+    settle_frac: float = SETTLE_FRAC,
+    settle_floor: float = SETTLE_FLOOR,
+) -> dict[str, Any]:
+    """All metrics of one recorded episode (definitions in the module docstring).
+
+    Args:
+        record: A :class:`~baselines.rollout.EpisodeRecord` (see :class:`RecordLike`).
+        transient: Start-up transient [s] excluded from the RMS figures.
+        settle_frac: Settling band fraction of the peak.
+        settle_floor: Settling band floor [m].
+
+    Returns:
+        Dict with exactly the keys :data:`METRIC_KEYS`: floats, ``survived``
+        bool, ``false_alarms`` int, ``isolation_correct`` bool or ``None``.
+    """
+    t = _vec("t", record.t)
+    gap = _vec("gap", record.gap)
+    zdd = _vec("zddot", record.zddot)
+    cur = _vec("current", record.current)
+    volt = _vec("voltage", record.voltage)
+    _same_length(t, gap=gap, zddot=zdd, current=cur, voltage=volt)
+    onset = float(record.fault_onset)
+    in_ep = _fault_in_episode(t, onset)
+    if record.alarm is None:
+        delay, n_false = math.nan, 0
+    else:
+        delay = detection_delay(t, record.alarm, onset)
+        n_false = false_alarms(t, record.alarm, onset if in_ep else math.inf)
+    iso = (None if record.isolated is None
+           else isolation_correct(record.isolated, record.fault_sensors, in_ep))
+    return {
+        "zddot_rms": zddot_rms(t, zdd, transient),
+        "i_rms": i_rms(t, cur, record.I_eq, transient),
+        "gap_rms": gap_rms(t, gap, record.G_o, transient),
+        "gap_peak": gap_peak(gap, record.G_o),
+        "u_peak": u_peak(volt, record.u_o),
+        "settling_time": settling_time(t, gap - float(record.G_o), record.gradient_start,
+                                       settle_frac, settle_floor),
+        "survived": bool(record.truncated and not record.terminated),
+        "detection_delay": delay,
+        "false_alarms": n_false,
+        "isolation_correct": iso,
+        "duration": float(t[-1]) if t.size else 0.0,
+    }
+
+
+def aggregate(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Means over seeds of :func:`episode_metrics` dicts.
+
+    * bool metrics (``survived``, ``isolation_correct``): the fraction of
+      seeds where true; ``None`` values (no diagnoser) are left out, and the
+      result is ``None`` when every value is ``None``;
+    * numbers: the mean over the seeds where the value is not NaN
+      (``nanmean``: a missed detection does not enter the mean detection
+      delay; ``inf`` propagates), ``NaN`` when every value is NaN;
+    * ``n_seeds``: the number of dicts.
+
+    Keys are those of the first dict (other keys, e.g. ``seed``, are skipped
+    when not numeric).
+
+    Raises:
+        MetricsError: empty input or dicts with different keys.
+    """
+    rows = list(per_seed)
+    if not rows:
+        raise MetricsError("aggregate() needs at least one metrics dict")
+    keys = list(rows[0])
+    for r in rows[1:]:
+        if set(r) != set(keys):
+            raise MetricsError(f"metric dicts differ in keys: {sorted(r)} vs {sorted(keys)}")
+    out: dict[str, Any] = {}
+    for k in keys:
+        vals = [r[k] for r in rows]
+        present = [v for v in vals if v is not None]
+        if not present:
+            out[k] = None
+        elif all(isinstance(v, (bool, np.bool_)) for v in present):
+            out[k] = float(np.mean(np.asarray(present, dtype=float)))
+        elif all(isinstance(v, (int, float, np.integer, np.floating)) for v in present):
+            arr = np.asarray(present, dtype=float)
+            finite_or_inf = arr[~np.isnan(arr)]
+            out[k] = float(np.mean(finite_or_inf)) if finite_or_inf.size else math.nan
+        # non-numeric entries (names) are not aggregated
+    out["n_seeds"] = len(rows)
+    return out

@@ -1,0 +1,253 @@
+"""Evaluation plots (PNG, matplotlib Agg) of recorded episodes.
+
+:func:`make_plots` draws, for one or more policies (seed 0 of each scenario):
+
+a. ``deterministic_response.png``: gap deviation and applied control voltage
+   ``u - u_o`` against time on ``nominal-gradient``, one line per policy (the
+   source's deterministic-response figures).
+b. ``{label}_gap_errors.png``: measured minus estimated gap and measured minus
+   calculated gap on ``nominal-gradient`` and ``nominal-rough``. The estimate
+   is the policy's ``gap_estimated`` signal; the calculated gap is the policy's
+   ``gap_calculated`` signal or, if it exposes none, the magnet law
+   ``G_o B_o I / (I_o B)`` applied to the measured current and flux
+   (:attr:`~baselines.rollout.EpisodeRecord.calculated_gap`).
+c. ``{label}_gap_signals_failure.png``: measured, estimated and calculated gap
+   on ``paper-gap-failure-gradient`` (gap sensor failing at 1 s), and the true gap.
+d. ``{label}_fault_vs_nominal.png``: true gap with the fault
+   (``paper-gap-failure-gradient`` / ``-rough``) and without it
+   (``nominal-gradient`` / ``-rough``).
+
+Curves that need a signal the policy does not expose are left out, with a
+note in the plot and in the returned notes; a plot with nothing to draw is
+skipped. Files are written atomically (saved to a temporary file in the same
+folder, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.rollout import EpisodeRecord
+
+__all__ = [
+    "PLOT_SCENARIOS",
+    "save_figure",
+    "plot_deterministic",
+    "plot_gap_errors",
+    "plot_gap_signals",
+    "plot_fault_vs_nominal",
+    "make_plots",
+]
+
+PLOT_SCENARIOS: tuple[str, ...] = (
+    "nominal-gradient",
+    "nominal-rough",
+    "paper-gap-failure-gradient",
+    "paper-gap-failure-rough",
+)
+"""Scenarios the plots need (seed 0)."""
+
+RecordGetter = Callable[[str, str], EpisodeRecord]
+"""``get(label, scenario) -> EpisodeRecord`` (seed 0, signals recorded)."""
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Save ``fig`` as PNG to ``path`` atomically and close it; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fig.savefig(tmp, format="png", dpi=120)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+        _pyplot().close(fig)
+    return path
+
+
+def _estimated(rec: EpisodeRecord) -> np.ndarray | None:
+    return rec.signals.get("gap_estimated")
+
+
+def _calculated(rec: EpisodeRecord) -> tuple[np.ndarray | None, str]:
+    if "gap_calculated" in rec.signals:
+        return rec.signals["gap_calculated"], "policy"
+    return rec.calculated_gap, "from measured I, B"
+
+
+def _mm(x: np.ndarray) -> np.ndarray:
+    return 1e3 * np.asarray(x)
+
+
+def plot_deterministic(records: Mapping[str, EpisodeRecord], path: str | Path) -> Path:
+    """(a) Gap deviation [mm] and ``u - u_o`` [V] vs time, one line per policy label."""
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for label, rec in records.items():
+        ax1.plot(rec.t, _mm(rec.gap_deviation), label=label)
+        ax2.plot(rec.t, rec.voltage - rec.u_o, label=label)
+    scen = next(iter(records.values())).scenario if records else ""
+    ax1.set_ylabel("gap deviation G - G_o [mm]")
+    ax2.set_ylabel("voltage u - u_o [V]")
+    ax2.set_xlabel("time [s]")
+    ax1.set_title(f"Deterministic response ({scen}, seed 0)")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_gap_errors(records: Mapping[str, EpisodeRecord], label: str,
+                    path: str | Path) -> tuple[Path | None, list[str]]:
+    """(b) Measured - estimated and measured - calculated gap [mm], one panel per scenario.
+
+    Returns:
+        ``(path or None if nothing could be drawn, notes)``.
+    """
+    notes: list[str] = []
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(records), 1, sharex=True, figsize=(8, 3 * len(records)),
+                             squeeze=False)
+    drawn = False
+    for ax, (scen, rec) in zip(axes[:, 0], records.items(), strict=True):
+        meas = rec.measured_gap
+        if meas is None:
+            notes.append(f"{label}/{scen}: observations not recorded")
+            continue
+        est = _estimated(rec)
+        if est is not None:
+            ax.plot(rec.t, _mm(meas - est), label="measured - estimated", lw=0.8)
+            drawn = True
+        else:
+            notes.append(f"{label}/{scen}: no 'gap_estimated' signal; measured - estimated "
+                         "not drawn")
+        calc, how = _calculated(rec)
+        if calc is not None:
+            ax.plot(rec.t, _mm(meas - calc), label=f"measured - calculated ({how})", lw=0.8)
+            drawn = True
+        ax.set_title(f"{label}: gap errors on {scen}"
+                     + ("" if est is not None else " (policy exposes no estimate)"))
+        ax.set_ylabel("error [mm]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    if not drawn:
+        plt.close(fig)
+        return None, notes
+    return save_figure(fig, path), notes
+
+
+def plot_gap_signals(rec: EpisodeRecord, label: str,
+                     path: str | Path) -> tuple[Path | None, list[str]]:
+    """(c) Measured, estimated, calculated and true gap [mm] on the gap-failure scenario."""
+    notes: list[str] = []
+    meas = rec.measured_gap
+    if meas is None:
+        return None, [f"{label}/{rec.scenario}: observations not recorded"]
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(rec.t, _mm(meas), label="measured", lw=0.8)
+    est = _estimated(rec)
+    if est is not None:
+        ax.plot(rec.t, _mm(est), label="estimated (Kalman)", lw=1.0)
+    else:
+        notes.append(f"{label}/{rec.scenario}: no 'gap_estimated' signal; estimate not drawn")
+    calc, how = _calculated(rec)
+    if calc is not None:
+        ax.plot(rec.t, _mm(calc), label=f"calculated ({how})", lw=1.0)
+    if "gap_used" in rec.signals:
+        ax.plot(rec.t, _mm(rec.signals["gap_used"]), label="used by controller", lw=1.0, ls="--")
+    ax.plot(rec.t, _mm(rec.gap), label="true", color="k", lw=1.2)
+    if np.isfinite(rec.fault_onset):
+        ax.axvline(rec.fault_onset, color="r", ls=":", label="fault onset")
+    end = f"; {rec.termination_reason} at {rec.t[-1]:.3f} s" if rec.terminated else ""
+    ax.set_title(f"{label}: gap signals on {rec.scenario}{end}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("gap [mm]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    return save_figure(fig, path), notes
+
+
+def plot_fault_vs_nominal(pairs: Mapping[str, tuple[EpisodeRecord, EpisodeRecord]], label: str,
+                          path: str | Path) -> Path:
+    """(d) True gap [mm] with and without the fault; ``pairs[track] = (faulty, nominal)``."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(pairs), 1, sharex=True, figsize=(8, 3 * len(pairs)),
+                             squeeze=False)
+    for ax, (track, (faulty, nominal)) in zip(axes[:, 0], pairs.items(), strict=True):
+        ax.plot(nominal.t, _mm(nominal.gap), label=f"{nominal.scenario} (no fault)")
+        end = f", {faulty.termination_reason}" if faulty.terminated else ""
+        ax.plot(faulty.t, _mm(faulty.gap), label=f"{faulty.scenario}{end}")
+        if np.isfinite(faulty.fault_onset):
+            ax.axvline(faulty.fault_onset, color="r", ls=":", label="fault onset")
+        ax.set_title(f"{label}: true gap, {track} track")
+        ax.set_ylabel("gap G [mm]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _safe(label: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in label)
+
+
+def make_plots(labels: list[str], get: RecordGetter,
+               out_dir: str | Path) -> tuple[list[Path], list[str]]:
+    """Draw plots (a)-(d) (module docstring) for the policies ``labels``.
+
+    Args:
+        labels: Policy display labels (file name prefixes).
+        get: ``get(label, scenario)`` -> seed-0 record with signals (e.g. a cache
+            around :func:`baselines.rollout.rollout`).
+        out_dir: Output folder (created).
+
+    Returns:
+        ``(paths written, notes on what was skipped)``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    notes: list[str] = []
+    paths.append(plot_deterministic({lb: get(lb, "nominal-gradient") for lb in labels},
+                                    out / "deterministic_response.png"))
+    for lb in labels:
+        name = _safe(lb)
+        p, n = plot_gap_errors({s: get(lb, s) for s in ("nominal-gradient", "nominal-rough")},
+                               lb, out / f"{name}_gap_errors.png")
+        notes += n
+        if p is None:
+            notes.append(f"{lb}: gap-error plot skipped (no signals)")
+        else:
+            paths.append(p)
+        p, n = plot_gap_signals(get(lb, "paper-gap-failure-gradient"), lb,
+                                out / f"{name}_gap_signals_failure.png")
+        notes += n
+        if p is not None:
+            paths.append(p)
+        pairs = {
+            "gradient": (get(lb, "paper-gap-failure-gradient"), get(lb, "nominal-gradient")),
+            "rough": (get(lb, "paper-gap-failure-rough"), get(lb, "nominal-rough")),
+        }
+        paths.append(plot_fault_vs_nominal(pairs, lb, out / f"{name}_fault_vs_nominal.png"))
+    return paths, notes

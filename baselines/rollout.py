@@ -1,0 +1,458 @@
+"""One evaluation loop for every policy: run an episode, record it, score it.
+
+:func:`rollout` runs one episode of ``MaglevEMS-v0`` (``gym.make``) for a
+policy, scenario and seed; :func:`rollout_vector` runs several seeds at once
+on the native vector env (``gym.make_vec(..., vectorization_mode=
+"vector_entry_point")``), each sub-env stopped at its first episode end.
+Sub-env ``i`` reset with seed ``seeds[i]`` reproduces a single env reset with
+that seed, so both give the same :class:`EpisodeRecord` (and metrics) for the
+same seed, provided the policy treats the envs of a batch independently.
+
+**Loop.** ``obs_0 = reset(seed, options={"scenario": scenario})``; then for
+``k = 0, 1, ...``: ``action_k, state = policy.predict(obs_k[None], state=state,
+episode_start=[k == 0])``, record sample ``k``, stop if the episode has ended,
+else ``obs_{k+1} = step(action_k)``. The policy therefore also sees the final
+observation (its action there is recorded but never applied), so its
+diagnosis at the end of the episode is recorded too. The time limit is
+``round(scenario.duration / dt)`` steps when the scenario has a duration,
+else the registered 5000.
+
+**Recorded samples** (``T + 1`` for an episode of ``T`` steps, index ``k`` at
+``t_k = k dt``; see :mod:`baselines.metrics`): ``t``, true ``gap`` [m],
+``zddot`` [m/s^2], ``current`` [A], ``voltage`` (applied, [V]); with
+``record_signals``: ``obs`` (measured, ``(T + 1, n_sensors)``), ``flux`` [T],
+``fault_active`` (per sensor), ``action``, and the policy's ``signals``
+(:class:`~baselines.policies.SignalProvider`). If the policy is a
+:class:`~baselines.policies.Diagnoser`: ``alarm`` (bool) and ``isolated``
+(sensor index, ``-1`` none), always recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import maglev_gym  # noqa: F401  (registers MaglevEMS-v0)
+from baselines.controllers import Policy
+from baselines.metrics import episode_metrics
+from baselines.policies import Diagnoser, SignalProvider
+from maglev_gym.config import EpisodeConfig
+from maglev_gym.scenarios import Scenario, get_scenario
+
+__all__ = ["RolloutError", "EpisodeRecord", "rollout", "rollout_vector", "resolve_scenario"]
+
+ENV_ID = "MaglevEMS-v0"
+
+
+class RolloutError(ValueError):
+    """Bad rollout argument (seeds, scenario, env kwargs) or a misbehaving policy."""
+
+
+@dataclass
+class EpisodeRecord:
+    """One recorded episode (arrays indexed by sample ``k``, module docstring).
+
+    Attributes:
+        scenario: Scenario name.
+        seed: Reset seed.
+        t: Sample times [s], ``(n,)``.
+        gap: True air gap ``G`` [m].
+        zddot: True carriage acceleration [m/s^2].
+        current: True coil current [A].
+        voltage: Applied coil voltage [V].
+        obs: Measured observations ``(n, n_sensors)`` (``None`` if not recorded).
+        flux: True flux density [T] (``None`` if not recorded).
+        fault_active: Per-sensor fault flags ``(n, n_sensors)`` (or ``None``).
+        action: Policy action ``(n,)`` (the last one is not applied; or ``None``).
+        alarm: Diagnoser alarm ``(n,)`` bool, ``None`` without a diagnoser.
+        isolated: Diagnoser's isolated sensor ``(n,)`` int (-1 none), or ``None``.
+        signals: The policy's exposed signals, name -> ``(n,)``.
+        terminated: The episode ended by termination.
+        truncated: The episode reached its time limit.
+        termination_reason: ``"contact"``, ``"lift_lost"``, ``"non_finite"`` or ``""``.
+        G_o: Nominal gap of the episode's plant [m].
+        I_eq: Equilibrium current of the episode's plant at ``G_o`` [A].
+        u_o: Nominal voltage ``R I_o`` [V].
+        I_o: Nominal current of the plant [A].
+        B_o: Nominal flux density of the plant [T].
+        dt: Control period [s].
+        gradient_start: Start of the gradient transition [s] when the track is
+            the gradient alone (mode ``deterministic``); ``None`` otherwise (no
+            gradient, or roughness too: no settling time then).
+        fault_onset: Earliest fault onset of the scenario [s] (``inf``: no fault).
+        fault_sensors: Indices of the sensors the scenario's faults act on.
+        sensor_names: Observation's sensor names.
+    """
+
+    scenario: str
+    seed: int
+    t: np.ndarray
+    gap: np.ndarray
+    zddot: np.ndarray
+    current: np.ndarray
+    voltage: np.ndarray
+    terminated: bool
+    truncated: bool
+    termination_reason: str
+    G_o: float
+    I_eq: float
+    u_o: float
+    I_o: float
+    B_o: float
+    dt: float
+    gradient_start: float | None
+    fault_onset: float
+    fault_sensors: tuple[int, ...]
+    sensor_names: tuple[str, ...]
+    obs: np.ndarray | None = None
+    flux: np.ndarray | None = None
+    fault_active: np.ndarray | None = None
+    action: np.ndarray | None = None
+    alarm: np.ndarray | None = None
+    isolated: np.ndarray | None = None
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def gap_deviation(self) -> np.ndarray:
+        """``G - G_o`` [m]."""
+        return self.gap - self.G_o
+
+    @property
+    def measured_gap(self) -> np.ndarray | None:
+        """Gap sensor reading [m] (``obs[:, 0]``), or ``None`` if obs were not recorded."""
+        return None if self.obs is None else self.obs[:, 0]
+
+    @property
+    def calculated_gap(self) -> np.ndarray | None:
+        """Gap from the measured current and flux, ``G_o B_o I / (I_o B)`` [m] (spec sec. 9).
+
+        ``None`` if obs were not recorded; NaN where the measured flux is 0.
+        """
+        if self.obs is None or self.obs.shape[1] < 3:
+            return None
+        b = self.obs[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = self.G_o * self.B_o * self.obs[:, 2] / (self.I_o * b)
+        return np.where(b != 0, g, np.nan)
+
+    def metrics(self, **kwargs: Any) -> dict[str, Any]:
+        """:func:`baselines.metrics.episode_metrics` of this episode (kwargs passed on)."""
+        return episode_metrics(self, **kwargs)
+
+
+# ----------------------------------------------------------------- helpers
+def resolve_scenario(scenario: str | Scenario) -> Scenario:
+    """A :class:`Scenario` from a catalogue name or a Scenario.
+
+    Raises:
+        maglev_gym.scenarios.ScenarioError: unknown name.
+        RolloutError: neither a name nor a Scenario.
+    """
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str):
+        return get_scenario(scenario)
+    raise RolloutError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+
+
+def _max_steps(scenario: Scenario, dt: float) -> int | None:
+    if scenario.duration is None:
+        return None
+    return max(1, int(round(scenario.duration / dt)))
+
+
+def _env_kwargs(env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    kw = dict(env_kwargs or {})
+    for bad in ("scenario", "num_envs", "vectorization_mode"):
+        if bad in kw:
+            raise RolloutError(f"env_kwargs may not set {bad!r} (rollout sets it)")
+    return kw
+
+
+def _fault_info(scenario: Scenario, sensor_names: Sequence[str]) -> tuple[float, tuple[int, ...]]:
+    onset = math.inf
+    sensors: list[int] = []
+    for f in scenario.faults:
+        onset = min(onset, float(f.get("onset", 0.0)))
+        name = f.get("sensor")
+        if name in sensor_names:
+            idx = list(sensor_names).index(name)
+            if idx not in sensors:
+                sensors.append(idx)
+    return onset, tuple(sensors)
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise RolloutError(f"seed = {seed!r} must be an integer >= 0")
+    return int(seed)
+
+
+class _Recorder:
+    """Preallocated per-env buffers ``(n_envs, capacity)``; grows if needed."""
+
+    def __init__(self, n: int, capacity: int, n_sensors: int, full: bool,
+                 diagnoser: bool, signaller: bool) -> None:
+        self.n = n
+        self.cap = capacity
+        self.full = full
+        self.diag = diagnoser
+        self.sig = signaller and full
+        names = ["t", "gap", "zddot", "current", "voltage"]
+        if full:
+            names += ["flux", "action"]
+        self.buf: dict[str, np.ndarray] = {k: np.empty((n, capacity)) for k in names}
+        if full:
+            self.buf["obs"] = np.empty((n, capacity, n_sensors))
+            self.buf["fault_active"] = np.zeros((n, capacity, n_sensors), dtype=bool)
+        if diagnoser:
+            self.buf["alarm"] = np.zeros((n, capacity), dtype=bool)
+            self.buf["isolated"] = np.full((n, capacity), -1, dtype=np.int64)
+        self.signals: dict[str, np.ndarray] = {}
+
+    def _grow(self) -> None:
+        for k, v in list(self.buf.items()):
+            pad = np.zeros((v.shape[0], self.cap) + v.shape[2:], dtype=v.dtype)
+            self.buf[k] = np.concatenate([v, pad], axis=1)
+        for k, v in list(self.signals.items()):
+            self.signals[k] = np.concatenate([v, np.full_like(v, np.nan)], axis=1)
+        self.cap *= 2
+
+    def add(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
+            policy: Any, state: Any) -> None:
+        if k >= self.cap:
+            self._grow()
+        b = self.buf
+        b["t"][:, k] = info["time"]
+        b["gap"][:, k] = info["true_gap"]
+        b["zddot"][:, k] = info["zddot"]
+        b["current"][:, k] = info["current"]
+        b["voltage"][:, k] = info["voltage"]
+        if self.full:
+            b["flux"][:, k] = info["flux"]
+            b["action"][:, k] = np.asarray(action, dtype=np.float64).reshape(self.n, -1)[:, 0]
+            b["obs"][:, k] = obs
+            b["fault_active"][:, k] = info["fault_active"]
+        if self.diag:
+            alarm, isolated = policy.diagnosis(state)
+            b["alarm"][:, k] = np.asarray(alarm, dtype=bool).reshape(self.n)
+            b["isolated"][:, k] = np.asarray(isolated, dtype=np.int64).reshape(self.n)
+        if self.sig:
+            for name, val in policy.signals(state).items():
+                if name not in self.signals:
+                    self.signals[name] = np.full((self.n, self.cap), np.nan)
+                self.signals[name][:, k] = np.asarray(val, dtype=np.float64).reshape(self.n)
+
+    def record(self, i: int, length: int, **meta: Any) -> EpisodeRecord:
+        b = self.buf
+        get = {k: v[i, :length].copy() for k, v in b.items()}
+        return EpisodeRecord(
+            t=get["t"], gap=get["gap"], zddot=get["zddot"], current=get["current"],
+            voltage=get["voltage"], obs=get.get("obs"), flux=get.get("flux"),
+            fault_active=get.get("fault_active"), action=get.get("action"),
+            alarm=get.get("alarm"), isolated=get.get("isolated"),
+            signals={k: v[i, :length].copy() for k, v in self.signals.items()},
+            **meta,
+        )
+
+
+def _meta(scenario: Scenario, cfg: EpisodeConfig, seed: int, dt: float,
+          sensor_names: Sequence[str]) -> dict[str, Any]:
+    p = cfg.params
+    tr = cfg.track
+    onset, sensors = _fault_info(scenario, sensor_names)
+    # settling is only defined for the gradient alone (a rough response never settles)
+    has_gradient = tr.deterministic and not tr.stochastic and tr.final_velocity != 0.0
+    return {
+        "scenario": scenario.name, "seed": seed, "G_o": p.G_o, "I_eq": float(p.I_eq),
+        "u_o": p.u_o, "I_o": p.I_o, "B_o": p.B_o, "dt": dt,
+        "gradient_start": float(tr.start_time) if has_gradient else None,
+        "fault_onset": onset, "fault_sensors": sensors, "sensor_names": tuple(sensor_names),
+    }
+
+
+def _batch(info: dict[str, Any]) -> dict[str, Any]:
+    keys = ("time", "true_gap", "zddot", "current", "voltage", "flux")
+    out = {k: np.array([info[k]], dtype=np.float64) for k in keys}
+    out["fault_active"] = np.asarray(info["fault_active"], dtype=bool)[None, :]
+    return out
+
+
+def _predict(policy: Policy, obs: np.ndarray, state: Any, start: np.ndarray):
+    action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+    action = np.asarray(action, dtype=np.float64)
+    if action.size != obs.shape[0]:
+        raise RolloutError(
+            f"policy returned an action of shape {action.shape} for {obs.shape[0]} env(s); "
+            f"expected ({obs.shape[0]}, 1)"
+        )
+    return action.reshape(obs.shape[0], 1), state
+
+
+def _reset_vector(venv: Any, seeds: list[int], options: dict[str, Any]):
+    """Reset with per-env seeds: an int when they are consecutive, else the list."""
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return venv.reset(seed=seeds[0], options=options)
+    try:
+        return venv.reset(seed=list(seeds), options=options)
+    except gym.error.Error as exc:
+        raise RolloutError(
+            f"the vector env cannot take the seed list {seeds} ({exc}); use consecutive "
+            "seeds or rollout() per seed"
+        ) from exc
+
+
+# ----------------------------------------------------------------- rollouts
+def rollout(
+    policy: Policy,
+    scenario: str | Scenario,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    record_signals: bool = True,
+) -> EpisodeRecord:
+    """Run one episode of ``MaglevEMS-v0`` with ``policy`` and record it.
+
+    Args:
+        policy: Any :class:`~baselines.controllers.Policy` (optionally a
+            :class:`~baselines.policies.Diagnoser` / :class:`~baselines.policies.SignalProvider`).
+        scenario: Catalogue name or :class:`~maglev_gym.scenarios.Scenario`.
+        seed: Reset seed (integer >= 0).
+        env_kwargs: Extra ``gym.make`` keyword arguments (``dt``, ``sensors``, ...).
+        record_signals: Also record observations, flux, fault flags, actions and
+            policy signals (the metrics need none of them).
+
+    Returns:
+        The :class:`EpisodeRecord`.
+
+    Raises:
+        RolloutError: bad seed, scenario or env kwargs, or a wrong action shape.
+        maglev_gym.scenarios.ScenarioError: unknown scenario name.
+    """
+    seed = _check_seed(seed)
+    sc = resolve_scenario(scenario)
+    kw = _env_kwargs(env_kwargs)
+    kw.setdefault("disable_env_checker", True)
+    dt = float(kw.get("dt", 1e-3))
+    steps = _max_steps(sc, dt)
+    if steps is not None:
+        kw["max_episode_steps"] = steps
+    env = gym.make(ENV_ID, **kw)
+    try:
+        base = env.unwrapped
+        limit = steps if steps is not None else env.spec.max_episode_steps
+        obs, info = env.reset(seed=seed, options={"scenario": sc})
+        rec = _Recorder(1, (limit or 5000) + 1, len(base.sensor_names), record_signals,
+                        isinstance(policy, Diagnoser), isinstance(policy, SignalProvider))
+        if hasattr(policy, "reset"):
+            policy.reset()
+        state = None
+        start = np.ones(1, dtype=bool)
+        not_start = np.zeros(1, dtype=bool)
+        k = 0
+        terminated = truncated = False
+        reason = ""
+        while True:
+            obs2 = np.asarray(obs, dtype=np.float64)[None, :]
+            action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
+            rec.add(k, obs2, _batch(info), action, policy, state)
+            if terminated or truncated:
+                break
+            obs, _, terminated, truncated, info = env.step(action[0].astype(np.float32))
+            if terminated:
+                reason = str(info.get("termination_reason", ""))
+            k += 1
+        meta = _meta(sc, base.config, seed, base.dt, base.sensor_names)
+        return rec.record(0, k + 1, terminated=bool(terminated), truncated=bool(truncated),
+                          termination_reason=reason, **meta)
+    finally:
+        env.close()
+
+
+def rollout_vector(
+    policy: Policy,
+    scenario: str | Scenario,
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None = None,
+    record_signals: bool = True,
+) -> list[EpisodeRecord]:
+    """Run one episode per seed at once on the native vector env.
+
+    Same loop, recording and result as :func:`rollout` for each seed (sub-env
+    ``i`` is reset with ``seeds[i]`` and stopped at its first episode end; the
+    steps it takes afterwards, autoreset, are discarded). The policy gets the
+    whole batch ``(n_envs, obs_dim)`` at once and must treat its rows
+    independently for the records to equal :func:`rollout`'s.
+
+    Args:
+        policy: See :func:`rollout`.
+        scenario: Catalogue name or Scenario (the same for every seed).
+        seeds: Distinct integer seeds >= 0 (one sub-env each).
+        env_kwargs: Extra ``gym.make_vec`` keyword arguments.
+        record_signals: See :func:`rollout`.
+
+    Returns:
+        One :class:`EpisodeRecord` per seed, in ``seeds`` order.
+
+    Raises:
+        RolloutError: no seeds or bad ones, bad env kwargs, wrong action shape.
+    """
+    seeds = [_check_seed(s) for s in seeds]
+    if not seeds:
+        raise RolloutError("seeds must be a non-empty sequence of integers >= 0")
+    sc = resolve_scenario(scenario)
+    kw = _env_kwargs(env_kwargs)
+    kw.pop("disable_env_checker", None)
+    dt = float(kw.get("dt", 1e-3))
+    steps = _max_steps(sc, dt)
+    if steps is not None:
+        kw["max_episode_steps"] = steps
+    n = len(seeds)
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    try:
+        base = venv.unwrapped
+        limit = base.max_episode_steps or 5000
+        obs, info = _reset_vector(venv, seeds, {"scenario": sc})
+        rec = _Recorder(n, limit + 1, len(base.sensor_names), record_signals,
+                        isinstance(policy, Diagnoser), isinstance(policy, SignalProvider))
+        if hasattr(policy, "reset"):
+            policy.reset()
+        state = None
+        start = np.ones(n, dtype=bool)
+        not_start = np.zeros(n, dtype=bool)
+        alive = np.ones(n, dtype=bool)
+        ends = np.full(n, -1, dtype=np.int64)
+        term = np.zeros(n, dtype=bool)
+        trunc = np.zeros(n, dtype=bool)
+        reasons = [""] * n
+        configs = list(base.configs)
+        k = 0
+        while True:
+            obs2 = np.asarray(obs, dtype=np.float64)
+            action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
+            rec.add(k, obs2, info, action, policy, state)
+            if not alive.any():
+                break
+            obs, _, te, tr, info = venv.step(action.astype(np.float32))
+            k += 1
+            ended = alive & (np.asarray(te) | np.asarray(tr))
+            for i in np.flatnonzero(ended):
+                ends[i] = k
+                term[i] = bool(te[i])
+                trunc[i] = bool(tr[i])
+                if term[i]:
+                    reasons[i] = str(info["termination_reason"][i])
+            alive &= ~ended
+        out = []
+        for i, s in enumerate(seeds):
+            meta = _meta(sc, configs[i], s, base.dt, base.sensor_names)
+            out.append(rec.record(i, int(ends[i]) + 1, terminated=bool(term[i]),
+                                  truncated=bool(trunc[i]),
+                                  termination_reason=reasons[i], **meta))
+        return out
+    finally:
+        venv.close()
