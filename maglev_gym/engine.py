@@ -6,16 +6,15 @@ vector env row and a single env given the same seed and actions produce the
 same trajectory bit for bit.
 
 Random numbers. Each row has its own ``numpy.random.Generator`` (the env's
-``np_random``). The row's track roughness and sensor noise come from one
-continuous stream of standard normals drawn from that generator in blocks of
-``block x w``, one column per channel in use (roughness on a rough track, then
-gap, flux, current and accelerometer noise where their std is not zero); a
-new block is drawn when one is used up, when the row gets a new generator (a
-reset with a seed) and when a reset changes the channels in use. A reset
-without a seed otherwise continues the stream, as the generator itself
-continues. At every reset the row also draws one integer that seeds the
-generator of its faults. So a row's randomness depends only on its own
-generator and on how many steps and resets it has run.
+``np_random``, seeded through ``SeedSequence``). When a row gets a new
+generator (a reset with a seed) it seeds its compiled noise stream from it
+(:func:`maglev_gym.rng.seed_state`); the step kernel then draws the row's track
+roughness and sensor noise from that stream, only for the channels in use
+(roughness on a rough track; gap, flux, current and accelerometer noise where
+their std is not zero), in that order. A reset without a seed continues the
+stream. At every reset into a configuration with faults the row also draws one
+integer from its generator that seeds the generator of its faults. So a row's
+randomness depends only on its own seed and on the steps and resets it has run.
 
 Layout: a structure of arrays (one column per env), see
 :mod:`maglev_gym.functional`.
@@ -31,6 +30,7 @@ from maglev_gym.faults import FaultSet, make_faults
 from maglev_gym.functional import N_NOISE, TERMINATION_REASONS, batch_step, observe_rows
 from maglev_gym.params import PARAM_FIELDS
 from maglev_gym.reward import RewardSpec
+from maglev_gym.rng import seed_state
 from maglev_gym.track import roughness_std
 
 __all__ = ["BatchEngine"]
@@ -52,7 +52,8 @@ def _clip_rows(y, lo, hi, out):
 class _ConfigArrays:
     """The columns a configuration writes into the engine, computed once per config."""
 
-    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "width")
+    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "aux0",
+                 "Pc", "Tc", "sc", "cc", "xc", "ac")
 
     def __init__(self, cfg: EpisodeConfig, dt: float) -> None:
         p = cfg.params
@@ -66,11 +67,12 @@ class _ConfigArrays:
         self.x0 = cfg.initial_vector()
         self.u_hold = p.R_eff * self.x0[0]  # the voltage that holds the initial current
         self.saturating = bool(np.isfinite(p.B_sat))
-        used = [self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0, s.current_noise > 0,
-                s.accelerometer and s.accel_noise > 0]
-        self.channels = np.cumsum(used) - 1
-        self.channels[~np.array(used)] = -1
-        self.width = int(sum(used))
+        self.channels = np.array([self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0,
+                                  s.current_noise > 0, s.accelerometer and s.accel_noise > 0])
+        self.aux0 = np.array([self.u_hold, self.u_hold, 0.0, 0.0, 0.0, 0.0])
+        # Column views, to broadcast one configuration over many rows.
+        self.Pc, self.Tc, self.sc = self.P[:, None], self.T[:, None], self.sens_std[:, None]
+        self.cc, self.xc, self.ac = self.channels[:, None], self.x0[:, None], self.aux0[:, None]
 
 
 class BatchEngine:
@@ -84,15 +86,13 @@ class BatchEngine:
         reward: Reward and termination settings.
         sensor_low, sensor_high: Measuring ranges of the observed sensors (the
             observation space), shape (n_sensors,).
-        block: Steps of random numbers drawn at a time per row.
     """
 
     def __init__(self, n: int, dt: float, n_substeps: int, u_span: float, reward: RewardSpec,
-                 sensor_low: np.ndarray, sensor_high: np.ndarray, block: int = 256) -> None:
+                 sensor_low: np.ndarray, sensor_high: np.ndarray) -> None:
         self.n = n
         self.dt = float(dt)
         self.n_substeps = int(n_substeps)
-        self.block = int(block)
         self.n_sensors = ns = len(sensor_low)
         self.lo = np.asarray(sensor_low, dtype=np.float64).copy()
         self.hi = np.asarray(sensor_high, dtype=np.float64).copy()
@@ -101,10 +101,8 @@ class BatchEngine:
         self.P = np.zeros((len(PARAM_FIELDS), n))
         self.T = np.zeros((6, n))
         self.RW = np.ascontiguousarray(np.tile(reward.as_array()[:, None], (1, n)))
-        self.noise = np.zeros((n, self.block, N_NOISE))
-        self.cursor = np.full(n, self.block, dtype=np.int64)
-        self.CH = np.full((N_NOISE, n), -1, dtype=np.int64)
-        self.width = np.zeros(n, dtype=np.int64)
+        self.S = np.zeros((4, n), dtype=np.uint64)
+        self.CH = np.zeros((N_NOISE, n), dtype=np.bool_)
         self.sens_std = np.zeros((4, n))
         self.u_span = np.full(n, float(u_span))
         self.Y = np.zeros((n, 4))
@@ -123,7 +121,6 @@ class BatchEngine:
         self.fault_label = np.zeros((n, ns), dtype=np.int64)
         self.fault_onset = np.full((n, ns), np.inf)
         self._cache: dict[int, _ConfigArrays] = {}
-        self._row = np.zeros(1, dtype=np.int64)
 
     def _arrays(self, cfg: EpisodeConfig) -> _ConfigArrays:
         arr = self._cache.get(id(cfg))
@@ -136,28 +133,55 @@ class BatchEngine:
     # ---------------------------------------------------------------- reset
     def reset_row(self, i: int, cfg: EpisodeConfig, rng: np.random.Generator) -> None:
         """Start a new episode in row ``i`` with configuration ``cfg``."""
-        arr = self._arrays(cfg)
-        self.configs[i] = cfg
-        if rng is not self.rngs[i] or arr.width != self.width[i]:
-            # A new generator (reset with a seed) or other channels: a new block.
-            self.rngs[i] = rng
-            self.width[i] = arr.width
-            self.cursor[i] = self.block
-        self.CH[:, i] = arr.channels
-        self.P[:, i] = arr.P
-        self.T[:, i] = arr.T
-        self.sens_std[:, i] = arr.sens_std
-        self.X[:, i] = arr.x0
-        self.t[i] = 0.0
-        self.AUX[:, i] = (arr.u_hold, arr.u_hold, 0.0, 0.0, 0.0, 0.0)
-        self.term[i] = 0
-        self.reward[i] = 0.0
-        if self._saturating[i] != arr.saturating:
-            self._saturating[i] = arr.saturating
+        self.reset_rows(np.array([i], dtype=np.int64), [cfg], [rng])
+
+    def reset_rows(self, rows: np.ndarray, cfgs: list[EpisodeConfig],
+                   rngs: list[np.random.Generator]) -> None:
+        """Start new episodes in ``rows`` (int array) with one config and generator each."""
+        arrs = [self._arrays(c) for c in cfgs]
+        for i, cfg, rng in zip(rows.tolist(), cfgs, rngs, strict=False):
+            self.configs[i] = cfg
+            if rng is not self.rngs[i]:  # a new generator (reset with a seed): new stream
+                self.rngs[i] = rng
+                self.S[:, i] = seed_state(rng)
+            if cfg.faults or self._faulty[i]:
+                self._set_faults(i, cfg, rng)
+        first = arrs[0]
+        if all(a is first for a in arrs):  # the common case: one configuration
+            cols = rows[0] if len(arrs) == 1 else rows
+            self.P[:, cols] = first.Pc if len(arrs) > 1 else first.P
+            self.T[:, cols] = first.Tc if len(arrs) > 1 else first.T
+            self.sens_std[:, cols] = first.sc if len(arrs) > 1 else first.sens_std
+            self.CH[:, cols] = first.cc if len(arrs) > 1 else first.channels
+            self.X[:, cols] = first.xc if len(arrs) > 1 else first.x0
+            self.AUX[:, cols] = first.ac if len(arrs) > 1 else first.aux0
+            sat = first.saturating
+        else:
+            self.P[:, rows] = np.stack([a.P for a in arrs], axis=1)
+            self.T[:, rows] = np.stack([a.T for a in arrs], axis=1)
+            self.sens_std[:, rows] = np.stack([a.sens_std for a in arrs], axis=1)
+            self.CH[:, rows] = np.stack([a.channels for a in arrs], axis=1)
+            self.X[:, rows] = np.stack([a.x0 for a in arrs], axis=1)
+            self.AUX[:, rows] = np.stack([a.aux0 for a in arrs], axis=1)
+            sat = np.array([a.saturating for a in arrs])
+        changed = bool((self._saturating[rows] != sat).any())
+        self._saturating[rows] = sat
+        if changed:
             self.sat = bool(self._saturating.any())
-        fault_seed = int(rng.integers(0, 2**63 - 1))
+        self.t[rows] = 0.0
+        self.term[rows] = 0
+        self.reward[rows] = 0.0
+        # Initial reading at t = 0.
+        observe_rows(self.sat, self.X, self.P, self.S, self.CH, self.sens_std, rows, self.Y,
+                     self.AUX)
+        if self.any_faulty:
+            faulty = [i for i in rows.tolist() if self._faulty[i]]
+            if faulty:
+                self._apply_faults(faulty)
+
+    def _set_faults(self, i: int, cfg: EpisodeConfig, rng: np.random.Generator) -> None:
         if cfg.faults:
-            fault_rng = np.random.default_rng(fault_seed)
+            fault_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
             fs = FaultSet(make_faults(list(cfg.faults)), cfg.sensors.names)
             fs.reset(fault_rng)
             self.fault_rngs[i] = fault_rng
@@ -174,40 +198,13 @@ class BatchEngine:
             self.fault_onset[i] = np.inf
             self.fault_active[i] = False
             self.fault_label[i] = 0
-        # Initial reading at t = 0 (consumes one noise row).
-        if self.cursor[i] >= self.block:
-            self._refill(i)
-        self._row[0] = i
-        observe_rows(self.sat, self.X, self.P, self._row, self.Y, self.AUX)
-        k = self.cursor[i]
-        self.cursor[i] += 1
-        for c in range(1, N_NOISE):
-            j = arr.channels[c]
-            if j >= 0:
-                self.Y[i, c - 1] += arr.sens_std[c - 1] * self.noise[i, k, j]
-        if self._faulty[i]:
-            self._apply_faults((i,))
-
-    def _refill(self, i: int) -> None:
-        w = self.width[i]
-        if w:
-            self.noise[i, :, :w] = self.rngs[i].standard_normal((self.block, w))
-        self.cursor[i] = 0
 
     # ----------------------------------------------------------------- step
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
         """Advance the ``active`` rows by one control period with ``action`` (n,)."""
-        if self.n == 1:  # cheap scalar checks for the single env
-            if self.cursor[0] >= self.block:
-                self._refill(0)
-        else:
-            need = self.cursor >= self.block
-            if need.any():
-                for i in np.flatnonzero(need & active):
-                    self._refill(i)
-        batch_step(self.sat, self.X, action, self.t, active, self.P, self.T, self.RW,
-                   self.noise, self.CH, self.cursor, self.sens_std, self.u_span, self.dt,
-                   self.n_substeps, self.Y, self.AUX, self.reward, self.term)
+        batch_step(self.sat, self.X, action, self.t, active, self.P, self.T, self.RW, self.S,
+                   self.CH, self.sens_std, self.u_span, self.dt, self.n_substeps, self.Y,
+                   self.AUX, self.reward, self.term)
         if self.any_faulty:
             faulty = self._faulty & active
             if faulty.any():

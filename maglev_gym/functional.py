@@ -15,8 +15,9 @@ One control period for row ``i`` (time ``t`` at the start of the period):
    ``std_k * n_k`` (before faults and clipping, which the env applies).
 5. Reward from the true state and terminal code.
 
-``n_0 .. n_4`` are standard normals read from a per-row buffer at the row's
-cursor, so that a row's random stream depends only on its own generator.
+``n_0 .. n_4`` are standard normals drawn, in that order and only for the
+channels in use, from the row's own random stream (:mod:`maglev_gym.rng`), so
+that a row's randomness depends only on its own seed.
 The arrays are laid out as a structure of arrays (one column per env) so
 that the RK4 loop (:func:`maglev_gym.physics.rk4_rows`) vectorises.
 """
@@ -29,6 +30,7 @@ from numba import njit
 
 from maglev_gym.params import PARAM_INDEX
 from maglev_gym.physics import plant_rhs, rk4_rows
+from maglev_gym.rng import standard_normal
 from maglev_gym.track import step_mean_velocity
 
 __all__ = [
@@ -43,7 +45,7 @@ __all__ = [
 ]
 
 N_NOISE = 5
-"""Standard normals per step and env: roughness, gap, flux, current, accel noise."""
+"""Noise channels per step and env: roughness, gap, flux, current, accel noise."""
 
 TERMINATION_REASONS = ("", "contact", "lift_lost", "non_finite")
 """Terminal codes: 0 alive; 1 gap <= gap_min (magnet touches the rail);
@@ -63,7 +65,7 @@ _UMIN = PARAM_INDEX["u_min"]
 _UMAX = PARAM_INDEX["u_max"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def terminal_scalar(current, gap, zddot, gap_min, gap_max):
     """Terminal code (index into :data:`TERMINATION_REASONS`) of one state."""
     if not (math.isfinite(current) and math.isfinite(gap) and math.isfinite(zddot)):
@@ -75,7 +77,7 @@ def terminal_scalar(current, gap, zddot, gap_min, gap_max):
     return 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def reward_scalar(gap_dev, zddot, current_dev, RW, i):
     """Dense reward in (0, 1] of one alive step (row ``i`` of the reward columns).
 
@@ -89,16 +91,15 @@ def reward_scalar(gap_dev, zddot, current_dev, RW, i):
     return math.exp(-c)
 
 
-@njit(cache=True, inline="always")
-def _nz(noise, CH, c, i, k):
-    """Standard normal of channel ``c`` for row ``i`` at buffer row ``k`` (0 if unused)."""
-    j = CH[c, i]
-    return noise[i, k, j] if j >= 0 else 0.0
+@njit(cache=True, inline="always", error_model="numpy")
+def _nz(S, CH, c, i):
+    """Next standard normal of channel ``c`` of row ``i``'s stream (0, no draw, if unused)."""
+    return standard_normal(S, i) if CH[c, i] else 0.0
 
 
-@njit(cache=True)
-def batch_step(sat, X, action, t, active, P, T, RW, noise, CH, cursor, sens_std, u_span, dt,
-               n_sub, Y, AUX, reward_out, term_out):
+@njit(cache=True, error_model="numpy")
+def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
+               reward_out, term_out):
     """Advance every active row by one control period (in place).
 
     Layout is a structure of arrays: one column per env.
@@ -112,10 +113,9 @@ def batch_step(sat, X, action, t, active, P, T, RW, noise, CH, cursor, sens_std,
         P: (n_params, n) parameter columns.
         T: (6, n) track columns, see :data:`TRACK_FIELDS`.
         RW: (9, n) reward columns, see :data:`REWARD_FIELDS`.
-        noise: (n, block, w) standard normals; ``cursor`` (n,) the next row to read.
-        CH: (5, n) int column of ``noise`` holding each channel (roughness, gap,
-            flux, current, accel noise) of each row, -1 where the channel is
-            unused (zero std): those read 0 and draw nothing.
+        S: (4, n) uint64 random states (:mod:`maglev_gym.rng`), advanced in place.
+        CH: (5, n) bool: whether row ``i`` uses channel ``c`` (roughness, gap,
+            flux, current, accel noise); unused channels read 0 and draw nothing.
         sens_std: (4, n) noise std of [gap, flux, current, accel].
         u_span: (n,) volts per unit action.
         dt: control period [s]; n_sub: RK4 substeps.
@@ -130,38 +130,44 @@ def batch_step(sat, X, action, t, active, P, T, RW, noise, CH, cursor, sens_std,
     for i in range(n):
         if not active[i]:
             continue
-        k = cursor[i]
         u_cmd = P[_R, i] * P[_IO, i] + u_span[i] * action[i]
         AUX[1, i] = u_cmd
         U[i] = min(max(u_cmd, P[_UMIN, i]), P[_UMAX, i])
-        zt = T[1, i] * _nz(noise, CH, 0, i, k)
+        zt = T[1, i] * _nz(S, CH, 0, i)
         if T[0, i] != 0.0:
             zt += step_mean_velocity(t[i], dt, T[2, i], T[3, i], T[4, i], T[5, i])
         ZT[i] = zt
     # 2. plant (vectorised RK4)
     rk4_rows(sat, X, U, ZT, P, active, dt, n_sub)
-    # 3. readings, termination, reward
+    # 3. acceleration and flux at the end of the period (vectorised; off-domain rows fixed below)
+    for i in range(n):
+        _, acc, _, b = plant_rhs(sat, X[0, i], X[1, i], X[2, i], U[i], ZT[i], P, i)
+        on = active[i]
+        AUX[3, i] = acc if on else AUX[3, i]
+        AUX[4, i] = b if on else AUX[4, i]
+    # 4. readings, termination, reward
     for i in range(n):
         if not active[i]:
             continue
-        k = cursor[i]
-        cursor[i] = k + 1
         c = X[0, i]
         v = X[1, i]
         g = X[2, i]
         if g > 0.0 and math.isfinite(c) and math.isfinite(v) and math.isfinite(g):
-            _, acc, _, b = plant_rhs(sat, c, v, g, U[i], ZT[i], P, i)
+            acc = AUX[3, i]
+            b = AUX[4, i]
         else:
             acc = math.nan
             b = math.nan
+            AUX[3, i] = acc
+            AUX[4, i] = b
         code = terminal_scalar(c, g, acc, RW[7, i], RW[8, i])
         term_out[i] = code
         if code == 0:
             reward_out[i] = reward_scalar(g - P[_GO, i], acc, c - P[_IO, i], RW, i)
-            Y[i, 0] = g + sens_std[0, i] * _nz(noise, CH, 1, i, k)
-            Y[i, 1] = b + sens_std[1, i] * _nz(noise, CH, 2, i, k)
-            Y[i, 2] = c + sens_std[2, i] * _nz(noise, CH, 3, i, k)
-            Y[i, 3] = acc + sens_std[3, i] * _nz(noise, CH, 4, i, k)
+            Y[i, 0] = g + sens_std[0, i] * _nz(S, CH, 1, i)
+            Y[i, 1] = b + sens_std[1, i] * _nz(S, CH, 2, i)
+            Y[i, 2] = c + sens_std[2, i] * _nz(S, CH, 3, i)
+            Y[i, 3] = acc + sens_std[3, i] * _nz(S, CH, 4, i)
         else:
             reward_out[i] = -RW[6, i]
             # Keep readings finite so that the observation stays in its space.
@@ -169,23 +175,21 @@ def batch_step(sat, X, action, t, active, P, T, RW, noise, CH, cursor, sens_std,
             Y[i, 1] = b if math.isfinite(b) else 0.0
             Y[i, 2] = c if math.isfinite(c) else 0.0
             Y[i, 3] = acc if math.isfinite(acc) else 0.0
-        AUX[3, i] = acc
-        AUX[4, i] = b
         t[i] = t[i] + dt
         AUX[5, i] = t[i]
 
 
-@njit(cache=True)
-def observe_rows(sat, X, P, rows, Y, AUX):
-    """True readings [G, B, I, zddot] of ``rows`` (no noise), e.g. at a reset."""
+@njit(cache=True, error_model="numpy")
+def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
+    """Noisy readings [G, B, I, zddot] of ``rows`` without stepping (at a reset)."""
     for r in range(rows.shape[0]):
         i = rows[r]
         c = X[0, i]
         g = X[2, i]
         _, acc, _, b = plant_rhs(sat, c, X[1, i], g, 0.0, 0.0, P, i)
-        Y[i, 0] = g
-        Y[i, 1] = b
-        Y[i, 2] = c
-        Y[i, 3] = acc
+        Y[i, 0] = g + sens_std[0, i] * _nz(S, CH, 1, i)
+        Y[i, 1] = b + sens_std[1, i] * _nz(S, CH, 2, i)
+        Y[i, 2] = c + sens_std[2, i] * _nz(S, CH, 3, i)
+        Y[i, 3] = acc + sens_std[3, i] * _nz(S, CH, 4, i)
         AUX[3, i] = acc
         AUX[4, i] = b

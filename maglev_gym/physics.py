@@ -100,13 +100,13 @@ def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
 # flag ``sat`` choosing the law; LLVM unswitches the loop on it, so the ideal
 # magnet's straight-line code vectorises (SIMD over the batch) while the
 # saturating law's power functions run only where asked for.
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def flux_ideal(b_lin, b_sat, n_sat):
     """Ideal magnet: ``B = B_lin``, ``h = 1``."""
     return b_lin, 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def flux_saturating(b_lin, b_sat, n_sat):
     """Smooth saturation ``B = B_lin / (1 + (|B_lin|/B_sat)^n)^(1/n)`` and ``h``.
 
@@ -125,7 +125,7 @@ def _law(P: np.ndarray) -> bool:
 
 
 # ------------------------------------------------------------------ equations
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     """The equations of spec section 3 for batch row ``i``.
 
@@ -156,7 +156,7 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     return idot, zddot, gdot, b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
     """Classical RK4 over ``dt`` in ``n_sub`` substeps, in place on active rows.
 
@@ -191,7 +191,7 @@ def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
             X[2, i] = a2 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c) if on else a2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def outputs_rows(sat, X, U, ZT, P, zddot_out, b_out):
     """Acceleration [m/s^2] and flux density [T] of each row (NaN off the domain)."""
     for i in range(X.shape[1]):
@@ -207,7 +207,7 @@ def outputs_rows(sat, X, U, ZT, P, zddot_out, b_out):
         b_out[i] = b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rhs_rows(sat, X, U, ZT, P, out):
     for i in range(X.shape[1]):
         a, b, c, _ = plant_rhs(sat, X[0, i], X[1, i], X[2, i], U[i], ZT[i], P, i)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -10,14 +11,46 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit
 
 from maglev_gym.config import OptionsError, resolve_options
 from maglev_gym.engine import BatchEngine
 from maglev_gym.env import ActionError, build_base_config, check_dt
+from maglev_gym.functional import TERMINATION_REASONS
 from maglev_gym.params import PARAM_INDEX
 from maglev_gym.reward import RewardSpec
 
 __all__ = ["MaglevEMSVectorEnv"]
+
+
+_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+
+
+@njit(cache=True)
+def _clip_actions(a, out):
+    """Clip actions into ``out``; return the first non-finite index or -1."""
+    for i in range(a.shape[0]):
+        v = a[i]
+        if not math.isfinite(v):
+            return i
+        out[i] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+    return -1
+
+
+@njit(cache=True)
+def _finish_step(active, term, reward, steps, limit, terminated, truncated, rewards, autoreset):
+    """Flags, rewards and the next autoreset mask (TimeLimit semantics; limit < 0: none)."""
+    for i in range(active.shape[0]):
+        if active[i]:
+            steps[i] += 1
+            terminated[i] = term[i] != 0
+            truncated[i] = limit >= 0 and steps[i] >= limit
+            rewards[i] = reward[i]
+        else:  # this step reset the env (NEXT_STEP autoreset)
+            terminated[i] = False
+            truncated[i] = False
+            rewards[i] = 0.0
+        autoreset[i] = terminated[i] or truncated[i]
 
 
 class MaglevEMSVectorEnv(VectorEnv):
@@ -97,10 +130,14 @@ class MaglevEMSVectorEnv(VectorEnv):
             raise OptionsError(
                 f"scenario list has {len(scenarios)} entries, expected num_envs = {self.num_envs}"
             )
-        self.base_configs = [
-            build_base_config(params, sensors, track, faults, initial_state, sc, self.gap_limits)
-            for sc in scenarios
-        ]
+        built: dict[int, Any] = {}  # one config object per distinct entry: cheap resets
+        self.base_configs = []
+        for sc in scenarios:
+            key = id(sc)
+            if key not in built:
+                built[key] = build_base_config(params, sensors, track, faults, initial_state, sc,
+                                               self.gap_limits)
+            self.base_configs.append(built[key])
         self.scenario_sampler = scenario_sampler
         s = self.base_configs[0].sensors
         self.sensor_names = s.names
@@ -114,6 +151,7 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._healthy_types = np.full((n, s.n), "none", dtype=object)
         self._healthy_types.flags.writeable = False
         self._scenario_names = np.array([c.scenario for c in self.base_configs], dtype=object)
+        self._scenario_names.flags.writeable = False
         self._mask = np.ones(n, dtype=bool)
         self._mask.flags.writeable = False
         self._rngs: list[np.random.Generator] | None = None
@@ -125,29 +163,39 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._true = np.ones(n, dtype=bool)
 
     # ----------------------------------------------------------------- reset
-    def _reset_env(self, i: int, options: dict | None) -> None:
-        rng = self._rngs[i]
+    def _episode_config(self, i: int, options: dict | None):
         if options is None and self.scenario_sampler is not None:
-            options = {"scenario": self.scenario_sampler(rng)}
+            options = {"scenario": self.scenario_sampler(self._rngs[i])}
         cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
         self.configs[i] = cfg
-        self._scenario_names[i] = cfg.scenario
-        self._engine.reset_row(i, cfg, rng)
-        self._steps[i] = 0
+        if self._scenario_names[i] != cfg.scenario:  # copy on write: infos keep theirs
+            self._scenario_names = self._scenario_names.copy()
+            self._scenario_names[i] = cfg.scenario
+            self._scenario_names.flags.writeable = False
+        return cfg
+
+    def _reset_envs(self, rows: np.ndarray, per_env: list[dict | None]) -> None:
+        cfgs = [self._episode_config(i, o) for i, o in zip(rows.tolist(), per_env, strict=False)]
+        self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in rows.tolist()])
+        self._steps[rows] = 0
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None):
         """Reset every sub-env; ``seed`` is an int (env ``i`` gets ``seed + i``) or a list."""
-        super().reset(seed=seed)
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(n)]
-        elif isinstance(seed, (list, tuple)) and len(seed) == n:
-            seeds = list(seed)
+        elif isinstance(seed, (list, tuple)) and len(seed) == n and all(
+            s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, bool))
+            for s in seed
+        ):
+            seeds = [None if s is None else int(s) for s in seed]
         else:
-            raise OptionsError(f"seed must be None, an int or a list of {n} seeds, got {seed!r}")
+            raise OptionsError(f"seed must be None, an int or a list of {n} ints, got {seed!r}")
+        # The base class seeds the vector env's own np_random (unused by the sub-envs).
+        super().reset(seed=seeds[0])
         if self._rngs is None:
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         else:
@@ -164,8 +212,7 @@ class MaglevEMSVectorEnv(VectorEnv):
                 raise OptionsError(f"options['per_env'] must be a list of {n} option dicts")
         else:
             per_env = [options] * n
-        for i in range(n):
-            self._reset_env(i, per_env[i])
+        self._reset_envs(np.arange(n), list(per_env))
         self._autoreset[:] = False
         self._needs_reset = False
         return self._engine.observation(), self._info(None)
@@ -175,54 +222,51 @@ class MaglevEMSVectorEnv(VectorEnv):
         """Step every sub-env (NEXT_STEP autoreset); returns the batched 5-tuple."""
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(actions, dtype=np.float64)
         n = self.num_envs
+        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions, dtype=np.float64)
         if a.shape not in ((n, 1), (n,)):
             raise ActionError(f"actions must have shape ({n}, 1), got {a.shape}")
-        a = a.reshape(n)
-        if not np.isfinite(a).all():
-            bad = int(np.flatnonzero(~np.isfinite(a))[0])
-            raise ActionError(f"action of env {bad} is {a[bad]!r}; allowed range [-1, 1]")
-        np.clip(a, -1.0, 1.0, out=self._action)
+        bad = _clip_actions(a.reshape(n), self._action)
+        if bad >= 0:
+            raise ActionError(
+                f"action of env {bad} is {a.reshape(n)[bad]!r}; allowed range [-1, 1]"
+            )
         eng = self._engine
         resetting = self._autoreset
-        if resetting.any():
+        any_reset = bool(resetting.any())
+        if any_reset:
+            rows = np.flatnonzero(resetting)
+            self._reset_envs(rows, [None] * len(rows))
             active = ~resetting
-            for i in np.flatnonzero(resetting):
-                self._reset_env(i, None)
         else:
             active = self._true
         eng.step(self._action, active)
-        self._steps[active] += 1
-        terminated = eng.term != 0
-        if self.max_episode_steps is not None:
-            truncated = self._steps >= self.max_episode_steps
-        else:
-            truncated = np.zeros(n, dtype=bool)
-        rewards = eng.reward.copy()
-        if resetting.any():
-            terminated[resetting] = False
-            truncated[resetting] = False
-            rewards[resetting] = 0.0
-        self._autoreset = terminated | truncated
+        terminated = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        rewards = np.empty(n)
+        limit = -1 if self.max_episode_steps is None else self.max_episode_steps
+        _finish_step(active, eng.term, eng.reward, self._steps, limit, terminated, truncated,
+                     rewards, self._autoreset)
         return eng.observation(), rewards, terminated, truncated, self._info(terminated)
 
     def _info(self, terminated: np.ndarray | None) -> dict[str, Any]:
         eng = self._engine
         n = self.num_envs
-        X, AUX = eng.X, eng.AUX
+        # One copy of the engine's columns; the info arrays are views of it.
+        block = np.vstack((eng.t, eng.X, eng.AUX, eng.X[2] - eng.P[PARAM_INDEX["G_o"]]))
+        t, current, velocity, gap, u, u_cmd, zt, zddot, flux, _, gap_dev = block
         info: dict[str, Any] = {
-            "time": eng.t.copy(),
-            "true_gap": X[2].copy(),
-            "gap_deviation": X[2] - eng.P[PARAM_INDEX["G_o"]],
-            "zddot": AUX[3].copy(),
-            "flux": AUX[4].copy(),
-            "current": X[0].copy(),
-            "velocity": X[1].copy(),
-            "state": X.T.copy(),
-            "voltage": AUX[0].copy(),
-            "voltage_command": AUX[1].copy(),
-            "rail_velocity": AUX[2].copy(),
+            "time": t,
+            "true_gap": gap,
+            "gap_deviation": gap_dev,
+            "zddot": zddot,
+            "flux": flux,
+            "current": current,
+            "velocity": velocity,
+            "state": block[1:4].T,
+            "voltage": u,
+            "voltage_command": u_cmd,
+            "rail_velocity": zt,
             "fault_active": eng.fault_active.copy(),
             "fault_label": eng.fault_label.copy(),
             "fault_onset": eng.fault_onset.copy(),
@@ -230,15 +274,12 @@ class MaglevEMSVectorEnv(VectorEnv):
                 np.array([eng.fault_types(i) for i in range(n)], dtype=object)
                 if eng.any_faulty else self._healthy_types
             ),
-            "scenario": self._scenario_names.copy(),
+            "scenario": self._scenario_names,
         }
         for k in list(info):
             info["_" + k] = self._mask
         if terminated is not None and terminated.any():
-            reasons = np.full(n, "", dtype=object)
-            for i in np.flatnonzero(terminated):
-                reasons[i] = eng.termination_reason(i)
-            info["termination_reason"] = reasons
+            info["termination_reason"] = np.where(terminated, _REASONS[eng.term], "")
             info["_termination_reason"] = terminated.copy()
         return info
 
