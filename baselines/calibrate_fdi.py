@@ -1,0 +1,223 @@
+"""Calibrate the FDI thresholds of :mod:`baselines.fdi` from fault-free runs.
+
+Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH]``):
+
+1. **Calibration runs.** ``N`` fault-free episodes (default 128, 5 s each, seeds
+   ``0 .. N-1``) on each of three tracks: ``nominal-rough`` (roughness),
+   ``nominal-gradient`` (5 % gradient) and ``both`` (their sum, the track of
+   the single-fault catalogue scenarios), on the nonlinear plant
+   (:class:`~maglev_gym.vector_env.MaglevEMSVectorEnv`, default sensor noise)
+   with the paper controller closed-loop through :class:`~baselines.fdi.FaultTolerantGap`
+   with detection disabled (so the loop runs in its healthy mode, the vote of
+   eq. 12, the mode in which the detector must stay quiet).
+2. **Thresholds.** For each smoothed residual (``r_me``, ``r_mc``, ``r_ec`` [m],
+   circuit ``r_u`` [V]) the largest ``|s|`` over all calibration
+   episode-steps, times a safety factor (default 1.5). Persistence (5 samples
+   for the gap tests, 20 for the circuit test) and the smoothing time
+   constants are fixed design inputs (they set the outlier rejection and the
+   detection delay), stored with the result.
+3. **Validation.** ``N`` further fault-free episodes per track on fresh seeds
+   (``seed_offset + 0 .. N-1``, default offset 100000) with the thresholds
+   active; every episode with an alarm counts as a false alarm. The stated
+   target is no false alarm in the validation set, i.e. a false-alarm rate
+   below ``1 / (validated hours)``; the achieved count, the checked
+   episode-seconds and the rate (alarms per hour of operation) are stored.
+
+The output JSON holds ``thresholds`` (read by
+:meth:`baselines.fdi.FDIThresholds.load`), ``inputs``, ``calibration``
+(per-track maxima and quantiles) and ``validation``; it is written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.fdi import (
+    THRESHOLDS_PATH,
+    FDIError,
+    FDIThresholds,
+    paper_ftc,
+    write_json_atomic,
+)
+
+__all__ = ["TRACKS", "track_options", "residual_maxima", "calibrate", "main"]
+
+TRACKS: tuple[str, ...] = ("nominal-rough", "nominal-gradient", "both")
+"""Fault-free calibration tracks (catalogue names, and ``both`` = the summed track)."""
+
+_KEYS = ("residual_me", "residual_mc", "residual_ec", "residual_circuit")
+_TH = ("h_me", "h_mc", "h_ec", "h_u")
+
+
+def track_options(track: str) -> dict[str, Any]:
+    """Reset options of a calibration track.
+
+    Raises:
+        FDIError: unknown track.
+    """
+    if track not in TRACKS:
+        raise FDIError(f"calibration track {track!r} unknown; allowed: {list(TRACKS)}")
+    return {"track": "both"} if track == "both" else {"scenario": track}
+
+
+def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThresholds,
+                    n_steps: int = 5000, batch: int = 1024) -> dict[str, np.ndarray]:
+    """Per-episode maxima of the smoothed residuals and the alarms, fault-free.
+
+    Args:
+        track: One of :data:`TRACKS`.
+        seeds: Number of episodes (seeds ``seed0 .. seed0 + seeds - 1``).
+        seed0: First seed.
+        thresholds: Thresholds the FDI runs with.
+        n_steps: Steps per episode.
+        batch: Envs stepped together.
+
+    Returns:
+        ``{residual key: (seeds,) max |s|, "alarm": (seeds,) bool,
+        "terminated": (seeds,) bool}``.
+    """
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    out: dict[str, list[np.ndarray]] = {k: [] for k in (*_KEYS, "alarm", "terminated")}
+    done = 0
+    while done < seeds:
+        n = min(batch, seeds - done)
+        env = MaglevEMSVectorEnv(n, max_episode_steps=None)
+        pol = paper_ftc(thresholds=thresholds)
+        obs, _ = env.reset(seed=seed0 + done, options=track_options(track))
+        st = pol.initial_state(n)
+        mx = np.zeros((len(_KEYS), n))
+        alive = np.ones(n, dtype=bool)
+        for _ in range(n_steps):
+            a, st = pol.predict(obs, st)
+            obs, _, term, _, _ = env.step(a)
+            alive &= ~term
+            sig = pol.signals(st)
+            for r, k in enumerate(_KEYS):
+                np.maximum(mx[r], np.where(alive, np.abs(sig[k]), 0.0), out=mx[r])
+        alarm, _ = pol.diagnosis(st)
+        for r, k in enumerate(_KEYS):
+            out[k].append(mx[r])
+        out["alarm"].append(alarm)
+        out["terminated"].append(~alive)
+        env.close()
+        done += n
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
+              base: FDIThresholds | None = None, n_steps: int = 5000,
+              verbose: bool = True) -> dict[str, Any]:
+    """Run the calibration and validation of the module docstring.
+
+    Args:
+        seeds: Episodes per track, for calibration and again for validation.
+        safety: Threshold = ``safety`` x max fault-free ``|s|``.
+        seed_offset: First validation seed.
+        base: Fixed design inputs (time constants, persistence); default
+            :class:`FDIThresholds` defaults.
+        n_steps: Steps per episode (5000 = 5 s at 1 kHz).
+        verbose: Print progress.
+
+    Returns:
+        The JSON-ready result dict.
+
+    Raises:
+        FDIError: bad arguments.
+    """
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 1_000_000:
+        raise FDIError(f"seeds = {seeds!r} must be an integer in [1, 1000000]")
+    if not (isinstance(safety, (int, float)) and math.isfinite(safety) and safety >= 1.0):
+        raise FDIError(f"safety = {safety!r} must be a finite number >= 1")
+    base = base or FDIThresholds()
+    off = base.to_dict()
+    off.update(h_me=1.0, h_mc=1.0, h_ec=1.0, h_u=1e12)
+    disabled = FDIThresholds.from_dict(off)
+    dt = 1e-3
+    calib: dict[str, Any] = {}
+    overall = np.zeros(len(_KEYS))
+    for track in TRACKS:
+        res = residual_maxima(track, seeds, 0, disabled, n_steps)
+        if res["terminated"].any():
+            raise FDIError(f"fault-free calibration run lost suspension on {track!r}")
+        m = np.array([res[k].max() for k in _KEYS])
+        overall = np.maximum(overall, m)
+        calib[track] = {
+            k: {"max": float(res[k].max()), "p50": float(np.quantile(res[k], 0.5)),
+                "p99": float(np.quantile(res[k], 0.99))}
+            for k in _KEYS
+        }
+        if verbose:
+            print(f"calibration {track}: max |s| me/mc/ec [m] = {m[:3]}, circuit [V] = {m[3]:.3g}")
+    th = base.to_dict()
+    th.update({t: float(safety * overall[r]) for r, t in enumerate(_TH)})
+    thresholds = FDIThresholds.from_dict(th)
+    validation: dict[str, Any] = {}
+    total_alarms = 0
+    total_s = 0.0
+    for track in TRACKS:
+        res = residual_maxima(track, seeds, seed_offset, thresholds, n_steps)
+        n_al = int(res["alarm"].sum())
+        secs = seeds * n_steps * dt
+        total_alarms += n_al
+        total_s += secs
+        validation[track] = {"episodes": seeds, "episode_seconds": secs, "alarms": n_al,
+                             "terminated": int(res["terminated"].sum())}
+        if verbose:
+            print(f"validation {track}: {n_al} alarms in {secs:.0f} episode-seconds")
+    hours = total_s / 3600.0
+    validation["total"] = {
+        "episode_seconds": total_s,
+        "alarms": total_alarms,
+        "false_alarms_per_hour": total_alarms / hours,
+        "upper_bound_per_hour_if_zero": (1.0 / hours) if total_alarms == 0 else None,
+    }
+    return {
+        "thresholds": thresholds.to_dict(),
+        "units": {"h_me": "m", "h_mc": "m", "h_ec": "m", "h_u": "V", "tau_gap": "s",
+                  "tau_u": "s", "persistence": "samples", "persistence_u": "samples"},
+        "method": ("threshold = safety x max over all fault-free calibration episode-steps of "
+                   "the smoothed residual |s|; fault-free closed loop (paper gains, FDI vote "
+                   "eq. 12, detection disabled) on the nonlinear vector env; validation on "
+                   "fresh seeds with the thresholds active (an alarm = a false alarm)"),
+        "target": "no false alarm in the validation set (rate < 1 / validated hours)",
+        "inputs": {"seeds_per_track": seeds, "calibration_seeds": [0, seeds - 1],
+                   "validation_seeds": [seed_offset, seed_offset + seeds - 1],
+                   "tracks": list(TRACKS), "safety_factor": safety, "n_steps": n_steps,
+                   "dt": dt, "sensor_noise": "env default (1.5e-4 m, 0.01 T, 0.1 A)",
+                   "design_inputs": {k: th[k] for k in ("tau_gap", "tau_u", "persistence",
+                                                        "persistence_u")}},
+        "calibration": calib,
+        "validation": validation,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point (see the module docstring)."""
+    ap = argparse.ArgumentParser(prog="python -m baselines.calibrate_fdi", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=128, help="episodes per track (default 128)")
+    ap.add_argument("--safety", type=float, default=1.5, help="safety factor (default 1.5)")
+    ap.add_argument("--seed-offset", type=int, default=100000, help="first validation seed")
+    ap.add_argument("--out", type=Path, default=THRESHOLDS_PATH, help="output JSON")
+    args = ap.parse_args(argv)
+    try:
+        result = calibrate(args.seeds, args.safety, args.seed_offset)
+    except FDIError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    write_json_atomic(args.out, result)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
