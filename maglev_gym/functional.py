@@ -30,7 +30,7 @@ from numba import njit
 
 from maglev_gym.params import PARAM_INDEX
 from maglev_gym.physics import plant_rhs, rk4_rows
-from maglev_gym.rng import standard_normal
+from maglev_gym.rng import normal_local, standard_normal
 from maglev_gym.track import step_mean_velocity
 
 __all__ = [
@@ -65,7 +65,7 @@ _UMIN = PARAM_INDEX["u_min"]
 _UMAX = PARAM_INDEX["u_max"]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def terminal_scalar(current, gap, zddot, gap_min, gap_max):
     """Terminal code (index into :data:`TERMINATION_REASONS`) of one state."""
     if not (math.isfinite(current) and math.isfinite(gap) and math.isfinite(zddot)):
@@ -77,7 +77,7 @@ def terminal_scalar(current, gap, zddot, gap_min, gap_max):
     return 0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def reward_scalar(gap_dev, zddot, current_dev, RW, i):
     """Dense reward in (0, 1] of one alive step (row ``i`` of the reward columns).
 
@@ -91,13 +91,27 @@ def reward_scalar(gap_dev, zddot, current_dev, RW, i):
     return math.exp(-c)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _nz(S, CH, c, i):
-    """Next standard normal of channel ``c`` of row ``i``'s stream (0, no draw, if unused)."""
-    return standard_normal(S, i) if CH[c, i] else 0.0
+@njit(cache=True, inline="always")
+def _sensor_normals(S, CH, i):
+    """Normals of the four sensor channels of row ``i`` (0, no draw, where unused).
+
+    The stream's state is held in locals over the four draws.
+    """
+    s0, s1, s2, s3 = S[0, i], S[1, i], S[2, i], S[3, i]
+    n1 = n2 = n3 = n4 = 0.0
+    if CH[1, i]:
+        n1, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
+    if CH[2, i]:
+        n2, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
+    if CH[3, i]:
+        n3, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
+    if CH[4, i]:
+        n4, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
+    S[0, i], S[1, i], S[2, i], S[3, i] = s0, s1, s2, s3
+    return n1, n2, n3, n4
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
                reward_out, term_out):
     """Advance every active row by one control period (in place).
@@ -133,7 +147,9 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         u_cmd = P[_R, i] * P[_IO, i] + u_span[i] * action[i]
         AUX[1, i] = u_cmd
         U[i] = min(max(u_cmd, P[_UMIN, i]), P[_UMAX, i])
-        zt = T[1, i] * _nz(S, CH, 0, i)
+        zt = 0.0
+        if CH[0, i]:
+            zt = T[1, i] * standard_normal(S, i)
         if T[0, i] != 0.0:
             zt += step_mean_velocity(t[i], dt, T[2, i], T[3, i], T[4, i], T[5, i])
         ZT[i] = zt
@@ -164,10 +180,11 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         term_out[i] = code
         if code == 0:
             reward_out[i] = reward_scalar(g - P[_GO, i], acc, c - P[_IO, i], RW, i)
-            Y[i, 0] = g + sens_std[0, i] * _nz(S, CH, 1, i)
-            Y[i, 1] = b + sens_std[1, i] * _nz(S, CH, 2, i)
-            Y[i, 2] = c + sens_std[2, i] * _nz(S, CH, 3, i)
-            Y[i, 3] = acc + sens_std[3, i] * _nz(S, CH, 4, i)
+            n1, n2, n3, n4 = _sensor_normals(S, CH, i)
+            Y[i, 0] = g + sens_std[0, i] * n1
+            Y[i, 1] = b + sens_std[1, i] * n2
+            Y[i, 2] = c + sens_std[2, i] * n3
+            Y[i, 3] = acc + sens_std[3, i] * n4
         else:
             reward_out[i] = -RW[6, i]
             # Keep readings finite so that the observation stays in its space.
@@ -179,7 +196,7 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         AUX[5, i] = t[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
     """Noisy readings [G, B, I, zddot] of ``rows`` without stepping (at a reset)."""
     for r in range(rows.shape[0]):
@@ -187,9 +204,10 @@ def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
         c = X[0, i]
         g = X[2, i]
         _, acc, _, b = plant_rhs(sat, c, X[1, i], g, 0.0, 0.0, P, i)
-        Y[i, 0] = g + sens_std[0, i] * _nz(S, CH, 1, i)
-        Y[i, 1] = b + sens_std[1, i] * _nz(S, CH, 2, i)
-        Y[i, 2] = c + sens_std[2, i] * _nz(S, CH, 3, i)
-        Y[i, 3] = acc + sens_std[3, i] * _nz(S, CH, 4, i)
+        n1, n2, n3, n4 = _sensor_normals(S, CH, i)
+        Y[i, 0] = g + sens_std[0, i] * n1
+        Y[i, 1] = b + sens_std[1, i] * n2
+        Y[i, 2] = c + sens_std[2, i] * n3
+        Y[i, 3] = acc + sens_std[3, i] * n4
         AUX[3, i] = acc
         AUX[4, i] = b

@@ -100,13 +100,13 @@ def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
 # flag ``sat`` choosing the law; LLVM unswitches the loop on it, so the ideal
 # magnet's straight-line code vectorises (SIMD over the batch) while the
 # saturating law's power functions run only where asked for.
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def flux_ideal(b_lin, b_sat, n_sat):
     """Ideal magnet: ``B = B_lin``, ``h = 1``."""
     return b_lin, 1.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def flux_saturating(b_lin, b_sat, n_sat):
     """Smooth saturation ``B = B_lin / (1 + (|B_lin|/B_sat)^n)^(1/n)`` and ``h``.
 
@@ -125,7 +125,7 @@ def _law(P: np.ndarray) -> bool:
 
 
 # ------------------------------------------------------------------ equations
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     """The equations of spec section 3 for batch row ``i``.
 
@@ -141,7 +141,8 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     """
     b_o = P[_BO, i]
     k = b_o * P[_GO, i] / P[_IO, i]
-    ginv = 1.0 / gap
+    # A gap of exactly 0 (off the physical domain) must not raise: treat it as tiny.
+    ginv = 1.0 / (gap if gap != 0.0 else 1e-300)
     if sat:
         b, h = flux_saturating(k * current * ginv, P[_BSAT, i], P[_NSAT, i])
     else:
@@ -156,7 +157,7 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     return idot, zddot, gdot, b
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
     """Classical RK4 over ``dt`` in ``n_sub`` substeps, in place on active rows.
 
@@ -191,7 +192,7 @@ def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
             X[2, i] = a2 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c) if on else a2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def outputs_rows(sat, X, U, ZT, P, zddot_out, b_out):
     """Acceleration [m/s^2] and flux density [T] of each row (NaN off the domain)."""
     for i in range(X.shape[1]):
@@ -207,7 +208,7 @@ def outputs_rows(sat, X, U, ZT, P, zddot_out, b_out):
         b_out[i] = b
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _rhs_rows(sat, X, U, ZT, P, out):
     for i in range(X.shape[1]):
         a, b, c, _ = plant_rhs(sat, X[0, i], X[1, i], X[2, i], U[i], ZT[i], P, i)

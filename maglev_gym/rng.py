@@ -22,7 +22,15 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["seed_state", "next_u64", "next_double", "standard_normal", "normals"]
+__all__ = [
+    "seed_state",
+    "xoshiro_next",
+    "normal_local",
+    "next_u64",
+    "next_double",
+    "standard_normal",
+    "normals",
+]
 
 _R = 3.6541528853610088  # start of the ziggurat's tail
 _V = 4.92867323399e-3  # area of each layer
@@ -59,18 +67,14 @@ _UFF = np.uint64(0xFF)
 _M52MASK = np.uint64(0x000FFFFFFFFFFFFF)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def _rotl(x, k):
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def next_u64(S, i):
-    """Next 64 random bits of stream ``i`` (xoshiro256**), updating ``S[:, i]``."""
-    s0 = S[0, i]
-    s1 = S[1, i]
-    s2 = S[2, i]
-    s3 = S[3, i]
+@njit(cache=True, inline="always")
+def xoshiro_next(s0, s1, s2, s3):
+    """One xoshiro256** step on a state held in locals: ``(bits, s0, s1, s2, s3)``."""
     result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
     t = s1 << np.uint64(17)
     s2 ^= s0
@@ -79,52 +83,62 @@ def next_u64(S, i):
     s0 ^= s3
     s2 ^= t
     s3 = _rotl(s3, 45)
-    S[0, i] = s0
-    S[1, i] = s1
-    S[2, i] = s2
-    S[3, i] = s3
-    return result
+    return result, s0, s1, s2, s3
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def next_double(S, i):
-    """Uniform double in [0, 1) with 53 random bits."""
-    return float(next_u64(S, i) >> _U11) * (1.0 / 9007199254740992.0)
+@njit(cache=True, inline="always")
+def _u01(bits):
+    return float(bits >> _U11) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _normal_slow(S, i, idx, rabs, x):
-    """Wedge and tail cases of the ziggurat (about 1 % of draws)."""
+@njit(cache=True, inline="always")
+def normal_local(s0, s1, s2, s3):
+    """One standard normal (256-layer ziggurat) from a state in locals: ``(x, s0..s3)``.
+
+    Keeping the state in locals (not in the state array) lets the compiler hold
+    it in registers across the draws of one row.
+    """
     while True:
-        if idx == 0:  # the tail beyond R, sampled exactly (Marsaglia's method)
-            while True:
-                xx = -_INV_R * math.log1p(-next_double(S, i))
-                yy = -math.log1p(-next_double(S, i))
-                if yy + yy > xx * xx:
-                    return -(_R + xx) if (rabs >> _U8) & _U1 else _R + xx
-        if (_FI[idx - 1] - _FI[idx]) * next_double(S, i) + _FI[idx] < math.exp(-0.5 * x * x):
-            return x
-        r = next_u64(S, i)
+        r, s0, s1, s2, s3 = xoshiro_next(s0, s1, s2, s3)
         idx = r & _UFF
         r = r >> _U8
         rabs = (r >> _U1) & _M52MASK
+        # Branch-free sign: the sign bit is random, a branch would mispredict half the time.
         x = float(np.int64(rabs)) * _WI[idx] * (1.0 - 2.0 * float(np.int64(r & _U1)))
         if rabs < _KI[idx]:
-            return x
+            return x, s0, s1, s2, s3
+        if idx == 0:  # the tail beyond R, sampled exactly (Marsaglia's method)
+            while True:
+                b1, s0, s1, s2, s3 = xoshiro_next(s0, s1, s2, s3)
+                b2, s0, s1, s2, s3 = xoshiro_next(s0, s1, s2, s3)
+                xx = -_INV_R * math.log1p(-_u01(b1))
+                yy = -math.log1p(-_u01(b2))
+                if yy + yy > xx * xx:
+                    x = -(_R + xx) if (rabs >> _U8) & _U1 else _R + xx
+                    return x, s0, s1, s2, s3
+        b, s0, s1, s2, s3 = xoshiro_next(s0, s1, s2, s3)
+        if (_FI[idx - 1] - _FI[idx]) * _u01(b) + _FI[idx] < math.exp(-0.5 * x * x):
+            return x, s0, s1, s2, s3
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
+def next_u64(S, i):
+    """Next 64 random bits of stream ``i`` (xoshiro256**), updating ``S[:, i]``."""
+    r, S[0, i], S[1, i], S[2, i], S[3, i] = xoshiro_next(S[0, i], S[1, i], S[2, i], S[3, i])
+    return r
+
+
+@njit(cache=True, inline="always")
+def next_double(S, i):
+    """Uniform double in [0, 1) with 53 random bits."""
+    return _u01(next_u64(S, i))
+
+
+@njit(cache=True, inline="always")
 def standard_normal(S, i):
-    """One standard normal from stream ``i`` (256-layer ziggurat)."""
-    r = next_u64(S, i)
-    idx = r & _UFF
-    r = r >> _U8
-    rabs = (r >> _U1) & _M52MASK
-    # Branch-free sign: the sign bit is random, a branch would mispredict half the time.
-    x = float(np.int64(rabs)) * _WI[idx] * (1.0 - 2.0 * float(np.int64(r & _U1)))
-    if rabs < _KI[idx]:
-        return x
-    return _normal_slow(S, i, idx, rabs, x)
+    """One standard normal from stream ``i`` (256-layer ziggurat), updating ``S[:, i]``."""
+    x, S[0, i], S[1, i], S[2, i], S[3, i] = normal_local(S[0, i], S[1, i], S[2, i], S[3, i])
+    return x
 
 
 def seed_state(rng: np.random.Generator) -> np.ndarray:
@@ -135,7 +149,7 @@ def seed_state(rng: np.random.Generator) -> np.ndarray:
             return s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _fill_normals(S, i, out):
     for k in range(out.shape[0]):
         out[k] = standard_normal(S, i)

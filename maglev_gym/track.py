@@ -130,7 +130,7 @@ def roughness_std(spec: TrackSpec, dt: float) -> float:
     return math.sqrt(spec.intensity / dt) if spec.stochastic else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _scurve(tau, v_final, a_max, j_max):
     """Velocity, acceleration, jerk of the jerk-limited S-curve ``tau`` s after its start."""
     v = abs(v_final)
@@ -160,14 +160,14 @@ def _scurve(tau, v_final, a_max, j_max):
     return v_final, 0.0, 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _scurve_batch(tau, v_final, a_max, j_max, out):
     for i in range(tau.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = _scurve(tau[i], v_final, a_max, j_max)
     return out
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always")
 def step_mean_velocity(t0, dt, v_final, a_max, j_max, start):
     """Mean rail velocity over ``[t0, t0 + dt]`` by Simpson's rule.
 

@@ -133,9 +133,9 @@ def test_saturation_law():
 
 
 def test_transition_flags_left_domain_rows():
-    x = np.array([[10.0, 0.0, 0.015], [10.0, 0.0, -0.001]])
-    _, acc, b = transition(x, 100.0, 0.0, 1e-3, 1, P)
-    assert np.isfinite(acc[0]) and np.isnan(acc[1]) and np.isnan(b[1])
+    x = np.array([[10.0, 0.0, 0.015], [10.0, 0.0, -0.001], [10.0, 0.0, 0.0]])
+    _, acc, b = transition(x, 100.0, 0.0, 1e-3, 1, P)  # gap 0 must not raise
+    assert np.isfinite(acc[0]) and np.isnan(acc[1]) and np.isnan(b[1]) and np.isnan(acc[2])
 
 
 @pytest.mark.parametrize(
