@@ -1,0 +1,36 @@
+"""Multi-objective tuning of the classical baseline (NSGA-II, pymoo; spec sections 6-8).
+
+* :mod:`baselines.tuning.controller_problem`: the cascade PA + PI controller's
+  five gains against the three design objectives under the section 6
+  requirements as constraints (:class:`ControllerProblem`).
+* :mod:`baselines.tuning.kalman_problem`: the Kalman estimator's process noise
+  ``W`` against the deterministic and stochastic gap-estimation IAE
+  (:class:`KalmanProblem`).
+* :mod:`baselines.tuning.run`: NSGA-II with the published settings, a
+  checkpoint per generation (atomic) with exact resume, and the outputs
+  (Pareto set, selected design, hypervolume, front plot, nonlinear validation).
+
+Command line: ``python -m baselines.tune controller|kalman|validate``.
+"""
+
+from baselines.tuning.controller_problem import (
+    CONSTRAINT_NAMES,
+    CONTROLLER_BOUNDS,
+    CONTROLLER_OBJECTIVES,
+    REQUIREMENT_PRESETS,
+    ControllerProblem,
+    TuningError,
+)
+from baselines.tuning.kalman_problem import KALMAN_BOUNDS, KALMAN_OBJECTIVES, KalmanProblem
+
+__all__ = [
+    "CONSTRAINT_NAMES",
+    "CONTROLLER_BOUNDS",
+    "CONTROLLER_OBJECTIVES",
+    "REQUIREMENT_PRESETS",
+    "ControllerProblem",
+    "TuningError",
+    "KALMAN_BOUNDS",
+    "KALMAN_OBJECTIVES",
+    "KalmanProblem",
+]
