@@ -28,7 +28,7 @@ from numba import njit
 from maglev_gym.config import EpisodeConfig
 from maglev_gym.faults import FaultSet, make_faults
 from maglev_gym.functional import N_NOISE, TERMINATION_REASONS, batch_step, observe_rows
-from maglev_gym.params import PARAM_FIELDS
+from maglev_gym.params import KERNEL_FIELDS
 from maglev_gym.reward import RewardSpec
 from maglev_gym.rng import seed_state
 from maglev_gym.track import roughness_std
@@ -49,11 +49,32 @@ def _clip_rows(y, lo, hi, out):
     return out
 
 
+@njit(cache=True)
+def _fill_columns(rows, P, p, T, tr, SD, sd, CH, ch, X, x0, AUX, aux0, t, term, reward):
+    """Write one configuration's columns into ``rows`` and zero their clocks."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        for k in range(p.shape[0]):
+            P[k, i] = p[k]
+        for k in range(tr.shape[0]):
+            T[k, i] = tr[k]
+        for k in range(sd.shape[0]):
+            SD[k, i] = sd[k]
+        for k in range(ch.shape[0]):
+            CH[k, i] = ch[k]
+        for k in range(x0.shape[0]):
+            X[k, i] = x0[k]
+        for k in range(aux0.shape[0]):
+            AUX[k, i] = aux0[k]
+        t[i] = 0.0
+        term[i] = 0
+        reward[i] = 0.0
+
+
 class _ConfigArrays:
     """The columns a configuration writes into the engine, computed once per config."""
 
-    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "aux0",
-                 "Pc", "Tc", "sc", "cc", "xc", "ac")
+    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "aux0")
 
     def __init__(self, cfg: EpisodeConfig, dt: float) -> None:
         p = cfg.params
@@ -70,9 +91,6 @@ class _ConfigArrays:
         self.channels = np.array([self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0,
                                   s.current_noise > 0, s.accelerometer and s.accel_noise > 0])
         self.aux0 = np.array([self.u_hold, self.u_hold, 0.0, 0.0, 0.0, 0.0])
-        # Column views, to broadcast one configuration over many rows.
-        self.Pc, self.Tc, self.sc = self.P[:, None], self.T[:, None], self.sens_std[:, None]
-        self.cc, self.xc, self.ac = self.channels[:, None], self.x0[:, None], self.aux0[:, None]
 
 
 class BatchEngine:
@@ -98,7 +116,7 @@ class BatchEngine:
         self.hi = np.asarray(sensor_high, dtype=np.float64).copy()
         self.X = np.zeros((3, n))
         self.t = np.zeros(n)
-        self.P = np.zeros((len(PARAM_FIELDS), n))
+        self.P = np.zeros((len(KERNEL_FIELDS), n))
         self.T = np.zeros((6, n))
         self.RW = np.ascontiguousarray(np.tile(reward.as_array()[:, None], (1, n)))
         self.S = np.zeros((4, n), dtype=np.uint64)
@@ -138,39 +156,25 @@ class BatchEngine:
     def reset_rows(self, rows: np.ndarray, cfgs: list[EpisodeConfig],
                    rngs: list[np.random.Generator]) -> None:
         """Start new episodes in ``rows`` (int array) with one config and generator each."""
-        arrs = [self._arrays(c) for c in cfgs]
-        for i, cfg, rng in zip(rows.tolist(), cfgs, rngs, strict=False):
+        for i, cfg, rng in zip(rows.tolist(), cfgs, rngs, strict=True):
             self.configs[i] = cfg
             if rng is not self.rngs[i]:  # a new generator (reset with a seed): new stream
                 self.rngs[i] = rng
                 self.S[:, i] = seed_state(rng)
             if cfg.faults or self._faulty[i]:
                 self._set_faults(i, cfg, rng)
-        first = arrs[0]
-        if all(a is first for a in arrs):  # the common case: one configuration
-            cols = rows[0] if len(arrs) == 1 else rows
-            self.P[:, cols] = first.Pc if len(arrs) > 1 else first.P
-            self.T[:, cols] = first.Tc if len(arrs) > 1 else first.T
-            self.sens_std[:, cols] = first.sc if len(arrs) > 1 else first.sens_std
-            self.CH[:, cols] = first.cc if len(arrs) > 1 else first.channels
-            self.X[:, cols] = first.xc if len(arrs) > 1 else first.x0
-            self.AUX[:, cols] = first.ac if len(arrs) > 1 else first.aux0
-            sat = first.saturating
+        first = cfgs[0]
+        if all(c is first for c in cfgs):  # the common case: one configuration
+            groups = [(rows, self._arrays(first))]
         else:
-            self.P[:, rows] = np.stack([a.P for a in arrs], axis=1)
-            self.T[:, rows] = np.stack([a.T for a in arrs], axis=1)
-            self.sens_std[:, rows] = np.stack([a.sens_std for a in arrs], axis=1)
-            self.CH[:, rows] = np.stack([a.channels for a in arrs], axis=1)
-            self.X[:, rows] = np.stack([a.x0 for a in arrs], axis=1)
-            self.AUX[:, rows] = np.stack([a.aux0 for a in arrs], axis=1)
-            sat = np.array([a.saturating for a in arrs])
-        changed = bool((self._saturating[rows] != sat).any())
-        self._saturating[rows] = sat
-        if changed:
-            self.sat = bool(self._saturating.any())
-        self.t[rows] = 0.0
-        self.term[rows] = 0
-        self.reward[rows] = 0.0
+            groups = [(rows[k : k + 1], self._arrays(c)) for k, c in enumerate(cfgs)]
+        for cols, a in groups:
+            _fill_columns(cols, self.P, a.P, self.T, a.T, self.sens_std, a.sens_std, self.CH,
+                          a.channels, self.X, a.x0, self.AUX, a.aux0, self.t, self.term,
+                          self.reward)
+            if a.saturating or self.sat:
+                self._saturating[cols] = a.saturating
+                self.sat = bool(self._saturating.any())
         # Initial reading at t = 0.
         observe_rows(self.sat, self.X, self.P, self.S, self.CH, self.sens_std, rows, self.Y,
                      self.AUX)

@@ -8,8 +8,9 @@ raises :class:`ParameterError` naming the field, the value and the allowed
 range.
 
 The physics kernels take the parameters as a flat ``float64`` vector (see
-:meth:`EMSParams.as_array` and :data:`PARAM_FIELDS`) so that a batch of
-environments can carry one row each.
+:meth:`EMSParams.as_array` and :data:`KERNEL_FIELDS`: the parameters followed
+by a few derived constants) so that a batch of environments can carry one
+column each.
 """
 
 from __future__ import annotations
@@ -21,7 +22,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EMSParams", "ParameterError", "PARAM_FIELDS", "PARAM_INDEX"]
+__all__ = [
+    "EMSParams",
+    "ParameterError",
+    "PARAM_FIELDS",
+    "DERIVED_FIELDS",
+    "KERNEL_FIELDS",
+    "PARAM_INDEX",
+]
 
 
 class ParameterError(ValueError):
@@ -201,14 +209,38 @@ class EMSParams:
         """Build from a dict of field values, rejecting unknown keys."""
         return cls().replace(**dict(data))
 
+    @property
+    def flux_linkage_gain(self) -> float:
+        """``N A k`` [Wb m/A]: the ideal magnet's flux linkage is ``N A k I / G``."""
+        return self.N * self.A * self.flux_constant
+
+    @property
+    def inv_total_mass(self) -> float:
+        """``1 / (M + payload)`` [1/kg]."""
+        return 1.0 / self.total_mass
+
+    @property
+    def force_coeff(self) -> float:
+        """``F_o / B_o^2`` [N/T^2]: the magnet law is ``F = force_coeff B^2``."""
+        return self.F_o / self.B_o**2
+
     def as_array(self) -> np.ndarray:
-        """Flat ``float64`` vector in :data:`PARAM_FIELDS` order (kernel input)."""
-        return np.array([getattr(self, n) for n in PARAM_FIELDS], dtype=np.float64)
+        """Flat ``float64`` kernel vector: :data:`PARAM_FIELDS` then :data:`DERIVED_FIELDS`."""
+        return np.array([getattr(self, n) for n in KERNEL_FIELDS], dtype=np.float64)
 
 
 PARAM_FIELDS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(EMSParams) if not f.name.startswith("_")
 )
-"""Order of the parameter vector used by the numba kernels."""
+"""The parameters, in the order of the kernels' parameter vector."""
 
-PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_FIELDS)}
+DERIVED_FIELDS: tuple[str, ...] = (
+    "flux_constant", "flux_linkage_gain", "R_eff", "inv_total_mass", "force_coeff"
+)
+"""Derived constants appended to the kernel vector, so that the step kernels do
+not recompute them (and their divisions) at every evaluation."""
+
+KERNEL_FIELDS: tuple[str, ...] = PARAM_FIELDS + DERIVED_FIELDS
+"""Layout of the parameter vector (one column per env) used by the numba kernels."""
+
+PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(KERNEL_FIELDS)}

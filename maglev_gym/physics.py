@@ -34,7 +34,7 @@ parameters (n_params, n), one column per env) so that the batch loop
 vectorises. The public functions below take the natural ``(n, 3)`` states and
 convert.
 
-Parameter columns follow :data:`maglev_gym.params.PARAM_FIELDS`.
+Parameter columns follow :data:`maglev_gym.params.KERNEL_FIELDS`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ import math
 import numpy as np
 from numba import njit
 
-from maglev_gym.params import PARAM_INDEX, EMSParams
+from maglev_gym.params import KERNEL_FIELDS, PARAM_INDEX, EMSParams
 
 __all__ = [
     "STATE_NAMES",
@@ -67,26 +67,34 @@ __all__ = [
 
 STATE_NAMES = ("current", "velocity", "gap")
 
-_MASS = PARAM_INDEX["mass"]
-_PAYLOAD = PARAM_INDEX["payload"]
 _G = PARAM_INDEX["g"]
-_GO = PARAM_INDEX["G_o"]
 _BO = PARAM_INDEX["B_o"]
-_IO = PARAM_INDEX["I_o"]
 _FO = PARAM_INDEX["F_o"]
-_R = PARAM_INDEX["R"]
-_RF = PARAM_INDEX["R_factor"]
 _L = PARAM_INDEX["L"]
-_N = PARAM_INDEX["N"]
-_A = PARAM_INDEX["A"]
 _BSAT = PARAM_INDEX["B_sat"]
 _NSAT = PARAM_INDEX["sat_exponent"]
 _FEXT = PARAM_INDEX["f_ext"]
+_K = PARAM_INDEX["flux_constant"]
+_NAK = PARAM_INDEX["flux_linkage_gain"]
+_REFF = PARAM_INDEX["R_eff"]
+_INVM = PARAM_INDEX["inv_total_mass"]
+_FC = PARAM_INDEX["force_coeff"]
 
 
 def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
-    """Broadcast parameters to an ``(n, n_params)`` C-contiguous float64 matrix."""
+    """Broadcast parameters to an ``(n, n_kernel)`` C-contiguous float64 matrix.
+
+    Args:
+        params: :class:`EMSParams`, or kernel vectors (:meth:`EMSParams.as_array`),
+            shape ``(n_kernel,)`` or ``(n, n_kernel)``.
+        n: Batch size.
+    """
     arr = params.as_array() if isinstance(params, EMSParams) else np.asarray(params, np.float64)
+    if arr.shape[-1] != len(KERNEL_FIELDS):
+        raise ValueError(
+            f"parameter vectors must have {len(KERNEL_FIELDS)} entries (EMSParams.as_array()), "
+            f"got shape {arr.shape}"
+        )
     if arr.ndim == 1:
         arr = np.broadcast_to(arr, (n, arr.shape[0]))
     if arr.shape[0] != n:
@@ -139,8 +147,7 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     Returns:
         ``(dI/dt, zddot, dG/dt, B)``.
     """
-    b_o = P[_BO, i]
-    k = b_o * P[_GO, i] / P[_IO, i]
+    k = P[_K, i]
     # A gap of exactly 0 (off the physical domain) must not raise: treat it as tiny.
     ginv = 1.0 / (gap if gap != 0.0 else 1e-300)
     if sat:
@@ -148,12 +155,11 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     else:
         b, h = flux_ideal(k * current * ginv, P[_BSAT, i], P[_NSAT, i])
     gdot = zt_dot - vel
-    nahk = P[_N, i] * P[_A, i] * h * k
-    idot = (u - P[_R, i] * P[_RF, i] * current + nahk * current * gdot * ginv * ginv) / (
+    nahk = P[_NAK, i] * h
+    idot = (u - P[_REFF, i] * current + nahk * current * gdot * ginv * ginv) / (
         P[_L, i] + nahk * ginv
     )
-    bb = b / b_o
-    zddot = (P[_FO, i] * bb * bb + P[_FEXT, i]) / (P[_MASS, i] + P[_PAYLOAD, i]) - P[_G, i]
+    zddot = (P[_FC, i] * b * b + P[_FEXT, i]) * P[_INVM, i] - P[_G, i]
     return idot, zddot, gdot, b
 
 

@@ -23,7 +23,26 @@ from maglev_gym.reward import RewardSpec
 __all__ = ["MaglevEMSVectorEnv"]
 
 
-_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+INFO_KEYS = ("time", "true_gap", "gap_deviation", "zddot", "flux", "current", "velocity", "state",
+             "voltage", "voltage_command", "rail_velocity", "fault_active", "fault_label",
+             "fault_onset", "fault_type", "scenario")
+"""Keys of the per-step info (``termination_reason`` is added where envs terminated)."""
+
+
+@njit(cache=True)
+def _info_block(t, X, AUX, G_o):
+    """A fresh (10, n) array: t, I, zdot, G, u, u_cmd, zt_dot, zddot, B, G - G_o."""
+    n = t.shape[0]
+    out = np.empty((10, n))
+    for i in range(n):
+        out[0, i] = t[i]
+        out[1, i] = X[0, i]
+        out[2, i] = X[1, i]
+        out[3, i] = X[2, i]
+        for k in range(5):
+            out[4 + k, i] = AUX[k, i]
+        out[9, i] = X[2, i] - G_o[i]
+    return out
 
 
 @njit(cache=True)
@@ -39,7 +58,13 @@ def _clip_actions(a, out):
 
 @njit(cache=True)
 def _finish_step(active, term, reward, steps, limit, terminated, truncated, rewards, autoreset):
-    """Flags, rewards and the next autoreset mask (TimeLimit semantics; limit < 0: none)."""
+    """Flags, rewards and the next autoreset mask (TimeLimit semantics; limit < 0: none).
+
+    Returns:
+        ``(n_terminated, n_autoreset)``.
+    """
+    n_term = 0
+    n_reset = 0
     for i in range(active.shape[0]):
         if active[i]:
             steps[i] += 1
@@ -51,6 +76,9 @@ def _finish_step(active, term, reward, steps, limit, terminated, truncated, rewa
             truncated[i] = False
             rewards[i] = 0.0
         autoreset[i] = terminated[i] or truncated[i]
+        n_term += terminated[i]
+        n_reset += autoreset[i]
+    return n_term, n_reset
 
 
 class MaglevEMSVectorEnv(VectorEnv):
@@ -148,15 +176,25 @@ class MaglevEMSVectorEnv(VectorEnv):
         n = self.num_envs
         self._engine = BatchEngine(n, self.dt, self.n_substeps, self.u_span, self.reward_spec,
                                    s.low, s.high)
-        self._healthy_types = np.full((n, s.n), "none", dtype=object)
-        self._healthy_types.flags.writeable = False
+        self._healthy = (
+            np.zeros((n, s.n), dtype=bool),
+            np.zeros((n, s.n), dtype=np.int64),
+            np.full((n, s.n), np.inf),
+            np.full((n, s.n), "none", dtype=object),
+        )
+        for arr in self._healthy:
+            arr.flags.writeable = False
         self._scenario_names = np.array([c.scenario for c in self.base_configs], dtype=object)
         self._scenario_names.flags.writeable = False
-        self._mask = np.ones(n, dtype=bool)
-        self._mask.flags.writeable = False
+        mask = np.ones(n, dtype=bool)
+        mask.flags.writeable = False
+        self._masks = {"_" + k: mask for k in INFO_KEYS}
         self._rngs: list[np.random.Generator] | None = None
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._n_autoreset = 0
+        self._n_terminated = 0
+        self._no_reasons = np.full(n, "", dtype=object)
         self._needs_reset = True
         self._action = np.zeros(n)
         self.configs = list(self.base_configs)
@@ -213,7 +251,9 @@ class MaglevEMSVectorEnv(VectorEnv):
         else:
             per_env = [options] * n
         self._reset_envs(np.arange(n), list(per_env))
-        self._autoreset[:] = False
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._n_autoreset = 0
+        self._n_terminated = 0
         self._needs_reset = False
         return self._engine.observation(), self._info(None)
 
@@ -233,8 +273,7 @@ class MaglevEMSVectorEnv(VectorEnv):
             )
         eng = self._engine
         resetting = self._autoreset
-        any_reset = bool(resetting.any())
-        if any_reset:
+        if self._n_autoreset:
             rows = np.flatnonzero(resetting)
             self._reset_envs(rows, [None] * len(rows))
             active = ~resetting
@@ -245,16 +284,25 @@ class MaglevEMSVectorEnv(VectorEnv):
         truncated = np.empty(n, dtype=bool)
         rewards = np.empty(n)
         limit = -1 if self.max_episode_steps is None else self.max_episode_steps
-        _finish_step(active, eng.term, eng.reward, self._steps, limit, terminated, truncated,
-                     rewards, self._autoreset)
+        self._autoreset = np.empty(n, dtype=bool)
+        self._n_terminated, self._n_autoreset = _finish_step(
+            active, eng.term, eng.reward, self._steps, limit, terminated, truncated, rewards,
+            self._autoreset)
         return eng.observation(), rewards, terminated, truncated, self._info(terminated)
 
     def _info(self, terminated: np.ndarray | None) -> dict[str, Any]:
         eng = self._engine
-        n = self.num_envs
-        # One copy of the engine's columns; the info arrays are views of it.
-        block = np.vstack((eng.t, eng.X, eng.AUX, eng.X[2] - eng.P[PARAM_INDEX["G_o"]]))
-        t, current, velocity, gap, u, u_cmd, zt, zddot, flux, _, gap_dev = block
+        # One fresh copy of the engine's columns; the info arrays are views of it.
+        block = _info_block(eng.t, eng.X, eng.AUX, eng.P[PARAM_INDEX["G_o"]])
+        t, current, velocity, gap, u, u_cmd, zt, zddot, flux, gap_dev = block
+        if eng.any_faulty:
+            n = self.num_envs
+            fault_active = eng.fault_active.copy()
+            fault_label = eng.fault_label.copy()
+            fault_onset = eng.fault_onset.copy()
+            fault_type = np.array([eng.fault_types(i) for i in range(n)], dtype=object)
+        else:  # read-only constants: nothing can change them
+            fault_active, fault_label, fault_onset, fault_type = self._healthy
         info: dict[str, Any] = {
             "time": t,
             "true_gap": gap,
@@ -267,19 +315,18 @@ class MaglevEMSVectorEnv(VectorEnv):
             "voltage": u,
             "voltage_command": u_cmd,
             "rail_velocity": zt,
-            "fault_active": eng.fault_active.copy(),
-            "fault_label": eng.fault_label.copy(),
-            "fault_onset": eng.fault_onset.copy(),
-            "fault_type": (
-                np.array([eng.fault_types(i) for i in range(n)], dtype=object)
-                if eng.any_faulty else self._healthy_types
-            ),
+            "fault_active": fault_active,
+            "fault_label": fault_label,
+            "fault_onset": fault_onset,
+            "fault_type": fault_type,
             "scenario": self._scenario_names,
         }
-        for k in list(info):
-            info["_" + k] = self._mask
-        if terminated is not None and terminated.any():
-            info["termination_reason"] = np.where(terminated, _REASONS[eng.term], "")
+        info.update(self._masks)
+        if terminated is not None and self._n_terminated:
+            reasons = self._no_reasons.copy()
+            for i in np.flatnonzero(terminated).tolist():
+                reasons[i] = TERMINATION_REASONS[eng.term[i]]
+            info["termination_reason"] = reasons
             info["_termination_reason"] = terminated.copy()
         return info
 
