@@ -85,10 +85,9 @@ def main() -> None:
                        lambda: rng.uniform(-0.02, 0.02, 1).astype(np.float32))
     cart = single_rate("CartPole-v1", args.seconds, lambda: int(rng.integers(0, 2)))
     rows["single"] = {"maglev": ours, "cartpole": cart}
-    print(f"{'case':<28}{'MaglevEMS':>14}{'anchor':>14}{'ratio':>9}")
+    print(f"{'case (env-steps/s)':<28}{'MaglevEMS':>14}{'anchor':>14}{'ratio':>9}")
     print(f"{'single env, gym.make':<28}{ours:>14,.0f}{cart:>14,.0f}{ours / cart:>9.2f}"
-          f"   (CartPole-v1; step cost ratio {cart / ours:.2f}x... ours/cartpole time "
-          f"{cart / ours:.2f})")
+          f"   (CartPole-v1; our step takes {cart / ours:.2f}x CartPole's, goal <= 2)")
     for n in args.sizes:
         native = vector_rate(
             gym.make_vec("MaglevEMS-v0", num_envs=n, vectorization_mode="vector_entry_point"),
@@ -105,6 +104,10 @@ def main() -> None:
               "   (CartPoleVectorEnv)")
         print(f"{'':<28}{'':>14}{sync:>14,.0f}{native / sync:>9.1f}"
               "   (SyncVectorEnv of MaglevEMS-v0)")
+        if n == 1024:
+            print(f"{'':<28}goal at N=1024: >= 5,000,000 env-steps/s "
+                  f"({'met' if native >= 5e6 else 'missed'}) and >= 50x SyncVectorEnv "
+                  f"({'met' if native >= 50 * sync else 'missed'})")
     meta = {"python": platform.python_version(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "gymnasium": gym.__version__, "seconds": args.seconds}
     if args.json:

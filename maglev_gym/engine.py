@@ -27,26 +27,20 @@ from numba import njit
 
 from maglev_gym.config import EpisodeConfig
 from maglev_gym.faults import FaultSet, make_faults
-from maglev_gym.functional import N_NOISE, TERMINATION_REASONS, batch_step, observe_rows
+from maglev_gym.functional import (
+    N_NOISE,
+    TERMINATION_REASONS,
+    batch_step,
+    clip_rows,
+    observe_rows,
+    vector_step,
+)
 from maglev_gym.params import KERNEL_FIELDS
 from maglev_gym.reward import RewardSpec
 from maglev_gym.rng import seed_state
 from maglev_gym.track import roughness_std
 
 __all__ = ["BatchEngine"]
-
-
-@njit(cache=True)
-def _clip_rows(y, lo, hi, out):
-    for i in range(out.shape[0]):
-        for j in range(out.shape[1]):
-            v = y[i, j]
-            if v < lo[j]:
-                v = lo[j]
-            elif v > hi[j]:
-                v = hi[j]
-            out[i, j] = v
-    return out
 
 
 @njit(cache=True)
@@ -214,6 +208,34 @@ class BatchEngine:
             if faulty.any():
                 self._apply_faults(np.flatnonzero(faulty))
 
+    def step_vector(self, action: np.ndarray, active: np.ndarray, steps: np.ndarray,
+                    limit: int):
+        """:meth:`step` with the vector env's bookkeeping (see ``functional.vector_step``).
+
+        Returns:
+            ``(obs, rewards, terminated, truncated, autoreset, block, n_terminated,
+            n_autoreset)``, all fresh arrays.
+        """
+        n = self.n
+        terminated = np.empty(n, dtype=np.bool_)
+        truncated = np.empty(n, dtype=np.bool_)
+        autoreset = np.empty(n, dtype=np.bool_)
+        rewards = np.empty(n)
+        obs = np.empty((n, self.n_sensors))
+        block = np.empty((10, n))
+        faults = self.any_faulty
+        n_term, n_reset = vector_step(
+            self.sat, self.X, action, self.t, active, self.P, self.T, self.RW, self.S, self.CH,
+            self.sens_std, self.u_span, self.dt, self.n_substeps, self.Y, self.AUX, self.reward,
+            self.term, steps, limit, self.lo, self.hi, not faults, terminated, truncated,
+            rewards, autoreset, obs, block)
+        if faults:
+            faulty = self._faulty & active
+            if faulty.any():
+                self._apply_faults(np.flatnonzero(faulty))
+            obs = self.observation()
+        return obs, rewards, terminated, truncated, autoreset, block, n_term, n_reset
+
     def _apply_faults(self, rows) -> None:
         ns = self.n_sensors
         for i in rows:
@@ -229,7 +251,7 @@ class BatchEngine:
 
         NaN readings (a ``dropout`` fault with ``value="nan"``) stay NaN.
         """
-        return _clip_rows(self.Y, self.lo, self.hi, np.empty((self.n, self.n_sensors)))
+        return clip_rows(self.Y, self.lo, self.hi, np.empty((self.n, self.n_sensors)))
 
     def termination_reason(self, i: int) -> str:
         """Reason string of row ``i``'s terminal code ("" when alive)."""

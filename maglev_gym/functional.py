@@ -211,3 +211,75 @@ def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
         Y[i, 3] = acc + sens_std[3, i] * n4
         AUX[3, i] = acc
         AUX[4, i] = b
+
+
+@njit(cache=True)
+def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
+                reward, term, steps, limit, lo, hi, clip, terminated, truncated, rewards,
+                autoreset, obs, block):
+    """:func:`batch_step` plus the vector env's bookkeeping, in one compiled call.
+
+    After the step: episode step counts, Gymnasium flags with
+    :class:`gymnasium.wrappers.TimeLimit` semantics (``limit < 0``: no limit),
+    rewards (0 for rows that were reset instead of stepped: NEXT_STEP
+    autoreset), the next autoreset mask, the observation clipped to the sensor
+    ranges (if ``clip``; with faults the env clips after applying them) and
+    the info block (10, n): ``t, I, zdot, G, u, u_cmd, zt_dot, zddot, B, G - G_o``.
+
+    Returns:
+        ``(n_terminated, n_autoreset)``.
+    """
+    batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
+               reward, term)
+    n = X.shape[1]
+    n_term = 0
+    n_reset = 0
+    for i in range(n):
+        if active[i]:
+            steps[i] += 1
+            terminated[i] = term[i] != 0
+            truncated[i] = limit >= 0 and steps[i] >= limit
+            rewards[i] = reward[i]
+        else:
+            terminated[i] = False
+            truncated[i] = False
+            rewards[i] = 0.0
+        autoreset[i] = terminated[i] or truncated[i]
+        n_term += terminated[i]
+        n_reset += autoreset[i]
+    if clip:
+        clip_rows(Y, lo, hi, obs)
+    info_block(t, X, AUX, P, block)
+    return n_term, n_reset
+
+
+@njit(cache=True)
+def info_block(t, X, AUX, P, block):
+    """Ground truth of every row into ``block`` (10, n): ``t, I, zdot, G, u, u_cmd, zt_dot,
+    zddot, B, G - G_o`` (the vector env's info arrays are views of it)."""
+    n = X.shape[1]
+    for i in range(n):
+        block[0, i] = t[i]
+    for k in range(3):
+        for i in range(n):
+            block[1 + k, i] = X[k, i]
+    for k in range(5):
+        for i in range(n):
+            block[4 + k, i] = AUX[k, i]
+    for i in range(n):
+        block[9, i] = X[2, i] - P[_GO, i]
+    return block
+
+
+@njit(cache=True)
+def clip_rows(Y, lo, hi, out):
+    """Readings ``Y[:, :n_sensors]`` clipped to ``[lo, hi]`` into ``out`` (NaN stays NaN)."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            v = Y[i, j]
+            if v < lo[j]:
+                v = lo[j]
+            elif v > hi[j]:
+                v = hi[j]
+            out[i, j] = v
+    return out

@@ -16,7 +16,7 @@ from numba import njit
 from maglev_gym.config import OptionsError, resolve_options
 from maglev_gym.engine import BatchEngine
 from maglev_gym.env import ActionError, build_base_config, check_dt
-from maglev_gym.functional import TERMINATION_REASONS
+from maglev_gym.functional import TERMINATION_REASONS, info_block
 from maglev_gym.params import PARAM_INDEX
 from maglev_gym.reward import RewardSpec
 
@@ -29,20 +29,7 @@ INFO_KEYS = ("time", "true_gap", "gap_deviation", "zddot", "flux", "current", "v
 """Keys of the per-step info (``termination_reason`` is added where envs terminated)."""
 
 
-@njit(cache=True)
-def _info_block(t, X, AUX, G_o):
-    """A fresh (10, n) array: t, I, zdot, G, u, u_cmd, zt_dot, zddot, B, G - G_o."""
-    n = t.shape[0]
-    out = np.empty((10, n))
-    for i in range(n):
-        out[0, i] = t[i]
-        out[1, i] = X[0, i]
-        out[2, i] = X[1, i]
-        out[3, i] = X[2, i]
-        for k in range(5):
-            out[4 + k, i] = AUX[k, i]
-        out[9, i] = X[2, i] - G_o[i]
-    return out
+_REASONS = np.array(TERMINATION_REASONS)  # fixed-width str: fast fancy indexing
 
 
 @njit(cache=True)
@@ -54,31 +41,6 @@ def _clip_actions(a, out):
             return i
         out[i] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
     return -1
-
-
-@njit(cache=True)
-def _finish_step(active, term, reward, steps, limit, terminated, truncated, rewards, autoreset):
-    """Flags, rewards and the next autoreset mask (TimeLimit semantics; limit < 0: none).
-
-    Returns:
-        ``(n_terminated, n_autoreset)``.
-    """
-    n_term = 0
-    n_reset = 0
-    for i in range(active.shape[0]):
-        if active[i]:
-            steps[i] += 1
-            terminated[i] = term[i] != 0
-            truncated[i] = limit >= 0 and steps[i] >= limit
-            rewards[i] = reward[i]
-        else:  # this step reset the env (NEXT_STEP autoreset)
-            terminated[i] = False
-            truncated[i] = False
-            rewards[i] = 0.0
-        autoreset[i] = terminated[i] or truncated[i]
-        n_term += terminated[i]
-        n_reset += autoreset[i]
-    return n_term, n_reset
 
 
 class MaglevEMSVectorEnv(VectorEnv):
@@ -106,7 +68,7 @@ class MaglevEMSVectorEnv(VectorEnv):
 
     ``info`` is a dict of arrays of length ``num_envs`` with the single env's
     keys (``state`` is (n, 3); per-sensor entries are (n, n_sensors);
-    ``termination_reason`` is an object array, "" where not terminated), and
+    ``termination_reason`` is a str array, "" where not terminated), and
     Gymnasium's boolean ``_key`` masks.
     """
 
@@ -194,7 +156,6 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._autoreset = np.zeros(n, dtype=bool)
         self._n_autoreset = 0
         self._n_terminated = 0
-        self._no_reasons = np.full(n, "", dtype=object)
         self._needs_reset = True
         self._action = np.zeros(n)
         self.configs = list(self.base_configs)
@@ -204,7 +165,12 @@ class MaglevEMSVectorEnv(VectorEnv):
     def _episode_config(self, i: int, options: dict | None):
         if options is None and self.scenario_sampler is not None:
             options = {"scenario": self.scenario_sampler(self._rngs[i])}
-        cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
+        if options is None:
+            cfg = self.base_configs[i]
+            if cfg is self.configs[i]:
+                return cfg
+        else:
+            cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
         self.configs[i] = cfg
         if self._scenario_names[i] != cfg.scenario:  # copy on write: infos keep theirs
             self._scenario_names = self._scenario_names.copy()
@@ -279,21 +245,16 @@ class MaglevEMSVectorEnv(VectorEnv):
             active = ~resetting
         else:
             active = self._true
-        eng.step(self._action, active)
-        terminated = np.empty(n, dtype=bool)
-        truncated = np.empty(n, dtype=bool)
-        rewards = np.empty(n)
         limit = -1 if self.max_episode_steps is None else self.max_episode_steps
-        self._autoreset = np.empty(n, dtype=bool)
-        self._n_terminated, self._n_autoreset = _finish_step(
-            active, eng.term, eng.reward, self._steps, limit, terminated, truncated, rewards,
-            self._autoreset)
-        return eng.observation(), rewards, terminated, truncated, self._info(terminated)
+        (obs, rewards, terminated, truncated, self._autoreset, block, self._n_terminated,
+         self._n_autoreset) = eng.step_vector(self._action, active, self._steps, limit)
+        return obs, rewards, terminated, truncated, self._info(terminated, block)
 
-    def _info(self, terminated: np.ndarray | None) -> dict[str, Any]:
+    def _info(self, terminated: np.ndarray | None, block: np.ndarray | None = None
+              ) -> dict[str, Any]:
         eng = self._engine
-        # One fresh copy of the engine's columns; the info arrays are views of it.
-        block = _info_block(eng.t, eng.X, eng.AUX, eng.P[PARAM_INDEX["G_o"]])
+        if block is None:  # one fresh copy of the engine's columns; info arrays view it
+            block = info_block(eng.t, eng.X, eng.AUX, eng.P, np.empty((10, self.num_envs)))
         t, current, velocity, gap, u, u_cmd, zt, zddot, flux, gap_dev = block
         if eng.any_faulty:
             n = self.num_envs
@@ -323,10 +284,8 @@ class MaglevEMSVectorEnv(VectorEnv):
         }
         info.update(self._masks)
         if terminated is not None and self._n_terminated:
-            reasons = self._no_reasons.copy()
-            for i in np.flatnonzero(terminated).tolist():
-                reasons[i] = TERMINATION_REASONS[eng.term[i]]
-            info["termination_reason"] = reasons
+            # Code 0 (alive, or reset this step) maps to "".
+            info["termination_reason"] = _REASONS[eng.term]
             info["_termination_reason"] = terminated.copy()
         return info
 
