@@ -1,13 +1,14 @@
 """Calibrate the FDI thresholds of :mod:`baselines.fdi` from fault-free runs.
 
-Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH]``):
+Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH --controller C]``):
 
 1. **Calibration runs.** ``N`` fault-free episodes (default 128, 5 s each, seeds
    ``0 .. N-1``) on each of three tracks: ``nominal-rough`` (roughness),
    ``nominal-gradient`` (5 % gradient) and ``both`` (their sum, the track of
    the single-fault catalogue scenarios), on the nonlinear plant
    (:class:`~maglev_gym.vector_env.MaglevEMSVectorEnv`, default sensor noise)
-   with the paper controller closed-loop through :class:`~baselines.fdi.FaultTolerantGap`
+   with the paper controller (or ``--controller``: ``paper`` or a controller
+   JSON file) closed-loop through :class:`~baselines.fdi.FaultTolerantGap`
    with detection disabled (so the loop runs in its healthy mode, the vote of
    eq. 12, the mode in which the detector must stay quiet).
 2. **Thresholds.** For each smoothed residual (``r_me``, ``r_mc``, ``r_ec`` [m],
@@ -26,6 +27,14 @@ Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH]``):
 The output JSON holds ``thresholds`` (read by
 :meth:`baselines.fdi.FDIThresholds.load`), ``inputs``, ``calibration``
 (per-track maxima and quantiles) and ``validation``; it is written atomically.
+
+**Other designs.** The shared default file (``baselines/data/fdi_thresholds.json``)
+belongs to the paper controller. For another controller write its own file,
+e.g. ``python -m baselines.calibrate_fdi --controller results/tune-controller/selected.json
+--out results/tune-controller/fdi_thresholds.json``, and use it with
+``make_policy("ftc:<controller>@<thresholds file>")`` or
+``ftc_controller(..., thresholds=<file>)``. ``--out`` is then required (the
+default file is not overwritten with another design's thresholds).
 """
 
 from __future__ import annotations
@@ -39,11 +48,12 @@ from typing import Any
 
 import numpy as np
 
+from baselines.controllers import PAPER_GAINS, ClassicalGains, load_controller
 from baselines.fdi import (
     THRESHOLDS_PATH,
     FDIError,
     FDIThresholds,
-    paper_ftc,
+    ftc_controller,
     write_json_atomic,
 )
 
@@ -67,8 +77,19 @@ def track_options(track: str) -> dict[str, Any]:
     return {"track": "both"} if track == "both" else {"scenario": track}
 
 
+def _gains(controller: ClassicalGains | str | Path) -> ClassicalGains:
+    if isinstance(controller, ClassicalGains):
+        return controller
+    try:
+        return load_controller(controller).gains
+    except ValueError as exc:
+        raise FDIError(f"controller {str(controller)!r}: {exc}") from exc
+
+
 def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThresholds,
-                    n_steps: int = 5000, batch: int = 1024) -> dict[str, np.ndarray]:
+                    n_steps: int = 5000, batch: int = 1024,
+                    controller: ClassicalGains | str | Path = PAPER_GAINS
+                    ) -> dict[str, np.ndarray]:
     """Per-episode maxima of the smoothed residuals and the alarms, fault-free.
 
     Args:
@@ -78,6 +99,8 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
         thresholds: Thresholds the FDI runs with.
         n_steps: Steps per episode.
         batch: Envs stepped together.
+        controller: Gains, ``"paper"`` or a controller JSON file (default the
+            paper gains).
 
     Returns:
         ``{residual key: (seeds,) max |s|, "alarm": (seeds,) bool,
@@ -85,12 +108,13 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
     """
     from maglev_gym.vector_env import MaglevEMSVectorEnv
 
+    gains = _gains(controller)
     out: dict[str, list[np.ndarray]] = {k: [] for k in (*_KEYS, "alarm", "terminated")}
     done = 0
     while done < seeds:
         n = min(batch, seeds - done)
         env = MaglevEMSVectorEnv(n, max_episode_steps=None)
-        pol = paper_ftc(thresholds=thresholds)
+        pol = ftc_controller(gains, thresholds=thresholds)
         obs, _ = env.reset(seed=seed0 + done, options=track_options(track))
         st = pol.initial_state(n)
         mx = np.zeros((len(_KEYS), n))
@@ -114,7 +138,8 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
 
 def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
               base: FDIThresholds | None = None, n_steps: int = 5000,
-              verbose: bool = True) -> dict[str, Any]:
+              verbose: bool = True,
+              controller: ClassicalGains | str | Path = PAPER_GAINS) -> dict[str, Any]:
     """Run the calibration and validation of the module docstring.
 
     Args:
@@ -125,6 +150,8 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
             :class:`FDIThresholds` defaults.
         n_steps: Steps per episode (5000 = 5 s at 1 kHz).
         verbose: Print progress.
+        controller: The closed loop's controller: gains, ``"paper"`` or a
+            controller JSON file (default the paper gains).
 
     Returns:
         The JSON-ready result dict.
@@ -136,6 +163,9 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
         raise FDIError(f"seeds = {seeds!r} must be an integer in [1, 1000000]")
     if not (isinstance(safety, (int, float)) and math.isfinite(safety) and safety >= 1.0):
         raise FDIError(f"safety = {safety!r} must be a finite number >= 1")
+    gains = _gains(controller)
+    ctrl_name = ("paper" if gains == PAPER_GAINS else
+                 str(controller) if isinstance(controller, (str, Path)) else "custom gains")
     base = base or FDIThresholds()
     off = base.to_dict()
     off.update(h_me=1.0, h_mc=1.0, h_ec=1.0, h_u=1e12)
@@ -144,7 +174,7 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
     calib: dict[str, Any] = {}
     overall = np.zeros(len(_KEYS))
     for track in TRACKS:
-        res = residual_maxima(track, seeds, 0, disabled, n_steps)
+        res = residual_maxima(track, seeds, 0, disabled, n_steps, controller=gains)
         if res["terminated"].any():
             raise FDIError(f"fault-free calibration run lost suspension on {track!r}")
         m = np.array([res[k].max() for k in _KEYS])
@@ -163,7 +193,8 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
     total_alarms = 0
     total_s = 0.0
     for track in TRACKS:
-        res = residual_maxima(track, seeds, seed_offset, thresholds, n_steps)
+        res = residual_maxima(track, seeds, seed_offset, thresholds, n_steps,
+                              controller=gains)
         n_al = int(res["alarm"].sum())
         secs = seeds * n_steps * dt
         total_alarms += n_al
@@ -184,11 +215,12 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
         "units": {"h_me": "m", "h_mc": "m", "h_ec": "m", "h_u": "V", "tau_gap": "s",
                   "tau_u": "s", "persistence": "samples", "persistence_u": "samples"},
         "method": ("threshold = safety x max over all fault-free calibration episode-steps of "
-                   "the smoothed residual |s|; fault-free closed loop (paper gains, FDI vote "
-                   "eq. 12, detection disabled) on the nonlinear vector env; validation on "
+                   f"the smoothed residual |s|; fault-free closed loop ({ctrl_name} gains, FDI "
+                   "vote eq. 12, detection disabled) on the nonlinear vector env; validation on "
                    "fresh seeds with the thresholds active (an alarm = a false alarm)"),
         "target": "no false alarm in the validation set (rate < 1 / validated hours)",
-        "inputs": {"seeds_per_track": seeds, "calibration_seeds": [0, seeds - 1],
+        "inputs": {"controller": ctrl_name, "gains": gains.to_dict(),
+                   "seeds_per_track": seeds, "calibration_seeds": [0, seeds - 1],
                    "validation_seeds": [seed_offset, seed_offset + seeds - 1],
                    "tracks": list(TRACKS), "safety_factor": safety, "n_steps": n_steps,
                    "dt": dt, "sensor_noise": "env default (1.5e-4 m, 0.01 T, 0.1 A)",
@@ -207,10 +239,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=128, help="episodes per track (default 128)")
     ap.add_argument("--safety", type=float, default=1.5, help="safety factor (default 1.5)")
     ap.add_argument("--seed-offset", type=int, default=100000, help="first validation seed")
-    ap.add_argument("--out", type=Path, default=THRESHOLDS_PATH, help="output JSON")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"output JSON (default {THRESHOLDS_PATH}, only for the paper controller)")
+    ap.add_argument("--controller", default="paper",
+                    help="closed-loop controller: 'paper' (default) or a controller JSON file")
     args = ap.parse_args(argv)
+    if args.out is None:
+        if str(args.controller).lower() != "paper":
+            ap.error(f"--controller {args.controller!r}: pass --out (the default thresholds "
+                     "file belongs to the paper controller)")
+        args.out = THRESHOLDS_PATH
     try:
-        result = calibrate(args.seeds, args.safety, args.seed_offset)
+        result = calibrate(args.seeds, args.safety, args.seed_offset,
+                           controller=args.controller)
     except FDIError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -134,6 +134,7 @@ from baselines.controllers import (
     ClassicalGains,
     ControllerError,
     _step_kernel,
+    load_controller,
 )
 from baselines.kalman import SteadyStateKalman
 from maglev_gym.params import EMSParams
@@ -147,6 +148,7 @@ __all__ = [
     "calculated_gap",
     "FaultTolerantGap",
     "FTCController",
+    "ftc_controller",
     "paper_ftc",
 ]
 
@@ -705,23 +707,66 @@ class FTCController(ClassicalController):
         return self.fdi.signals(self._gs_state(state))
 
 
+_GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
+                             "kalman")
+"""Keyword arguments of :func:`ftc_controller` that go to :class:`FaultTolerantGap`."""
+
+
+def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None = None,
+                   dt: float = 1e-3,
+                   thresholds: FDIThresholds | dict | str | Path | None = None,
+                   **kwargs: Any) -> FTCController:
+    """Any classical cascade controller made fault-tolerant by a :class:`FaultTolerantGap`.
+
+    The FDI (Kalman estimate, calculated gap, residual tests, voting and
+    reconfiguration; module docstring) does not depend on the controller
+    gains, but its default thresholds were calibrated on the closed loop of
+    :data:`PAPER_GAINS` (:mod:`baselines.calibrate_fdi`). A design whose
+    fault-free residuals are larger (e.g. a higher inner-loop gain that makes
+    the voltage noisier, which the circuit residual sees) may raise false
+    alarms with them: check it fault-free and, if needed, calibrate its own
+    thresholds file (``python -m baselines.calibrate_fdi --controller PATH
+    --out PATH``) and pass it as ``thresholds``.
+
+    Args:
+        gains: :class:`ClassicalGains`, ``"paper"``, or the path of a controller
+            JSON file (:func:`baselines.controllers.load_controller` format).
+        params: Plant parameters.
+        dt: Control period [s].
+        thresholds: See :class:`FaultTolerantGap` (``None``: the calibrated
+            default file).
+        **kwargs: ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``,
+            ``gap_clip``, ``kalman`` go to :class:`FaultTolerantGap`; the rest
+            (``u_span``, ``method``, ``anti_windup``) to :class:`FTCController`.
+
+    Raises:
+        ControllerError: bad gains or unreadable controller file.
+        FDIError: bad FDI configuration or thresholds.
+    """
+    if not isinstance(gains, ClassicalGains):
+        if not isinstance(gains, (str, Path)):
+            raise ControllerError(
+                "gains must be ClassicalGains, 'paper' or a controller JSON path, got "
+                f"{type(gains).__name__}"
+            )
+        gains = load_controller(gains).gains
+    gs_kw = {k: kwargs.pop(k) for k in _GS_KEYS if k in kwargs}
+    gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
+    return FTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
+
+
 def paper_ftc(params: EMSParams | None = None, dt: float = 1e-3,
               thresholds: FDIThresholds | dict | str | Path | None = None,
               **kwargs: Any) -> FTCController:
-    """The source's fault-tolerant controller: :data:`PAPER_GAINS` + :class:`FaultTolerantGap`.
+    """The source's fault-tolerant controller: ``ftc_controller(PAPER_GAINS, ...)``.
 
     Args:
         params: Plant parameters.
         dt: Control period [s].
         thresholds: See :class:`FaultTolerantGap`.
-        **kwargs: ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``,
-            ``gap_clip`` go to :class:`FaultTolerantGap`; the rest to
-            :class:`FTCController`.
+        **kwargs: See :func:`ftc_controller`.
     """
-    gs_keys = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip", "kalman")
-    gs_kw = {k: kwargs.pop(k) for k in gs_keys if k in kwargs}
-    gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
-    return FTCController(PAPER_GAINS, params=params, dt=dt, gap_source=gs, **kwargs)
+    return ftc_controller(PAPER_GAINS, params, dt, thresholds, **kwargs)
 
 
 def write_json_atomic(path: str | Path, data: Any) -> None:

@@ -8,6 +8,16 @@ modules add names with :func:`register_policy`: the fault-tolerant controller
 imports lazily (if it exists) before looking a name up; learned policies
 register themselves the same way.
 
+Prefix ``"ftc:"``: ``"ftc:<controller>"`` (``<controller>`` a controller JSON
+file, e.g. ``ftc:results/tune-controller/selected.json``, or ``paper``) is that
+classical controller fed by the fault-tolerant gap of :mod:`baselines.fdi`
+(analytic redundancy + Kalman + voting; :func:`baselines.fdi.ftc_controller`)
+with the default FDI thresholds file. Those thresholds were calibrated on the
+paper controller's closed loop; ``"ftc:<controller>@<thresholds JSON>"`` uses a
+thresholds file of that design's own (``python -m baselines.calibrate_fdi
+--controller <controller> --out <thresholds JSON>``). Label
+(:func:`policy_label`): ``ftc:<controller stem>`` (``@<thresholds stem>``).
+
 Optional interfaces, checked by :mod:`baselines.rollout` with ``isinstance``:
 
 * :class:`Diagnoser`: ``diagnosis(state) -> (alarm, isolated)``, per env,
@@ -42,7 +52,11 @@ __all__ = [
     "registered_policies",
     "make_policy",
     "policy_label",
+    "FTC_PREFIX",
 ]
+
+FTC_PREFIX = "ftc:"
+"""Prefix of ``"ftc:<controller>[@<thresholds>]"`` policy specs (module docstring)."""
 
 PolicyFactory = Callable[..., Policy]
 """``factory(env_params: EMSParams | None, dt: float) -> Policy``."""
@@ -119,15 +133,42 @@ def registered_policies() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _split_ftc(key: str) -> tuple[str, str | None]:
+    """``"ftc:CTRL[@THRESHOLDS]"`` -> ``(CTRL, THRESHOLDS or None)``."""
+    rest = key[len(FTC_PREFIX):]
+    ctrl, sep, th = rest.partition("@")
+    if not ctrl.strip() or (sep and not th.strip()):
+        raise PolicyError(
+            f"policy {key!r}: expected '{FTC_PREFIX}<controller JSON or paper>"
+            "[@<thresholds JSON>]'"
+        )
+    return ctrl, (th if sep else None)
+
+
+def _make_ftc(key: str, env_params: EMSParams | None, dt: float) -> Policy:
+    ctrl, th = _split_ftc(key)
+    if ctrl.lower() != "paper" and not Path(ctrl).is_file():
+        raise PolicyError(f"policy {key!r}: controller file {ctrl!r} does not exist")
+    if th is not None and not Path(th).is_file():
+        raise PolicyError(f"policy {key!r}: thresholds file {th!r} does not exist")
+    fdi = importlib.import_module("baselines.fdi")
+    try:
+        return fdi.ftc_controller(ctrl, params=env_params, dt=dt, thresholds=th)
+    except ValueError as exc:  # ControllerError, FDIError
+        raise PolicyError(f"cannot build policy {key!r}: {exc}") from exc
+
+
 def make_policy(
     name_or_path: str | Path, env_params: EMSParams | None = None, dt: float = 1e-3
 ) -> Policy:
-    """Build a policy by registry name or from a controller JSON file.
+    """Build a policy by registry name, from a controller JSON file, or ``ftc:`` + one.
 
     Args:
         name_or_path: A registered name (:func:`registered_policies`, e.g.
-            ``"paper"``, ``"paper-ftc"``) or the path of a controller JSON file
-            (:func:`baselines.controllers.load_controller` format).
+            ``"paper"``, ``"paper-ftc"``), the path of a controller JSON file
+            (:func:`baselines.controllers.load_controller` format), or
+            ``"ftc:<controller JSON>[@<thresholds JSON>]"``: that controller
+            with the fault-tolerant gap (module docstring).
         env_params: Plant parameters the controller is built for (default:
             nominal :class:`~maglev_gym.params.EMSParams`).
         dt: Control period [s] (the env's ``dt``).
@@ -139,6 +180,8 @@ def make_policy(
     _load_lazy()
     if key in _REGISTRY:
         return _REGISTRY[key](env_params, dt)
+    if key.startswith(FTC_PREFIX):
+        return _make_ftc(key, env_params, dt)
     path = Path(key)
     if path.is_file():
         try:
@@ -147,11 +190,25 @@ def make_policy(
             raise PolicyError(f"cannot load policy file {key!r}: {exc}") from exc
     raise PolicyError(
         f"unknown policy {key!r}: neither a registered name {sorted(_REGISTRY)} "
-        "nor an existing controller JSON file"
+        f"nor an existing controller JSON file nor '{FTC_PREFIX}<controller JSON>'"
     )
 
 
 def policy_label(name_or_path: str | Path) -> str:
-    """Short display name: the registry name, or a JSON file's stem."""
+    """Short display name.
+
+    The registry name; a JSON file's stem; ``ftc:<controller stem>`` (plus
+    ``@<thresholds stem>``) for an ``ftc:`` spec, e.g.
+    ``"ftc:results/tune-controller/selected.json"`` -> ``"ftc:selected"``.
+    """
     key = str(name_or_path)
-    return key if key in _REGISTRY else Path(key).stem
+    if key in _REGISTRY:
+        return key
+    if key.startswith(FTC_PREFIX):
+        try:
+            ctrl, th = _split_ftc(key)
+        except PolicyError:
+            return key
+        label = FTC_PREFIX + (ctrl if ctrl.lower() == "paper" else Path(ctrl).stem)
+        return label if th is None else f"{label}@{Path(th).stem}"
+    return Path(key).stem
