@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from maglev_gym.config import EpisodeConfig
-from maglev_gym.faults import FaultSet, make_faults
+from maglev_gym.faults import FAULT_TYPE_IDS, FaultSet, fault_type_name, make_faults
 from maglev_gym.functional import (
     N_NOISE,
     TERMINATION_REASONS,
@@ -242,8 +242,9 @@ class BatchEngine:
             fs = self.faultsets[i]
             t = self.t[i]
             self.Y[i, :ns] = fs.apply(t, self.Y[i, :ns].copy(), self.fault_rngs[i])
-            self.fault_active[i] = fs.active(t)
-            self.fault_label[i] = fs.labels(t)
+            labels = fs.labels(t)  # 0 = healthy; non-zero exactly while a window is active
+            self.fault_label[i] = labels
+            self.fault_active[i] = labels != 0
 
     # -------------------------------------------------------------- outputs
     def observation(self) -> np.ndarray:
@@ -259,7 +260,15 @@ class BatchEngine:
 
     def fault_types(self, i: int) -> tuple[str, ...]:
         """Active fault type per sensor of row ``i`` ("none" when healthy)."""
-        fs = self.faultsets[i]
-        if fs is None:
-            return ("none",) * self.n_sensors
-        return fs.fault_types(self.t[i])
+        return tuple(fault_type_names()[self.fault_label[i]].tolist())
+
+
+def fault_type_names() -> np.ndarray:
+    """Fault type name of each label id (0 = "none"), as a fixed-width str array."""
+    global _NAMES
+    if _NAMES is None or len(_NAMES) != len(FAULT_TYPE_IDS):
+        _NAMES = np.array([fault_type_name(k) for k in range(len(FAULT_TYPE_IDS))])
+    return _NAMES
+
+
+_NAMES: np.ndarray | None = None

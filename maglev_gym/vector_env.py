@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from maglev_gym.config import OptionsError, resolve_options
-from maglev_gym.engine import BatchEngine
+from maglev_gym.engine import BatchEngine, fault_type_names
 from maglev_gym.env import ActionError, build_base_config, check_dt
 from maglev_gym.functional import TERMINATION_REASONS, info_block
 from maglev_gym.params import PARAM_INDEX
@@ -142,7 +142,7 @@ class MaglevEMSVectorEnv(VectorEnv):
             np.zeros((n, s.n), dtype=bool),
             np.zeros((n, s.n), dtype=np.int64),
             np.full((n, s.n), np.inf),
-            np.full((n, s.n), "none", dtype=object),
+            np.full((n, s.n), "none"),
         )
         for arr in self._healthy:
             arr.flags.writeable = False
@@ -257,11 +257,10 @@ class MaglevEMSVectorEnv(VectorEnv):
             block = info_block(eng.t, eng.X, eng.AUX, eng.P, np.empty((10, self.num_envs)))
         t, current, velocity, gap, u, u_cmd, zt, zddot, flux, gap_dev = block
         if eng.any_faulty:
-            n = self.num_envs
             fault_active = eng.fault_active.copy()
             fault_label = eng.fault_label.copy()
             fault_onset = eng.fault_onset.copy()
-            fault_type = np.array([eng.fault_types(i) for i in range(n)], dtype=object)
+            fault_type = fault_type_names()[fault_label]
         else:  # read-only constants: nothing can change them
             fault_active, fault_label, fault_onset, fault_type = self._healthy
         info: dict[str, Any] = {
