@@ -1,0 +1,6 @@
+"""Learned residual fault classifiers (torch) and RL policies (stable-baselines3).
+
+To come: they will train on :class:`maglev_gym.scenarios.ScenarioSampler` splits and
+implement the same ``predict()`` protocol as :mod:`baselines.controllers`, so that
+:mod:`baselines.evaluate` scores them with :mod:`baselines.metrics`.
+"""
