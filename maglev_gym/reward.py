@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym._spec import spec_from_dict
 from maglev_gym.functional import REWARD_FIELDS
 
 __all__ = ["RewardSpec", "RewardError"]
@@ -90,15 +91,5 @@ class RewardSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | RewardSpec | None) -> RewardSpec:
-        """Build from a dict, rejecting unknown keys."""
-        if data is None:
-            return cls()
-        if isinstance(data, RewardSpec):
-            return data
-        if not isinstance(data, dict):
-            raise RewardError(f"reward spec must be a dict, got {type(data).__name__}")
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(allowed))
-        if unknown:
-            raise RewardError(f"unknown reward key(s) {unknown}; allowed: {allowed}")
-        return cls(**data)
+        """Build from a dict (``None``: defaults), rejecting unknown keys."""
+        return spec_from_dict(cls, data, RewardError, "reward")

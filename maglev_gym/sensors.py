@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym._spec import spec_from_dict
+
 __all__ = ["SENSOR_NAMES", "SENSOR_UNITS", "SensorSpec", "SensorError"]
 
 SENSOR_NAMES: tuple[str, ...] = ("gap", "flux", "current", "accel")
@@ -119,16 +121,7 @@ class SensorSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | SensorSpec | None) -> SensorSpec:
-        """Build from a dict, rejecting unknown keys."""
-        if data is None:
-            return cls()
-        if isinstance(data, SensorSpec):
-            return data
-        if not isinstance(data, dict):
-            raise SensorError(f"sensor spec must be a dict, got {type(data).__name__}")
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            raise SensorError(f"unknown sensor key(s) {unknown}; allowed: {sorted(allowed)}")
-        data = {k: (tuple(v) if k.endswith("_range") else v) for k, v in data.items()}
-        return cls(**data)
+        """Build from a dict (``None``: defaults), rejecting unknown keys."""
+        if isinstance(data, dict):  # JSON gives ranges as lists
+            data = {k: (tuple(v) if k.endswith("_range") else v) for k, v in data.items()}
+        return spec_from_dict(cls, data, SensorError, "sensor")

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from maglev_gym._spec import spec_from_dict
+
 __all__ = [
     "TrackSpec",
     "TrackError",
@@ -107,18 +109,8 @@ class TrackSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | TrackSpec | None) -> TrackSpec:
-        """Build from a dict, rejecting unknown keys with the allowed ones listed."""
-        if data is None:
-            return cls()
-        if isinstance(data, TrackSpec):
-            return data
-        if not isinstance(data, dict):
-            raise TrackError(f"track spec must be a dict, got {type(data).__name__}")
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            raise TrackError(f"unknown track key(s) {unknown}; allowed: {sorted(allowed)}")
-        return cls(**data)
+        """Build from a dict (``None``: defaults), rejecting unknown keys."""
+        return spec_from_dict(cls, data, TrackError, "track")
 
     def replace(self, **changes: Any) -> TrackSpec:
         """Copy with fields changed (validated)."""

@@ -1,0 +1,35 @@
+"""Shared construction of the frozen spec dataclasses from plain dicts."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+def spec_from_dict(cls: type[T], data: Any, error: type[Exception], what: str) -> T:
+    """Build the dataclass ``cls`` from ``data`` (a dict, an instance, or None for defaults).
+
+    Args:
+        cls: A dataclass whose ``__post_init__`` validates the values.
+        data: ``None`` (defaults), an instance of ``cls`` (returned as is) or a dict
+            of field values.
+        error: Exception type raised for a non-dict or unknown keys.
+        what: Name of the spec in messages (e.g. ``"track"``).
+
+    Raises:
+        error: ``data`` is not a dict, or has keys that are not fields of ``cls``
+            (the message lists the allowed ones).
+    """
+    if data is None:
+        return cls()
+    if isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise error(f"{what} spec must be a dict, got {type(data).__name__}")
+    allowed = [f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")]
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise error(f"unknown {what} key(s) {unknown}; allowed: {allowed}")
+    return cls(**data)
