@@ -473,6 +473,7 @@ class ClassicalController:
             + [float(c[n][0]) for n in ("a_A", "a_B", "a_C", "a_D", "p_A", "p_B", "p_C", "p_D")]
         )
         self._default_gap = isinstance(self.gap_source, MeasuredGap)
+        self._n_states = 3 + int(self.gap_source.n_states)
         self._empty = np.zeros(1)
         self._state: np.ndarray | None = None
 
@@ -480,7 +481,31 @@ class ClassicalController:
     @property
     def n_states(self) -> int:
         """State entries per env."""
-        return 3 + int(self.gap_source.n_states)
+        return self._n_states
+
+    def _next_state(self, n: int, state: np.ndarray | None,
+                    episode_start: np.ndarray | None) -> np.ndarray:
+        """A fresh copy of the state to update: ``state`` (or the stored one), with
+        the ``episode_start`` rows reset; the initial state if there is none for ``n`` envs.
+
+        Raises:
+            ControllerError: ``state`` has the wrong shape.
+        """
+        if state is None:
+            state = self._state
+        if state is None or state.shape[0] != n:
+            return self.initial_state(n)
+        if state.shape != (n, self._n_states):
+            raise ControllerError(
+                f"state must have shape ({n}, {self._n_states}), got {state.shape}"
+            )
+        new = np.array(state, dtype=np.float64, copy=True)
+        if episode_start is not None:
+            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
+            k = np.count_nonzero(mask)  # much cheaper than mask.any() on tiny arrays
+            if k:
+                new[mask] = self.initial_state(k)
+        return new
 
     def initial_state(self, n_envs: int = 1) -> np.ndarray:
         """Initial state (operating point; ``u_prev = u_o``), shape ``(n_envs, n_states)``."""
@@ -525,20 +550,7 @@ class ClassicalController:
                 f"observation must have shape (obs_dim>=2,) or (n_envs, obs_dim), got {obs.shape}"
             )
         n = obs2.shape[0]
-        if state is None:
-            state = self._state
-        if state is None or state.shape[0] != n:
-            new = self.initial_state(n)
-        else:
-            if state.shape != (n, self.n_states):
-                raise ControllerError(
-                    f"state must have shape ({n}, {self.n_states}), got {state.shape}"
-                )
-            new = state.astype(np.float64, copy=True)
-            if episode_start is not None:
-                mask = np.asarray(episode_start, dtype=bool).reshape(-1)
-                if mask.any():
-                    new[mask] = self.initial_state(int(mask.sum()))
+        new = self._next_state(n, state, episode_start)
         if self._default_gap:
             gap = self._empty
             use_gap = False
