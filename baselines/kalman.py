@@ -17,8 +17,12 @@ variance of the measurements (spec: "the square of 1 % of that signal's
 peak", as for a sampled sensor). The steady-state gain is ``control.dlqe(Ad,
 I, C, W dt, V)``; the continuous Kalman-Bucy gain of the same design,
 ``control.lqe(A, I, C, W, V dt)`` (``V dt``: the intensity of white noise of
-per-sample variance ``V``), is kept as :attr:`SteadyStateKalman.L_continuous`
-for reference.
+per-sample variance ``V``), is available as :attr:`SteadyStateKalman.L_continuous`
+for reference. It is computed on first access only: for extreme ``W`` (e.g.
+``diag(1e3, 6e2, 3e-8)``, reachable by the tuner's wide bounds) the continuous
+Riccati solver rejects the problem as ill-conditioned although the discrete
+filter is fine; the property is then ``None`` and
+:attr:`SteadyStateKalman.L_continuous_error` says why.
 
 **Default noise.** ``V = diag((0.01 I_o)^2, (0.01 B_o)^2)``: 1 % of the nominal
 values, used in place of the deterministic response's peaks (which are close
@@ -36,6 +40,7 @@ covariance; dlqe's predictor gain is ``Ad K``).
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -160,7 +165,11 @@ class SteadyStateKalman:
     Attributes:
         K: (3, 2) filter-form gain. L: (3, 2) dlqe predictor gain (``Ad K``).
         P: (3, 3) a-priori steady-state error covariance.
-        L_continuous: (3, 2) continuous Kalman-Bucy gain (reference).
+        L_continuous: (3, 2) continuous Kalman-Bucy gain (reference; lazy, ``None``
+            if the continuous Riccati equation cannot be solved, see
+            :attr:`L_continuous_error`).
+        L_continuous_error: Why ``L_continuous`` is ``None`` (set on its first
+            access), else ``None``.
         x_hat: (n_envs, 3) current posterior estimate ``[i, zdot, gap_dev]``.
     """
 
@@ -179,17 +188,42 @@ class SteadyStateKalman:
         self.obs_index = tuple(int(i) for i in obs_index)
         A, B_u, C, Ad, Bud = discrete_model(self.params, self.dt)
         self.A, self.B_u, self.C, self.Ad, self.Bud = A, B_u, C, Ad, Bud
-        L, P, _ = control.dlqe(Ad, np.eye(3), C, self.W * self.dt, self.V)
+        try:
+            L, P, _ = control.dlqe(Ad, np.eye(3), C, self.W * self.dt, self.V)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise KalmanError(
+                f"discrete Riccati equation failed for W = {self.W.tolist()}, "
+                f"V = {self.V.tolist()}: {exc}"
+            ) from exc
         self.L = np.asarray(L)
         self.P = np.asarray(P)
         self.K = self.P @ C.T @ np.linalg.inv(C @ self.P @ C.T + self.V)
-        Lc, _, _ = control.lqe(A, np.eye(3), C, self.W, self.V * self.dt)
-        self.L_continuous = np.asarray(Lc)
+        self.L_continuous_error: str | None = None
         self._G = np.ascontiguousarray(Bud[:, 0])
         self._F = np.ascontiguousarray(Ad)
         self._H = np.ascontiguousarray(C)
         self._Kc = np.ascontiguousarray(self.K)
         self.x_hat = np.zeros((1, 3))
+
+    @cached_property
+    def L_continuous(self) -> np.ndarray | None:
+        """(3, 2) continuous Kalman-Bucy gain ``lqe(A, I, C, W, V dt)`` (reference only).
+
+        Computed on first access. ``None`` if the continuous Riccati solver
+        fails (ill-conditioned for extreme ``W``); the reason is then in
+        :attr:`L_continuous_error`. The filter itself never uses it.
+        """
+        import control
+
+        try:
+            Lc, _, _ = control.lqe(self.A, np.eye(3), self.C, self.W, self.V * self.dt)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self.L_continuous_error = (
+                f"continuous reference gain lqe(A, I, C, W, V dt) unavailable for "
+                f"W = {self.W.tolist()}: {exc}"
+            )
+            return None
+        return np.asarray(Lc)
 
     # ------------------------------------------------------------ batched use
     def reset(self, n_envs: int = 1) -> np.ndarray:

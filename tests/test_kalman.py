@@ -123,3 +123,44 @@ def test_bad_covariances():
     with pytest.raises(KalmanError, match="dt"):
         SteadyStateKalman(dt=-1.0)
     assert default_W(scale=2.0)[2, 2] == pytest.approx(2 * default_W()[2, 2])
+
+
+@pytest.mark.parametrize("W", [
+    np.diag([1e-12, 8.86, 1e-16]),        # the tuner's selected W (rounded)
+    np.diag([1e3, 6e2, 3e-8]),            # continuous Riccati: "very ill-conditioned"
+])
+def test_extreme_W_builds_filter_and_lazy_continuous_reference(W):
+    kf = SteadyStateKalman(W=W)
+    assert np.all(np.isfinite(kf.K)) and np.all(np.abs(np.linalg.eigvals(kf.Ad - kf.L @ kf.C)) < 1)
+    Lc = kf.L_continuous  # never raises: a gain, or None with the reason
+    if Lc is None:
+        assert "unavailable for W = " in kf.L_continuous_error
+    else:
+        assert Lc.shape == (3, 2) and kf.L_continuous_error is None
+
+
+def test_continuous_reference_failure_is_reported(monkeypatch):
+    import control
+
+    def boom(*args, **kwargs):
+        raise ValueError("the problem is very ill-conditioned")
+
+    kf = SteadyStateKalman(W=np.diag([1e3, 6e2, 3e-8]))
+    monkeypatch.setattr(control, "lqe", boom)
+    kf.__dict__.pop("L_continuous", None)
+    assert kf.L_continuous is None
+    assert "very ill-conditioned" in kf.L_continuous_error
+    assert "3e-08" in kf.L_continuous_error
+    x = kf.update(np.array([P.G_o, P.B_o, P.I_o]), P.u_o)  # the filter still runs
+    assert x.shape == (1, 3) and np.all(np.isfinite(x))
+
+
+def test_discrete_riccati_failure_is_kalman_error(monkeypatch):
+    import control
+
+    def boom(*args, **kwargs):
+        raise np.linalg.LinAlgError("singular")
+
+    monkeypatch.setattr(control, "dlqe", boom)
+    with pytest.raises(KalmanError, match="discrete Riccati equation failed for W = "):
+        SteadyStateKalman()
