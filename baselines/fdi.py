@@ -89,8 +89,18 @@ slow flux *drift* (0.1 T/s) leaves ``r_u`` at ``N A dB/dt`` ~ 2 V, below the
 threshold, while the gap tests fire: it is isolated as a gap fault and the
 suspension is lost (as without FTC). Extra white *noise* on the flux reading
 is isolated as a gap fault (``r_u`` averages it out); the loop survives.
-Extra noise on the current (0.5 A) is not detected (the smoothed residuals
-stay below the thresholds) and does no harm.
+Extra white noise on the current (0.5 A, scenario ``noise-current``, track
+``both``) is detected only now and then and then *misisolated as a gap
+fault*: it reaches the calculated gap as ``k_G x 0.5 A`` = 0.75 mm per
+sample, about 0.24 mm RMS after the 5 ms smoothing against ``h_mc`` = 0.69 mm,
+so the ``r_mc`` test is confirmed on the odd run of large samples, while
+``r_me`` (Kalman, about 0.4-0.7 ``h_me``) and the circuit test (``r_u``
+averages the noise out, about 0.1 ``h_u``) stay quiet. Measured with the
+paper gains, seeds 0-19: an alarm in 8 of 20 episodes (delay after the 1 s
+onset 0.2-3.2 s, mean 1.7 s), each isolating the gap sensor (isolation
+correct in 0 of 20); the other 12 pass without alarm. The loop survives in
+all 20 either way (after the wrong isolation it runs on the mean of est and
+calc, which both carry the current noise), with gap figures as without FTC.
 
 **Voting and reconfiguration** (``gap_used``, the gap fed to the outer loop,
 and ``flux_used``, the flux fed to the inner loop):

@@ -211,3 +211,15 @@ def test_isolation_catalogue():
     got = dict(zip(names, iso.tolist(), strict=True))
     assert got == EXPECTED
     assert alive.all(), [nm for nm, ok in zip(names, alive, strict=True) if not ok]
+
+
+def test_noise_current_sometimes_misisolated_as_gap_and_survives():
+    """Extra current noise (0.5 A): the r_mc test fires on some seeds and isolates the gap
+    sensor (never flux/current); the loop survives (module docstring of baselines.fdi)."""
+    from baselines.rollout import rollout_vector
+
+    recs = rollout_vector(paper_ftc(), "noise-current", list(range(20)), record_signals=False)
+    iso = np.array([r.isolated[-1] for r in recs])
+    assert set(iso.tolist()) <= {-1, 0}
+    assert 0 < (iso == 0).sum() < 20
+    assert all(r.metrics()["survived"] for r in recs)
