@@ -671,20 +671,7 @@ class FTCController(ClassicalController):
                 f"[gap, flux, current], got {obs.shape}"
             )
         n = obs2.shape[0]
-        if state is None:
-            state = self._state
-        if state is None or state.shape[0] != n:
-            new = self.initial_state(n)
-        else:
-            if state.shape != (n, self.n_states):
-                raise ControllerError(
-                    f"state must have shape ({n}, {self.n_states}), got {state.shape}"
-                )
-            new = np.array(state, dtype=np.float64, copy=True)
-            if episode_start is not None:
-                mask = np.asarray(episode_start, dtype=bool).reshape(-1)
-                if mask.any():
-                    new[mask] = self.initial_state(int(mask.sum()))
+        new = self._next_state(n, state, episode_start)
         gs = self.fdi
         if not obs2.flags.c_contiguous:
             obs2 = np.ascontiguousarray(obs2)
