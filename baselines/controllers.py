@@ -78,6 +78,7 @@ __all__ = [
     "MeasuredGap",
     "ClassicalController",
     "load_controller",
+    "observation_batch",
 ]
 
 GAIN_FIELDS: tuple[str, ...] = ("G_i", "t_i", "G_p", "k", "tau")
@@ -373,6 +374,26 @@ class MeasuredGap:
         return obs[:, 0], state
 
 
+def observation_batch(observation: Any, min_dim: int, names: str) -> tuple[np.ndarray, bool]:
+    """``(obs (n_envs, obs_dim) float64, single)`` from one observation or a batch.
+
+    Raises:
+        ControllerError: not of shape ``(obs_dim,)`` or ``(n_envs, obs_dim)`` with
+            ``obs_dim >= min_dim`` (``names`` says what the columns are).
+    """
+    obs = observation
+    if not (isinstance(obs, np.ndarray) and obs.dtype == np.float64):
+        obs = np.asarray(obs, dtype=np.float64)
+    single = obs.ndim == 1
+    obs2 = obs.reshape(1, -1) if single else obs
+    if obs2.ndim != 2 or obs2.shape[1] < min_dim:
+        raise ControllerError(
+            f"observation must have shape (obs_dim>={min_dim},) or (n_envs, obs_dim>={min_dim})"
+            f" {names}, got {obs.shape}"
+        )
+    return obs2, single
+
+
 # --------------------------------------------------------------------------- kernel
 @njit(cache=True)
 def _step_kernel(obs, gap, use_gap, state, coef, out):  # pragma: no cover - numba
@@ -540,15 +561,7 @@ class ClassicalController:
             ``(action, state)``: action ``(1,)`` or ``(n_envs, 1)`` in [-1, 1];
             the new state (a fresh array, also stored).
         """
-        obs = observation
-        if not (isinstance(obs, np.ndarray) and obs.dtype == np.float64):
-            obs = np.asarray(obs, dtype=np.float64)
-        single = obs.ndim == 1
-        obs2 = obs.reshape(1, -1) if single else obs
-        if obs2.ndim != 2 or obs2.shape[1] < 2:
-            raise ControllerError(
-                f"observation must have shape (obs_dim>=2,) or (n_envs, obs_dim), got {obs.shape}"
-            )
+        obs2, single = observation_batch(observation, 2, "[gap, flux, ...]")
         n = obs2.shape[0]
         new = self._next_state(n, state, episode_start)
         if self._default_gap:

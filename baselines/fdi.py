@@ -145,6 +145,7 @@ from baselines.controllers import (
     ControllerError,
     _step_kernel,
     load_controller,
+    observation_batch,
 )
 from baselines.kalman import SteadyStateKalman
 from maglev_gym.params import EMSParams
@@ -660,16 +661,7 @@ class FTCController(ClassicalController):
 
         The observation needs at least ``[gap, flux, current]``.
         """
-        obs = observation
-        if not (isinstance(obs, np.ndarray) and obs.dtype == np.float64):
-            obs = np.asarray(obs, dtype=np.float64)
-        single = obs.ndim == 1
-        obs2 = obs.reshape(1, -1) if single else obs
-        if obs2.ndim != 2 or obs2.shape[1] < 3:
-            raise ControllerError(
-                "observation must have shape (obs_dim>=3,) or (n_envs, obs_dim>=3) "
-                f"[gap, flux, current], got {obs.shape}"
-            )
+        obs2, single = observation_batch(observation, 3, "[gap, flux, current]")
         n = obs2.shape[0]
         new = self._next_state(n, state, episode_start)
         gs = self.fdi
