@@ -12,9 +12,11 @@ generator (a reset with a seed) it seeds its compiled noise stream from it
 roughness and sensor noise from that stream, only for the channels in use
 (roughness on a rough track; gap, flux, current and accelerometer noise where
 their std is not zero), in that order. A reset without a seed continues the
-stream. At every reset into a configuration with faults the row also draws one
-integer from its generator that seeds the generator of its faults. So a row's
-randomness depends only on its own seed and on the steps and resets it has run.
+stream. At every reset into a configuration with random faults (``noise``,
+``intermittent``, ``coloured_zero``) the row also seeds one compiled stream per
+such fault from its generator, in list order (as ``FaultSet.reset`` does for
+the fault objects). So a row's randomness depends only on its own seed and on
+the steps and resets it has run.
 
 Layout: a structure of arrays (one column per env), see
 :mod:`maglev_gym.functional`.
@@ -25,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from maglev_gym import fault_kernel as fk
 from maglev_gym.config import EpisodeConfig
-from maglev_gym.faults import FAULT_TYPE_IDS, FaultSet, fault_type_name, make_faults
+from maglev_gym.faults import FAULT_TYPE_IDS, CompiledFault, FaultSet, fault_type_name, make_faults
 from maglev_gym.functional import (
     N_NOISE,
     TERMINATION_REASONS,
@@ -68,7 +71,8 @@ def _fill_columns(rows, P, p, T, tr, SD, sd, CH, ch, X, x0, AUX, aux0, t, term, 
 class _ConfigArrays:
     """The columns a configuration writes into the engine, computed once per config."""
 
-    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "aux0")
+    __slots__ = ("cfg", "P", "T", "sens_std", "x0", "u_hold", "saturating", "channels", "aux0",
+                 "faults_compiled", "fault_onsets", "slots", "random_slots")
 
     def __init__(self, cfg: EpisodeConfig, dt: float) -> None:
         p = cfg.params
@@ -85,6 +89,29 @@ class _ConfigArrays:
         self.channels = np.array([self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0,
                                   s.current_noise > 0, s.accelerometer and s.accel_noise > 0])
         self.aux0 = np.array([self.u_hold, self.u_hold, 0.0, 0.0, 0.0, 0.0])
+        # Faults: validated once; compiled types become slot parameters.
+        self.faults_compiled = True
+        self.fault_onsets = np.full(s.n, np.inf)
+        self.slots: tuple[np.ndarray, ...] = ()
+        self.random_slots: list[int] = []
+        if cfg.faults:
+            fs = FaultSet(make_faults(list(cfg.faults)), s.names)
+            onsets = np.asarray(fs.onsets, dtype=np.float64)
+            self.fault_onsets = np.where(np.isnan(onsets), np.inf, onsets)
+            self.faults_compiled = all(isinstance(f, CompiledFault) for f in fs.faults)
+            if self.faults_compiled:
+                index = {name: k for k, name in enumerate(s.names)}
+                fl = fs.faults
+                self.slots = (
+                    np.array([f.kind for f in fl], dtype=np.int64),
+                    np.array([index[f.sensor] for f in fl], dtype=np.int64),
+                    np.array([f.onset for f in fl]),
+                    np.array([f.end for f in fl]),
+                    np.array([f.magnitude for f in fl], dtype=np.float64),
+                    np.array([f.kernel_params()[0] for f in fl], dtype=np.float64),
+                    np.array([f.kernel_params()[1] for f in fl], dtype=np.float64),
+                )
+                self.random_slots = [k for k, f in enumerate(fl) if f.kind in fk.RANDOM_KINDS]
 
 
 class BatchEngine:
@@ -126,7 +153,20 @@ class BatchEngine:
         self.faultsets: list[FaultSet | None] = [None] * n
         self.configs: list[EpisodeConfig | None] = [None] * n
         self._faulty = np.zeros(n, dtype=bool)
+        self._py_faulty = np.zeros(n, dtype=bool)
         self.any_faulty = False
+        # Compiled fault slots (fault_kernel): env i owns slots i*K .. i*K + count[i] - 1.
+        self._K = K = 2
+        self.fault_count = np.zeros(n, dtype=np.int64)
+        self.f_kind = np.zeros(n * K, dtype=np.int64)
+        self.f_sensor = np.zeros(n * K, dtype=np.int64)
+        self.f_onset = np.full(n * K, np.inf)
+        self.f_end = np.full(n * K, np.inf)
+        self.f_mag = np.zeros(n * K)
+        self.f_p0 = np.zeros(n * K)
+        self.f_p1 = np.zeros(n * K)
+        self.f_state = np.full((fk.N_STATE, n * K), np.nan)
+        self.f_S = np.zeros((4, n * K), dtype=np.uint64)
         self._saturating = np.zeros(n, dtype=bool)
         self.sat = False
         self.fault_active = np.zeros((n, ns), dtype=bool)
@@ -178,24 +218,59 @@ class BatchEngine:
                 self._apply_faults(faulty)
 
     def _set_faults(self, i: int, cfg: EpisodeConfig, rng: np.random.Generator) -> None:
-        if cfg.faults:
-            fault_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
-            fs = FaultSet(make_faults(list(cfg.faults)), cfg.sensors.names)
-            fs.reset(fault_rng)
-            self.fault_rngs[i] = fault_rng
-            self.faultsets[i] = fs
-            self._faulty[i] = True
-            self.any_faulty = True
-            onsets = np.asarray(fs.onsets, dtype=np.float64)
-            self.fault_onset[i] = np.where(np.isnan(onsets), np.inf, onsets)
-        elif self._faulty[i]:
-            self.fault_rngs[i] = None
-            self.faultsets[i] = None
+        self.fault_count[i] = 0
+        self.faultsets[i] = None
+        self.fault_rngs[i] = None
+        self.fault_active[i] = False
+        self.fault_label[i] = 0
+        if not cfg.faults:
             self._faulty[i] = False
+            self._py_faulty[i] = False
             self.any_faulty = bool(self._faulty.any())
             self.fault_onset[i] = np.inf
-            self.fault_active[i] = False
-            self.fault_label[i] = 0
+            return
+        arr = self._arrays(cfg)
+        self._faulty[i] = True
+        self.any_faulty = True
+        self.fault_onset[i] = arr.fault_onsets
+        if arr.faults_compiled:
+            # Compiled slots; the random ones get streams seeded from the env's
+            # generator, in list order, exactly as FaultSet.reset(rng) seeds them.
+            self._py_faulty[i] = False
+            m = len(arr.slots[0])
+            self._ensure_slots(m)
+            j0 = i * self._K
+            sl = slice(j0, j0 + m)
+            (self.f_kind[sl], self.f_sensor[sl], self.f_onset[sl], self.f_end[sl],
+             self.f_mag[sl], self.f_p0[sl], self.f_p1[sl]) = arr.slots
+            self.f_state[:, sl] = fk.initial_state()[:, None]
+            for k in arr.random_slots:
+                self.f_S[:, j0 + k] = seed_state(rng)
+            self.fault_count[i] = m
+        else:  # a user-registered fault type: its Python objects step it
+            self._py_faulty[i] = True
+            fs = FaultSet(make_faults(list(cfg.faults)), cfg.sensors.names)
+            fs.reset(rng)
+            self.faultsets[i] = fs
+            self.fault_rngs[i] = rng
+
+    def _ensure_slots(self, k: int) -> None:
+        """Grow the per-env fault slots to at least ``k`` (keeping existing ones)."""
+        if k <= self._K:
+            return
+        n, K, K2 = self.n, self._K, max(k, 2 * self._K)
+
+        def grow(a, fill):
+            b = np.full(a.shape[:-1] + (n * K2,), fill, dtype=a.dtype)
+            b.reshape(a.shape[:-1] + (n, K2))[..., :K] = a.reshape(a.shape[:-1] + (n, K))
+            return b
+
+        self.f_kind, self.f_sensor = grow(self.f_kind, 0), grow(self.f_sensor, 0)
+        self.f_onset, self.f_end = grow(self.f_onset, np.inf), grow(self.f_end, np.inf)
+        self.f_mag, self.f_p0, self.f_p1 = grow(self.f_mag, 0), grow(self.f_p0, 0), grow(
+            self.f_p1, 0)
+        self.f_state, self.f_S = grow(self.f_state, np.nan), grow(self.f_S, 0)
+        self._K = K2
 
     # ----------------------------------------------------------------- step
     def step(self, action: np.ndarray, active: np.ndarray) -> None:
@@ -237,14 +312,21 @@ class BatchEngine:
         return obs, rewards, terminated, truncated, autoreset, block, n_term, n_reset
 
     def _apply_faults(self, rows) -> None:
-        ns = self.n_sensors
-        for i in rows:
-            fs = self.faultsets[i]
-            t = self.t[i]
-            self.Y[i, :ns] = fs.apply(t, self.Y[i, :ns].copy(), self.fault_rngs[i])
-            labels = fs.labels(t)  # 0 = healthy; non-zero exactly while a window is active
-            self.fault_label[i] = labels
-            self.fault_active[i] = labels != 0
+        rows = np.asarray(rows, dtype=np.int64)
+        fk.apply_slots(rows, self.t, self.Y, self.fault_count, self.f_kind, self.f_sensor,
+                       self.f_onset, self.f_end, self.f_mag, self.f_p0, self.f_p1,
+                       self.f_state, self.f_S, self.fault_label, self.fault_active)
+        if self._py_faulty.any():
+            ns = self.n_sensors
+            for i in rows.tolist():
+                fs = self.faultsets[i]
+                if fs is None:
+                    continue
+                t = self.t[i]
+                self.Y[i, :ns] = fs.apply(t, self.Y[i, :ns].copy(), self.fault_rngs[i])
+                labels = fs.labels(t)  # 0 = healthy; non-zero exactly while a window is on
+                self.fault_label[i] = labels
+                self.fault_active[i] = labels != 0
 
     # -------------------------------------------------------------- outputs
     def observation(self) -> np.ndarray:

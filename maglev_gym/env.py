@@ -277,7 +277,7 @@ class MaglevEMSEnv(gym.Env):
         x = eng.X[:, 0]
         current, velocity, gap = x.tolist()
         u, u_cmd, zt_dot, zddot, flux, t = eng.AUX[:, 0].tolist()
-        if eng.faultsets[0] is None:
+        if not eng._faulty[0]:
             n = eng.n_sensors
             active = np.zeros(n, dtype=bool)
             label = np.zeros(n, dtype=np.int64)

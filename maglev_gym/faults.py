@@ -79,6 +79,8 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from maglev_gym import fault_kernel as fk
+from maglev_gym.rng import seed_state
 from maglev_gym.sensors import SENSOR_NAMES
 
 __all__ = [
@@ -386,76 +388,95 @@ def _check_time(fault: Fault, t: float, last_t: float | None) -> float:
     return dt
 
 
+@dataclass(kw_only=True)
+class CompiledFault(Fault):
+    """A built-in fault whose step is :func:`maglev_gym.fault_kernel.fault_step`.
+
+    The same compiled step runs here (one reading at a time) and in the env's
+    batch engine (all faulty envs at once), so each type's logic exists once.
+    Randomness comes from the fault's own xoshiro256** stream, seeded from the
+    generator given to :meth:`reset` (or to the first :meth:`apply` after
+    construction); types that draw nothing take nothing from it.
+    """
+
+    kind: ClassVar[int] = 0
+    _st: np.ndarray = field(default=None, init=False, repr=False, compare=False)
+    _S: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _last_t: float | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self._st = fk.initial_state().reshape(fk.N_STATE, 1)
+
+    def kernel_params(self) -> tuple[float, float]:
+        """``(p0, p1)`` of the compiled step (:data:`maglev_gym.fault_kernel.PARAMS`)."""
+        return 0.0, 0.0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self._st = fk.initial_state().reshape(fk.N_STATE, 1)
+        self._S = seed_state(rng).reshape(4, 1) if self.kind in fk.RANDOM_KINDS else None
+        self._last_t = None
+
+    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
+        _check_time(self, t, self._last_t)
+        self._last_t = t
+        if self._S is None:
+            self._S = (seed_state(rng) if self.kind in fk.RANDOM_KINDS
+                       else np.zeros(4, dtype=np.uint64)).reshape(4, 1)
+        p0, p1 = self.kernel_params()
+        return fk.fault_step(self.kind, float(t), float(value), self.onset, self.end,
+                             float(self.magnitude), p0, p1, self._st, self._S, 0)
+
+
 @register_fault
 @dataclass(kw_only=True)
-class BiasFault(Fault):
+class BiasFault(CompiledFault):
     """Constant offset: ``y + magnitude`` [sensor unit]."""
 
     type_name: ClassVar[str] = "bias"
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        return value + self.magnitude if self.window_active(t) else value
+    kind: ClassVar[int] = fk.BIAS
 
 
 @register_fault
 @dataclass(kw_only=True)
-class DriftFault(Fault):
+class DriftFault(CompiledFault):
     """Linear drift from the onset: ``y + magnitude * (t - onset)`` (magnitude per s)."""
 
     type_name: ClassVar[str] = "drift"
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        return value + self.magnitude * (t - self.onset) if self.window_active(t) else value
+    kind: ClassVar[int] = fk.DRIFT
 
 
 @register_fault
 @dataclass(kw_only=True)
-class GainFault(Fault):
+class GainFault(CompiledFault):
     """Scale-factor error: ``y * magnitude`` (dimensionless factor)."""
 
     type_name: ClassVar[str] = "gain"
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        return value * self.magnitude if self.window_active(t) else value
+    kind: ClassVar[int] = fk.GAIN
 
 
 @register_fault
 @dataclass(kw_only=True)
-class StuckFault(Fault):
+class StuckFault(CompiledFault):
     """Output frozen at the last reading before the onset (``magnitude`` unused)."""
 
     type_name: ClassVar[str] = "stuck"
-    _held: float | None = field(default=None, init=False, repr=False, compare=False)
-
-    def reset(self, rng: np.random.Generator) -> None:
-        self._held = None
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        if not self.window_active(t):
-            self._held = value
-            return value
-        if self._held is None:
-            self._held = value
-        return self._held
+    kind: ClassVar[int] = fk.STUCK
 
 
 @register_fault
 @dataclass(kw_only=True)
-class NoiseFault(Fault):
+class NoiseFault(CompiledFault):
     """Precision loss: ``y + N(0, magnitude^2)`` (magnitude = extra std, >= 0)."""
 
     type_name: ClassVar[str] = "noise"
+    kind: ClassVar[int] = fk.NOISE
     magnitude_min: ClassVar[float] = 0.0
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        if not self.window_active(t):
-            return value
-        return value + self.magnitude * float(rng.standard_normal())
 
 
 @register_fault
 @dataclass(kw_only=True)
-class DropoutFault(Fault):
+class DropoutFault(CompiledFault):
     """Signal lost: the reading is ``value`` (default 0.0; ``"nan"`` for NaN).
 
     Attributes:
@@ -463,6 +484,7 @@ class DropoutFault(Fault):
     """
 
     type_name: ClassVar[str] = "dropout"
+    kind: ClassVar[int] = fk.DROPOUT
     value: float | str = 0.0
     _out: float = field(default=0.0, init=False, repr=False, compare=False)
 
@@ -476,14 +498,18 @@ class DropoutFault(Fault):
             self.value = _real(owner, "value", self.value)
             self._out = self.value
 
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        return self._out if self.window_active(t) else value
+    def kernel_params(self) -> tuple[float, float]:
+        return self._out, 0.0
 
 
 @register_fault
 @dataclass(kw_only=True)
-class IntermittentFault(Fault):
+class IntermittentFault(CompiledFault):
     """Random on/off dropouts to 0.0 (a two-state Markov chain).
+
+    Starts "on" at the onset; each later step switches with the exact
+    two-state transition probability over the step (rates ``1/mean_on``,
+    ``1/mean_off``).
 
     Attributes:
         mean_on: Mean dwell time in the "on" (dropped-out) state [s] (> 0).
@@ -491,10 +517,9 @@ class IntermittentFault(Fault):
     """
 
     type_name: ClassVar[str] = "intermittent"
+    kind: ClassVar[int] = fk.INTERMITTENT
     mean_on: float = 0.05
     mean_off: float = 0.2
-    _on: bool = field(default=False, init=False, repr=False, compare=False)
-    _last_t: float | None = field(default=None, init=False, repr=False, compare=False)
 
     def _validate_params(self, owner: str) -> None:
         self.mean_on = _real(owner, "mean_on", self.mean_on, low=0.0, low_open=True)
@@ -505,35 +530,21 @@ class IntermittentFault(Fault):
         """Long-run fraction of time "on": ``mean_on / (mean_on + mean_off)``."""
         return self.mean_on / (self.mean_on + self.mean_off)
 
-    def reset(self, rng: np.random.Generator) -> None:
-        self._on = False
-        self._last_t = None
+    def kernel_params(self) -> tuple[float, float]:
+        return self.mean_on, self.mean_off
 
     def label(self, t: float) -> bool:
-        return self.window_active(t) and self._on
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        if not self.window_active(t):
-            self._on = False
-            return value
-        if self._last_t is None:
-            self._on = True
-        else:
-            dt = _check_time(self, t, self._last_t)
-            # Exact two-state transition over dt (rates a = 1/mean_on, b = 1/mean_off).
-            a, b = 1.0 / self.mean_on, 1.0 / self.mean_off
-            decay = 1.0 - math.exp(-(a + b) * dt)
-            p_switch = (a if self._on else b) / (a + b) * decay
-            if float(rng.random()) < p_switch:
-                self._on = not self._on
-        self._last_t = t
-        return 0.0 if self._on else value
+        return self.window_active(t) and bool(self._st[2, 0])
 
 
 @register_fault
 @dataclass(kw_only=True)
-class ColouredZeroFault(Fault):
+class ColouredZeroFault(CompiledFault):
     """Sensor damaged: output is coloured noise around ``level`` (spec section 10).
+
+    ``x_k = phi x_{k-1} + magnitude sqrt(1 - phi^2) w_k``, ``phi = exp(-2 pi cutoff_hz dt)``
+    (exact discretisation of an Ornstein-Uhlenbeck process), ``x`` drawn from its
+    stationary distribution at the first step in the window.
 
     Attributes:
         level: Absolute reading the output varies around (sensor unit).
@@ -541,11 +552,10 @@ class ColouredZeroFault(Fault):
     """
 
     type_name: ClassVar[str] = "coloured_zero"
+    kind: ClassVar[int] = fk.COLOURED
     magnitude_min: ClassVar[float] = 0.0
     level: float = 0.0
     cutoff_hz: float = 20.0
-    _x: float = field(default=0.0, init=False, repr=False, compare=False)
-    _last_t: float | None = field(default=None, init=False, repr=False, compare=False)
 
     def _validate_params(self, owner: str) -> None:
         self.level = _real(owner, "level", self.level)
@@ -555,21 +565,8 @@ class ColouredZeroFault(Fault):
         """AR(1) coefficient ``exp(-2 pi cutoff_hz dt)`` for a step ``dt`` [s]."""
         return math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
 
-    def reset(self, rng: np.random.Generator) -> None:
-        self._x = 0.0
-        self._last_t = None
-
-    def apply(self, t: float, value: float, rng: np.random.Generator) -> float:
-        if not self.window_active(t):
-            return value
-        w = float(rng.standard_normal())
-        if self._last_t is None:
-            self._x = self.magnitude * w
-        else:
-            phi = self.ar_coefficient(_check_time(self, t, self._last_t))
-            self._x = phi * self._x + self.magnitude * math.sqrt(1.0 - phi * phi) * w
-        self._last_t = t
-        return self.level + self._x
+    def kernel_params(self) -> tuple[float, float]:
+        return self.level, self.cutoff_hz
 
 
 def make_fault(spec: Mapping[str, Any] | Fault) -> Fault:
