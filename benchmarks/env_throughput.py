@@ -108,6 +108,14 @@ def main() -> None:
             print(f"{'':<28}goal at N=1024: >= 5,000,000 env-steps/s "
                   f"({'met' if native >= 5e6 else 'missed'}) and >= 50x SyncVectorEnv "
                   f"({'met' if native >= 50 * sync else 'missed'})")
+    # Every sub-env faulty from t = 0, so that the whole run measures the faulty path.
+    faulty = gym.make_vec("MaglevEMS-v0", num_envs=1024, vectorization_mode="vector_entry_point",
+                          faults=[{"type": "coloured_zero", "sensor": "gap", "onset": 0.0,
+                                   "magnitude": 1e-3}])
+    rate = vector_rate(faulty, args.seconds, 1024, True)
+    rows["vector_1024_faulty"] = {"maglev_native": rate}
+    print(f"{'native N=1024, all faulty':<28}{rate:>14,.0f}"
+          "   (coloured_zero gap fault in every sub-env, compiled fault path)")
     meta = {"python": platform.python_version(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "gymnasium": gym.__version__, "seconds": args.seconds}
     if args.json:
