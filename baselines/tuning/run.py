@@ -757,17 +757,23 @@ def validate_controller(problem: ControllerProblem, out_dir: str | Path, n_seeds
     return res
 
 
+def _offline_estimate(r: Any, kf: Any) -> np.ndarray:
+    """Gap-deviation estimate [m] of ``kf`` run offline on a record's current, flux and voltage."""
+    obs = np.asarray(r.obs, dtype=float)
+    volt = np.asarray(r.voltage, dtype=float)
+    x = np.zeros((1, 3))
+    est = np.zeros(obs.shape[0])
+    for k in range(1, obs.shape[0]):
+        x = kf.step(x, obs[k:k + 1], volt[k])
+        est[k] = x[0, 2]
+    return est
+
+
 def _iae_env(records: Sequence[Any], kf: Any, transient: float) -> float:
     """Mean relative IAE of the offline Kalman gap estimate over records (``t >= transient``)."""
     vals = []
     for r in records:
-        obs = np.asarray(r.obs, dtype=float)
-        volt = np.asarray(r.voltage, dtype=float)
-        x = np.zeros((1, 3))
-        est = np.zeros(obs.shape[0])
-        for k in range(1, obs.shape[0]):
-            x = kf.step(x, obs[k:k + 1], volt[k])
-            est[k] = x[0, 2]
+        est = _offline_estimate(r, kf)
         g = np.asarray(r.gap, dtype=float) - float(r.G_o)
         m = np.asarray(r.t) >= transient
         vals.append(np.abs(g[m] - est[m]).sum() / np.abs(g[m]).sum())
@@ -809,6 +815,58 @@ def validate_kalman(problem: KalmanProblem, out_dir: str | Path, n_seeds: int = 
                      "linear": {"det_iae": lin["det_iae"], "sto_iae": lin["sto_iae"]},
                      "env": {"det_iae": _iae_env(grad, kf, 0.0),
                              "sto_iae": _iae_env(rough, kf, 0.5)}}
+    res["estimate_failure_png"] = str(plot_estimate_failure(
+        {name: SteadyStateKalman(problem.params, problem.dt, W=W, V=problem.V)
+         for name, W in (("tuned W", np.diag(selected["W"])), ("default W", default_W()))},
+        out / "estimate_failure.png", problem.dt))
     res["wall_s"] = time.perf_counter() - t0
     write_json(res, out / "validation.json")
     return res
+
+
+def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float = 1e-3,
+                          seed: int = 0) -> Path:
+    """The Kalman gap estimates in the source's gap-sensor failure (spec section 10).
+
+    ``paper-ftc`` keeps the suspension on ``paper-gap-failure-gradient``; each
+    filter of ``filters`` runs offline on the recorded current, flux and
+    applied voltage (it never uses the failing gap sensor). Top: true,
+    measured and estimated gaps; bottom: estimation errors. Written atomically.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from baselines.policies import make_policy
+    from baselines.rollout import rollout
+
+    rec = rollout(make_policy("paper-ftc", dt=dt), "paper-gap-failure-gradient", seed,
+                  env_kwargs={"dt": dt})
+    t = np.asarray(rec.t)
+    g = (np.asarray(rec.gap) - rec.G_o) * 1e3
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax1.plot(t, (np.asarray(rec.measured_gap) - rec.G_o) * 1e3, lw=0.6, color="0.6",
+             label="measured (sensor fails at 1 s)")
+    ax1.plot(t, g, color="k", lw=1.5, label="true")
+    for name, kf in filters.items():
+        est = _offline_estimate(rec, kf) * 1e3
+        ax1.plot(t, est, lw=1.0, label=f"Kalman estimate, {name}")
+        ax2.plot(t, est - g, lw=0.8, label=f"{name}: rms {np.sqrt(np.mean((est - g) ** 2)):.3f} mm")
+    ax1.axvline(1.0, color="r", ls=":", lw=1)
+    ax1.set_ylabel("gap deviation G - G_o [mm]")
+    ax1.set_ylim(-20, 12)
+    ax1.legend(fontsize=8, loc="lower left")
+    ax1.set_title("paper-gap-failure-gradient (paper-ftc in the loop, seed 0)")
+    ax2.set_ylabel("estimate - true [mm]")
+    ax2.set_xlabel("time [s]")
+    ax2.legend(fontsize=8)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
