@@ -265,3 +265,12 @@ def test_full_budget_controller_feasible_under_spec(tmp_path):
     assert all(r["meets_spec"] for r in rows)
     best = min(r["zddot_rms"] for r in rows)
     assert best <= published_row(pr)["zddot_rms"]
+
+
+def test_plot_estimate_failure_writes_png(tmp_path):
+    from baselines.kalman import SteadyStateKalman
+    from baselines.tuning.run import plot_estimate_failure
+
+    path = plot_estimate_failure({"default W": SteadyStateKalman()}, tmp_path / "est.png")
+    assert path.exists() and path.stat().st_size > 10_000
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left over
