@@ -227,3 +227,26 @@ def test_render_frame():
     frame = env.render()
     assert frame.shape == (360, 640, 3) and frame.dtype == np.uint8
     assert frame.std() > 10  # something is drawn
+
+
+def test_sb3_ppo_runs_on_the_env():
+    """End-to-end: an SB3 algorithm trains a few steps and its predict() drives the env."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(MaglevEMSEnv, n_envs=2, seed=0,
+                        env_kwargs={"scenario_sampler": _train_sampler()})
+    model = sb3.PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0,
+                    device="cpu")
+    model.learn(total_timesteps=128)
+    env = MaglevEMSEnv()
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
+    env.step(action)
+
+
+def _train_sampler():
+    from maglev_gym.scenarios import ScenarioSampler
+
+    return ScenarioSampler("train")
