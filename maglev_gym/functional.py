@@ -192,7 +192,8 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
             Y[i, 1] = b if math.isfinite(b) else 0.0
             Y[i, 2] = c if math.isfinite(c) else 0.0
             Y[i, 3] = acc if math.isfinite(acc) else 0.0
-        t[i] = t[i] + dt
+        # k dt exactly (k = number of periods), not a running sum that drifts by ulps.
+        t[i] = math.floor(t[i] / dt + 1.5) * dt
         AUX[5, i] = t[i]
 
 

@@ -250,3 +250,12 @@ def _train_sampler():
     from maglev_gym.scenarios import ScenarioSampler
 
     return ScenarioSampler("train")
+
+
+def test_time_is_exactly_steps_times_dt():
+    env = MaglevEMSEnv(track="none", sensors={"gap_noise": 0, "flux_noise": 0,
+                                              "current_noise": 0})
+    env.reset(seed=0)
+    for k in range(1, 3001):
+        *_, info = env.step(np.zeros(1))
+        assert info["time"] == k * env.dt
