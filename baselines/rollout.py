@@ -308,6 +308,16 @@ def _reset_vector(venv: Any, seeds: list[int], options: dict[str, Any]):
 
 
 # ----------------------------------------------------------------- rollouts
+def _make_kwargs(sc: Any, env_kwargs: dict[str, Any] | None) -> tuple[dict[str, Any], float]:
+    """``(gym.make kwargs, dt)`` for a scenario: the episode length from its duration."""
+    kw = _env_kwargs(env_kwargs)
+    dt = float(kw.get("dt", 1e-3))
+    steps = _max_steps(sc, dt)
+    if steps is not None:
+        kw["max_episode_steps"] = steps
+    return kw, dt
+
+
 def rollout(
     policy: Policy,
     scenario: str | Scenario,
@@ -335,16 +345,12 @@ def rollout(
     """
     seed = _check_seed(seed)
     sc = resolve_scenario(scenario)
-    kw = _env_kwargs(env_kwargs)
+    kw, dt = _make_kwargs(sc, env_kwargs)
     kw.setdefault("disable_env_checker", True)
-    dt = float(kw.get("dt", 1e-3))
-    steps = _max_steps(sc, dt)
-    if steps is not None:
-        kw["max_episode_steps"] = steps
     env = gym.make(ENV_ID, **kw)
     try:
         base = env.unwrapped
-        limit = steps if steps is not None else env.spec.max_episode_steps
+        limit = kw.get("max_episode_steps") or env.spec.max_episode_steps
         obs, info = env.reset(seed=seed, options={"scenario": sc})
         rec = _Recorder(1, (limit or 5000) + 1, len(base.sensor_names), record_signals,
                         isinstance(policy, Diagnoser), isinstance(policy, SignalProvider))
@@ -405,12 +411,8 @@ def rollout_vector(
     if not seeds:
         raise RolloutError("seeds must be a non-empty sequence of integers >= 0")
     sc = resolve_scenario(scenario)
-    kw = _env_kwargs(env_kwargs)
+    kw, dt = _make_kwargs(sc, env_kwargs)
     kw.pop("disable_env_checker", None)
-    dt = float(kw.get("dt", 1e-3))
-    steps = _max_steps(sc, dt)
-    if steps is not None:
-        kw["max_episode_steps"] = steps
     n = len(seeds)
     venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     try:

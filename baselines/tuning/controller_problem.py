@@ -139,6 +139,21 @@ class TuningError(ValueError):
     """Bad tuning configuration (bounds, preset, budget, checkpoint or output)."""
 
 
+def check_bounds(bounds: Any, fields: Sequence[str]) -> dict[str, tuple[float, float]]:
+    """Validated ``{field: (lo, hi)}`` search bounds (positive: the variables are log10).
+
+    Raises:
+        TuningError: keys other than ``fields``, or a pair that is not ``0 < lo < hi``.
+    """
+    b = dict(bounds)
+    if sorted(b) != sorted(fields):
+        raise TuningError(f"bounds must have exactly the keys {list(fields)}, got {sorted(b)}")
+    for name, (lo, hi) in b.items():
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+            raise TuningError(f"bounds[{name!r}] = ({lo!r}, {hi!r}) must satisfy 0 < lo < hi")
+    return {n: (float(b[n][0]), float(b[n][1])) for n in fields}
+
+
 def preset_omit(preset: str) -> tuple[str, ...]:
     """Constraint names a requirement preset leaves out.
 
@@ -248,14 +263,8 @@ class ControllerProblem(Problem):
         if not (isinstance(n_freq, int) and n_freq >= 50):
             raise TuningError(f"n_freq = {n_freq!r} must be an integer >= 50")
         self.omit = preset_omit(preset)
-        b = dict(CONTROLLER_BOUNDS if bounds is None else bounds)
-        if sorted(b) != sorted(GAIN_FIELDS):
-            raise TuningError(f"bounds must have exactly the keys {list(GAIN_FIELDS)}, got "
-                              f"{sorted(b)}")
-        for name, (lo, hi) in b.items():
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise TuningError(f"bounds[{name!r}] = ({lo!r}, {hi!r}) must satisfy 0 < lo < hi")
-        self.var_bounds = {n: (float(b[n][0]), float(b[n][1])) for n in GAIN_FIELDS}
+        self.var_bounds = check_bounds(CONTROLLER_BOUNDS if bounds is None else bounds,
+                                       GAIN_FIELDS)
         self.params = params or EMSParams()
         self.requirements = requirements or an.Requirements()
         self.sensors = sensors or SensorSpec()

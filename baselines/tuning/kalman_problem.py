@@ -60,7 +60,7 @@ from pymoo.core.problem import Problem
 from baselines import analysis as an
 from baselines.controllers import PAPER_GAINS, ClassicalGains
 from baselines.kalman import default_V, default_W, discrete_model
-from baselines.tuning.controller_problem import BIG, CAP, TuningError
+from baselines.tuning.controller_problem import BIG, CAP, TuningError, check_bounds
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec
@@ -228,14 +228,7 @@ class KalmanProblem(Problem):
             raise TuningError(f"iae_max = {iae_max!r} must be in (0, 1)")
         if not isinstance(gains, ClassicalGains):
             raise TuningError(f"gains must be ClassicalGains, got {type(gains).__name__}")
-        b = dict(KALMAN_BOUNDS if bounds is None else bounds)
-        if sorted(b) != sorted(W_FIELDS):
-            raise TuningError(f"bounds must have exactly the keys {list(W_FIELDS)}, "
-                              f"got {sorted(b)}")
-        for name, (lo, hi) in b.items():
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise TuningError(f"bounds[{name!r}] = ({lo!r}, {hi!r}) must satisfy 0 < lo < hi")
-        self.var_bounds = {n: (float(b[n][0]), float(b[n][1])) for n in W_FIELDS}
+        self.var_bounds = check_bounds(KALMAN_BOUNDS if bounds is None else bounds, W_FIELDS)
         self.gains = gains
         self.params = params or EMSParams()
         self.dt = float(dt)
