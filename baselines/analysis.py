@@ -30,9 +30,19 @@ intensity ``S dt`` for the state part and the band-limited (per-sample)
 
 **Loops.**
 * Outer (gap) loop: broken at the gap measurement, inner flux loop closed:
-  ``L_o = -PA * G_gap/u * C_PI / (1 + C_PI G_b/u)``. Phase margin, gain
-  margin, crossover frequencies as ``control.stability_margins`` (minimum
-  ``|PM|`` over gain crossovers; gain margin the one closest to 1 in log).
+  ``L_o = -PA * G_gap/u * C_PI / (1 + C_PI G_b/u)``. Phase margin and gain
+  crossover as ``control.stability_margins`` (minimum ``|PM|`` over gain
+  crossovers).
+* Gain margins, by what they mean: with the loop gain scaled by ``k``
+  (``1 + k L_o = 0``), ``gm_upper`` is the smallest ``k > 1`` and ``gm_lower``
+  the largest ``k < 1`` at which a closed-loop pole crosses the stability
+  boundary (imaginary axis / unit circle); ``inf`` / ``0`` where there is
+  none, ``nan`` for a design that is unstable at ``k = 1``. The outer loop is
+  conditionally stable (open-loop unstable plant), so it has both; there is
+  no single "the" gain margin, and none is reported. :func:`margins_batch`
+  finds them at the phase crossovers (``L_o`` real and negative, ``k = 1/|L_o|``);
+  :func:`gain_margins_scan` (the reference) by scanning the closed-loop poles
+  over ``k``.
 * Inner (flux) loop: broken at the flux measurement. ``inner_hold="open"``
   (default): outer loop open (``b_ref`` held at ``B_o``, carriage free),
   ``L_i = C_PI G_b/u``; ``"closed"``: outer loop closed,
@@ -93,6 +103,7 @@ __all__ = [
     "stochastic_rms_batch",
     "noise_rms_batch",
     "margins_batch",
+    "gain_margins_scan",
     "deterministic_batch",
     "transition_end",
     "figures_batch",
@@ -431,7 +442,8 @@ def _crossings(vals: np.ndarray, w: np.ndarray):
     return p, w[j], w[j + 1]
 
 
-def _margins_from_loop(loop, P: int, w: np.ndarray) -> dict[str, np.ndarray]:
+def _margins_from_loop(loop, P: int, w: np.ndarray, discrete: bool = False,
+                       dt: float = 1.0) -> dict[str, np.ndarray]:
     idx_all = np.arange(P)[:, None]
     L = loop(w[None, :], idx_all)
     # gain crossovers -> phase margin (min |PM|)
@@ -446,24 +458,29 @@ def _margins_from_loop(loop, P: int, w: np.ndarray) -> dict[str, np.ndarray]:
             pm[pp], wgc[pp] = val, ww
         if not ww <= wgc_max[pp]:
             wgc_max[pp] = ww
-    # phase crossovers (Im L = 0 with Re L < 0) -> gain margin closest to 1 in log
+    # phase crossovers (Im L = 0 with Re L < 0): a closed-loop pole is on the
+    # stability boundary at loop-gain factor k = 1/|L|. Nearest on each side of 1.
     p2, lo2, hi2 = _crossings(L.imag, w)
     w180 = _bisect(lambda ww, ii: loop(ww, ii).imag, lo2, hi2, p2)
+    if discrete:  # z = -1 (Nyquist): L is real there, a crossing if negative
+        wn = np.full(P, math.pi / dt)
+        ln = loop(wn, np.arange(P))
+        neg = ln.real < 0
+        p2 = np.concatenate([p2, np.nonzero(neg)[0]])
+        w180 = np.concatenate([w180, wn[neg]])
     r = loop(w180, p2)
     keep = r.real <= 0
-    gm = np.full(P, np.inf)
-    wpc = np.full(P, np.nan)
     with np.errstate(divide="ignore"):
         gms = 1.0 / np.abs(r[keep])
     gm_up = np.full(P, np.inf)
     gm_low = np.zeros(P)
+    wpc_up = np.full(P, np.nan)
+    wpc_low = np.full(P, np.nan)
     for pp, g, ww in zip(p2[keep], gms, w180[keep], strict=True):
-        if abs(np.log(g)) < abs(np.log(gm[pp])):
-            gm[pp], wpc[pp] = g, ww
         if g >= 1 and g < gm_up[pp]:
-            gm_up[pp] = g
+            gm_up[pp], wpc_up[pp] = g, ww
         if g < 1 and g > gm_low[pp]:
-            gm_low[pp] = g
+            gm_low[pp], wpc_low[pp] = g, ww
     # closed-loop -3 dB bandwidth of L/(1+L): highest frequency where |T| crosses
     # 1/sqrt(2) from above
     def tdb(ww, ii):
@@ -478,8 +495,8 @@ def _margins_from_loop(loop, P: int, w: np.ndarray) -> dict[str, np.ndarray]:
         pb = np.nonzero(has)[0]
         j = down.shape[1] - 1 - down[pb, ::-1].argmax(axis=1)
         bw[pb] = _bisect(tdb, w[j], w[j + 1], pb)
-    return {"pm": pm, "gm": gm, "gm_upper": gm_up, "gm_lower": gm_low, "wgc": wgc,
-            "wgc_max": wgc_max, "wpc": wpc, "bw3db": bw}
+    return {"pm": pm, "gm_upper": gm_up, "gm_lower": gm_low, "wgc": wgc,
+            "wgc_max": wgc_max, "wpc_upper": wpc_up, "wpc_lower": wpc_low, "bw3db": bw}
 
 
 def margins_batch(
@@ -502,27 +519,37 @@ def margins_batch(
             may be missed.
 
     Returns:
-        Arrays ``(P,)``: ``pm`` [deg], ``gm`` [-] (``gm_db``; the one closest to 1,
-        as python-control), ``gm_upper`` (smallest gain increase that destabilises,
-        ``inf`` if none), ``gm_lower`` (largest destabilising gain reduction factor
-        < 1, ``0`` if none: the outer loop is conditionally stable), ``outer_wgc``,
-        ``outer_wpc``, ``outer_bw3db``, ``inner_wgc``, ``inner_wgc_max`` (highest inner
+        Arrays ``(P,)``: ``pm`` [deg]; ``gm_upper`` (smallest loop-gain factor
+        ``k > 1`` at which a closed-loop pole crosses the stability boundary,
+        ``inf`` if none) and ``gm_lower`` (largest such ``k < 1``, ``0`` if none;
+        the outer loop is conditionally stable), both ``nan`` for a design
+        unstable at ``k = 1``, with ``gm_upper_db``/``gm_lower_db`` and their
+        phase-crossover frequencies ``outer_wpc_upper``/``outer_wpc_lower``;
+        ``outer_wgc``, ``outer_bw3db``, ``inner_wgc``, ``inner_wgc_max`` (highest inner
         crossover), ``inner_bw3db`` [rad/s] and
         the same in Hz as ``*_hz``: ``outer_crossover_hz``, ``outer_bw3db_hz``,
         ``inner_crossover_hz``, ``inner_bw3db_hz``. ``nan`` where there is no
-        such frequency, ``pm``/``gm`` ``inf`` where there is no crossing.
+        such frequency, ``pm`` ``inf`` where there is no gain crossover.
     """
     loops = _Loops(gains, params, dt, time, method, inner_hold)
     P = loops.c["a_A"].shape[0]
     if w_max is None:
         w_max = math.pi / dt * (1 - 1e-6) if time == "discrete" else 2e4
     w = np.geomspace(w_min, w_max, int(n_freq))
-    o = _margins_from_loop(loops.outer, P, w)
-    i = _margins_from_loop(loops.inner, P, w)
+    discrete = time == "discrete"
+    o = _margins_from_loop(loops.outer, P, w, discrete, dt)
+    i = _margins_from_loop(loops.inner, P, w, discrete, dt)
+    _, stable = poles_batch(gains, params, dt, time, method)
+    for k in ("gm_upper", "gm_lower", "wpc_upper", "wpc_lower"):
+        o[k] = np.where(stable, o[k], np.nan)
+    with np.errstate(divide="ignore"):
+        gdb = {k: 20 * np.log10(o[k]) for k in ("gm_upper", "gm_lower")}
     out = {
-        "pm": o["pm"], "gm": o["gm"], "gm_db": 20 * np.log10(o["gm"]),
+        "pm": o["pm"],
         "gm_upper": o["gm_upper"], "gm_lower": o["gm_lower"],
-        "outer_wgc": o["wgc"], "outer_wpc": o["wpc"], "outer_bw3db": o["bw3db"],
+        "gm_upper_db": gdb["gm_upper"], "gm_lower_db": gdb["gm_lower"],
+        "outer_wpc_upper": o["wpc_upper"], "outer_wpc_lower": o["wpc_lower"],
+        "outer_wgc": o["wgc"], "outer_bw3db": o["bw3db"],
         "inner_wgc": i["wgc"], "inner_wgc_max": i["wgc_max"], "inner_bw3db": i["bw3db"],
     }
     out["outer_crossover_hz"] = out["outer_wgc"] / TWO_PI
@@ -560,19 +587,21 @@ def loop_tfs(gains: ClassicalGains, params: EMSParams | None = None, dt: float =
         pa, pi = pa_tf(gains), pi_tf(gains)
     pa, pi = control.ss(pa), control.ss(pi)
     gb = plant[1, 0]
-    gg = plant[2, 0]
-    L_o = -pa * gg * pi * control.feedback(1, pi * gb)
+    # outer loop, minimal: the flux loop closed around [b, gap] (static flux
+    # selector), then the PA in series; 5 states, the closed loop's order
+    inner = control.feedback(plant[[1, 2], 0] * pi, np.array([[1.0, 0.0]]))
+    L_o = -pa * inner[1, 0]
     if inner_hold == "gap_fixed":
         L_i = pi * fixed
     elif inner_hold == "open":
         L_i = pi * gb
     else:
-        L_i = pi * gb * control.feedback(1, -pi * pa * gg)
+        L_i = pi * gb * control.feedback(1, -pi * pa * plant[2, 0])
     return L_o, L_i
 
 
-def _margins_reference(L, time: str, dt: float) -> tuple[float, float, float, float, float]:
-    """``(gm, pm, wpc, wgc, bw3db)`` of a loop with python-control.
+def _margins_reference(L, time: str, dt: float) -> tuple[float, float, float]:
+    """``(pm, wgc, bw3db)`` of a loop with python-control.
 
     Continuous: ``control.stability_margins`` (polynomial method). Discrete: on
     an FRD over a dense grid up to Nyquist (the polynomial method is
@@ -588,7 +617,7 @@ def _margins_reference(L, time: str, dt: float) -> tuple[float, float, float, fl
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sysm = control.frd(L, w) if time == "discrete" else control.ss2tf(L)
-        gm, pm, _, wpc, wgc, _ = control.stability_margins(sysm)
+        _, pm, _, _, wgc, _ = control.stability_margins(sysm)
     T = control.feedback(L, 1)
 
     def f(x):
@@ -600,7 +629,63 @@ def _margins_reference(L, time: str, dt: float) -> tuple[float, float, float, fl
     down = np.nonzero((v[:-1] > 0) & (v[1:] <= 0))[0]
     bw = (scipy.optimize.brentq(f, w[down[-1]], w[down[-1] + 1], xtol=1e-12) if down.size
           else math.nan)
-    return float(gm), float(pm), float(wpc), float(wgc), float(bw)
+    return float(pm), float(wgc), float(bw)
+
+
+def gain_margins_scan(
+    gains: ClassicalGains,
+    params: EMSParams | None = None,
+    dt: float = 1e-3,
+    time: str = "discrete",
+    method: str = "tustin",
+    k_min: float = 1e-4,
+    k_max: float = 1e4,
+    n_k: int = 2001,
+) -> dict[str, Any]:
+    """Gain margins by their definition: a closed-loop pole scan over the loop-gain factor.
+
+    The outer loop ``L_o`` (:func:`loop_tfs`, a minimal realisation ``(A, B, C, D)``)
+    is closed with gain ``k``: ``A_cl(k) = A - k B C / (1 + k D)``. Stability
+    (all ``Re s < 0``, or all ``|z| < 1``) is evaluated on a log grid of ``k`` in
+    ``[k_min, k_max]`` and each change is refined by bisection in ``log k``. No
+    frequency response and no library's choice among crossings is involved.
+
+    Returns:
+        ``crossings`` (sorted loop-gain factors where stability changes),
+        ``gm_lower`` (largest crossing below 1, ``0`` if none), ``gm_upper``
+        (smallest above 1, ``inf`` if none), ``stable`` at ``k = 1``; both
+        margins ``nan`` if the loop is unstable at ``k = 1``.
+    """
+    L_o, _ = loop_tfs(gains, params, dt, time, method)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (L_o.A, L_o.B, L_o.C, L_o.D))
+    BC, d = B @ C, float(D[0, 0])
+    discrete = time == "discrete"
+
+    def unstable(k: np.ndarray) -> np.ndarray:
+        ev = np.linalg.eigvals(A[None] - (k / (1.0 + k * d))[:, None, None] * BC[None])
+        return (np.abs(ev).max(axis=1) >= 1.0) if discrete else (ev.real.max(axis=1) >= 0.0)
+
+    ks = np.geomspace(k_min, k_max, int(n_k))
+    u = unstable(ks)
+    crossings = []
+    for j in np.nonzero(u[:-1] != u[1:])[0]:
+        a, b = math.log(ks[j]), math.log(ks[j + 1])
+        for _ in range(60):
+            m = 0.5 * (a + b)
+            if unstable(np.array([math.exp(m)]))[0] == u[j]:
+                a = m
+            else:
+                b = m
+        crossings.append(math.exp(0.5 * (a + b)))
+    stable = not bool(unstable(np.array([1.0]))[0])
+    below = [k for k in crossings if k < 1.0]
+    above = [k for k in crossings if k > 1.0]
+    return {
+        "crossings": crossings,
+        "stable": stable,
+        "gm_lower": (max(below) if below else 0.0) if stable else math.nan,
+        "gm_upper": (min(above) if above else math.inf) if stable else math.nan,
+    }
 
 
 # ------------------------------------------------------------------- deterministic
@@ -769,14 +854,15 @@ def analyse(
 ) -> dict[str, Any]:
     """All figures of one design, computed with python-control (reference path).
 
-    Margins from ``control.stability_margins`` on :func:`loop_tfs`, closed-loop
+    Phase margin from ``control.stability_margins`` on :func:`loop_tfs`, gain
+    margins from the closed-loop pole scan :func:`gain_margins_scan`, closed-loop
     bandwidth from ``control.bandwidth``, RMS from ``control.lyap``/``dlyap``,
     deterministic response from the batched simulation (discrete) or
     ``control.forced_response`` (continuous).
 
     Returns:
-        Flat dict: ``poles``, ``stable``, ``pm`` [deg], ``gm``, ``gm_db``,
-        ``outer_wgc``/``outer_wpc``/``inner_wgc`` [rad/s], ``outer_crossover_hz``,
+        Flat dict: ``poles``, ``stable``, ``pm`` [deg], ``gm_lower``, ``gm_upper``
+        (:func:`gain_margins_scan`), ``outer_wgc``/``inner_wgc`` [rad/s], ``outer_crossover_hz``,
         ``inner_crossover_hz``, ``outer_bw3db_hz``, ``inner_bw3db_hz``,
         ``zddot_rms``, ``i_rms``, ``gap_rms``, ``u_noise_rms``, ``gap_peak``,
         ``u_peak``, ``settling_time``, ``settling_time_after_transition``.
@@ -795,9 +881,10 @@ def analyse(
     stable = bool(np.abs(poles).max() < 1 if discrete else poles.real.max() < 0)
     out: dict[str, Any] = {"time": time, "poles": poles, "stable": stable}
     L_o, L_i = loop_tfs(gains, p, dt, time, method, inner_hold)
-    gm, pm, wpc, wgc, bw_o = _margins_reference(L_o, time, dt)
-    _, _, _, wgc_i, bw_i = _margins_reference(L_i, time, dt)
-    out.update(pm=pm, gm=gm, gm_db=20 * math.log10(gm), outer_wgc=wgc, outer_wpc=wpc,
+    pm, wgc, bw_o = _margins_reference(L_o, time, dt)
+    _, wgc_i, bw_i = _margins_reference(L_i, time, dt)
+    gmr = gain_margins_scan(gains, p, dt, time, method)
+    out.update(pm=pm, gm_lower=gmr["gm_lower"], gm_upper=gmr["gm_upper"], outer_wgc=wgc,
                inner_wgc=wgc_i, outer_crossover_hz=wgc / TWO_PI,
                inner_crossover_hz=wgc_i / TWO_PI, outer_bw3db_hz=bw_o / TWO_PI,
                inner_bw3db_hz=bw_i / TWO_PI)

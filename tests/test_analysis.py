@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 
@@ -132,15 +133,72 @@ def test_margins_batch_equals_stability_margins_continuous():
         L_o, L_i = an.loop_tfs(g, time="continuous")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            # epsw: the non-minimal tf leaves a spurious "crossing" at w = 0
-            gm, pm, _, wpc, wgc, _ = control.stability_margins(control.ss2tf(L_o), epsw=1e-3)
+            _, pm, _, _, wgc, _ = control.stability_margins(control.ss2tf(L_o))
             _, _, _, _, wgc_i, _ = control.stability_margins(control.ss2tf(L_i))
+            # every crossing, so the check does not depend on which one the library picks
+            gms, _, _, wpcs, _, _ = control.stability_margins(control.ss2tf(L_o), returnall=True)
         assert m["pm"][p] == pytest.approx(pm, abs=1e-6)
         assert m["outer_wgc"][p] == pytest.approx(wgc, rel=1e-7)
         assert m["inner_wgc"][p] == pytest.approx(wgc_i, rel=1e-7)
-        if np.isfinite(gm):
-            assert m["gm"][p] == pytest.approx(gm, rel=1e-6)
-            assert m["outer_wpc"][p] == pytest.approx(wpc, rel=1e-6)
+        gms, wpcs = np.atleast_1d(gms), np.atleast_1d(wpcs)
+        for side in ("upper", "lower"):
+            k, wpc = m[f"gm_{side}"][p], m[f"outer_wpc_{side}"][p]
+            if np.isfinite(k) and k > 0:
+                j = np.argmin(np.abs(np.log(gms / k)))
+                assert gms[j] == pytest.approx(k, rel=1e-6), side
+                assert wpcs[j] == pytest.approx(wpc, rel=1e-6), side
+
+
+@pytest.mark.parametrize("time_", an.TIMES)
+def test_gain_margins_equal_closed_loop_pole_scan(time_):
+    """gm_lower/gm_upper are where a closed-loop pole crosses the boundary (pole scan)."""
+    designs = np.vstack([PAPER_GAINS.as_array(), DESIGNS])
+    m = an.margins_batch(designs, time=time_)
+    _, stable = an.poles_batch(designs, time=time_)
+    for p, x in enumerate(designs):
+        ref = an.gain_margins_scan(ClassicalGains.from_array(x), time=time_)
+        assert ref["stable"] == stable[p]
+        if not stable[p]:
+            assert np.isnan(m["gm_lower"][p]) and np.isnan(m["gm_upper"][p])
+            continue
+        for side in ("lower", "upper"):
+            got, want = m[f"gm_{side}"][p], ref[f"gm_{side}"]
+            if want in (0.0, math.inf):
+                assert got == want, (p, side)
+            else:
+                assert got == pytest.approx(want, rel=1e-6), (p, side)
+
+
+@pytest.mark.parametrize("time_", an.TIMES)
+def test_gain_margins_paper_conditionally_stable(time_):
+    """The published outer loop: stable only for k in (gm_lower, gm_upper); a pole sits
+    on the boundary at each end, at the phase-crossover frequency."""
+    m = an.margins_batch(PAPER_GAINS, time=time_)
+    lo, hi = m["gm_lower"][0], m["gm_upper"][0]
+    assert 0 < lo < 1 < hi < np.inf
+    L_o, _ = an.loop_tfs(PAPER_GAINS, time=time_)
+    A, B, C, D = (np.asarray(v) for v in (L_o.A, L_o.B, L_o.C, L_o.D))
+
+    def poles(k):
+        return np.linalg.eigvals(A - k * B @ C / (1 + k * D[0, 0]))
+
+    def margin(ev):  # > 0 stable
+        return (1 - np.abs(ev).max()) if time_ == "discrete" else -ev.real.max()
+
+    for k in (lo * 1.01, 1.0, hi / 1.01):
+        assert margin(poles(k)) > 0, k
+    for k in (lo / 1.01, hi * 1.01):
+        assert margin(poles(k)) < 0, k
+    for k, wpc in ((lo, m["outer_wpc_lower"][0]), (hi, m["outer_wpc_upper"][0])):
+        ev = poles(k)
+        if time_ == "discrete":
+            z = ev[np.argmin(np.abs(np.abs(ev) - 1))]
+            assert abs(z) == pytest.approx(1, abs=1e-7)
+            assert abs(np.angle(z)) == pytest.approx(wpc * 1e-3, rel=1e-5)
+        else:
+            s_ = ev[np.argmin(np.abs(ev.real))]
+            assert abs(s_.real) < 1e-6 * abs(s_)
+            assert abs(s_.imag) == pytest.approx(wpc, rel=1e-5)
 
 
 def test_bw3db_matches_control_bandwidth_when_dc_gain_is_one():
@@ -151,17 +209,11 @@ def test_bw3db_matches_control_bandwidth_when_dc_gain_is_one():
     assert m["inner_bw3db"][0] == pytest.approx(bi, rel=2e-3)
 
 
-def test_gain_margins_upper_lower():
-    m = an.margins_batch(PAPER_GAINS, time="continuous")
-    assert m["gm_upper"][0] == m["gm"][0] > 1
-    assert 0 < m["gm_lower"][0] < 1  # conditionally stable outer loop (low-frequency GM)
-
-
 @pytest.mark.parametrize("time_", an.TIMES)
 def test_analyse_reference_equals_batch(paper_figures, time_):
     f = paper_figures[time_]
     m = an.margins_batch(PAPER_GAINS, time=time_)
-    for k in ("pm", "gm", "outer_wgc", "outer_wpc", "inner_wgc", "outer_bw3db_hz",
+    for k in ("pm", "gm_lower", "gm_upper", "outer_wgc", "inner_wgc", "outer_bw3db_hz",
               "inner_bw3db_hz"):
         assert m[k][0] == pytest.approx(f[k], rel=1e-5), k
     r = an.stochastic_rms_batch(PAPER_GAINS, time=time_)
@@ -231,3 +283,11 @@ def test_population_figures_fast():
     f = an.figures_batch(pop)
     assert time.perf_counter() - t < 1.0  # ~0.08 s on a desktop core
     assert f["pm"].shape == (70,)
+
+
+@pytest.mark.parametrize("hold", ["closed", "gap_fixed"])
+def test_inner_hold_reference_equals_batch(hold):
+    """The python-control reference and the batched loops agree for every inner_hold."""
+    m = an.margins_batch(PAPER_GAINS, time="continuous", inner_hold=hold)
+    f = an.analyse(PAPER_GAINS, time="continuous", inner_hold=hold)
+    assert m["inner_wgc"][0] == pytest.approx(f["inner_wgc"], rel=1e-6)
