@@ -589,7 +589,9 @@ def loop_tfs(gains: ClassicalGains, params: EMSParams | None = None, dt: float =
     gb = plant[1, 0]
     # outer loop, minimal: the flux loop closed around [b, gap] (static flux
     # selector), then the PA in series; 5 states, the closed loop's order
-    inner = control.feedback(plant[[1, 2], 0] * pi, np.array([[1.0, 0.0]]))
+    A, B, C, D = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
+    g_bg = control.ss(A, B[:, :1], C[1:3], D[1:3, :1], plant.dt)  # u -> [b, gap]
+    inner = control.feedback(g_bg * pi, np.array([[1.0, 0.0]]))
     L_o = -pa * inner[1, 0]
     if inner_hold == "gap_fixed":
         L_i = pi * fixed

@@ -228,7 +228,7 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
                                                         "persistence_u")}},
         "calibration": calib,
         "validation": validation,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
 
 
