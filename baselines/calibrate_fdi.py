@@ -54,8 +54,8 @@ from baselines.fdi import (
     FDIError,
     FDIThresholds,
     ftc_controller,
-    write_json_atomic,
 )
+from maglev_gym.io import write_json
 
 __all__ = ["TRACKS", "track_options", "residual_maxima", "calibrate", "main"]
 
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     except FDIError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    write_json_atomic(args.out, result)
+    write_json(result, args.out)
     print(f"wrote {args.out}")
     return 0
 

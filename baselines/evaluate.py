@@ -59,19 +59,17 @@ numbers (NaN: not applicable or missed; inf: never settled) are written as
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 from baselines.controllers import Policy
 from baselines.metrics import METRIC_KEYS, TRANSIENT, aggregate
 from baselines.policies import PolicyError, make_policy, policy_label, registered_policies
 from baselines.rollout import EpisodeRecord, rollout, rollout_vector
+from maglev_gym.io import to_jsonable, write_json
 from maglev_gym.scenarios import ScenarioError, get_scenario, list_scenarios
 
 __all__ = ["evaluate", "format_table", "write_json", "to_jsonable", "main"]
@@ -130,35 +128,6 @@ def evaluate(
 
 
 # --------------------------------------------------------------------- output
-def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy scalars made Python and non-finite floats made ``None``."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def write_json(data: Any, path: str | Path) -> Path:
-    """Write ``to_jsonable(data)`` as strict JSON atomically (tmp file, then ``os.replace``)."""
-    path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(to_jsonable(data), indent=2, allow_nan=False)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def _fmt(key: str, value: Any) -> str:
     if value is None:
         return "-"

@@ -25,7 +25,6 @@ folder, then ``os.replace``).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from baselines.rollout import EpisodeRecord
+from maglev_gym.io import atomic_path
 
 __all__ = [
     "PLOT_SCENARIOS",
@@ -67,17 +67,12 @@ def _pyplot():
 
 def save_figure(fig: Any, path: str | Path) -> Path:
     """Save ``fig`` as PNG to ``path`` atomically and close it; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, format="png", dpi=120)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
     finally:
-        if tmp.exists():
-            tmp.unlink()
         _pyplot().close(fig)
-    return path
+    return Path(path)
 
 
 def _estimated(rec: EpisodeRecord) -> np.ndarray | None:

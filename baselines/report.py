@@ -96,10 +96,11 @@ from baselines.analysis import (
     lyap_batch,
 )
 from baselines.controllers import PAPER_GAINS, ClassicalGains
-from baselines.evaluate import NOISELESS, evaluate, write_json
+from baselines.evaluate import NOISELESS, evaluate
 from baselines.metrics import TRANSIENT, aggregate, settling_time, window_rms
 from baselines.policies import make_policy
 from baselines.rollout import EpisodeRecord
+from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.params import EMSParams
 from maglev_gym.scenarios import (
     EPISODE_DURATION,
@@ -842,19 +843,6 @@ def _jsonable_linear(lin: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _write_text(path: str | Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 # ---------------------------------------------------------------------- main
 def build_report(seeds: int = DEFAULT_SEEDS, fa_seeds: int = DEFAULT_FA_SEEDS,
                  scenarios: Sequence[str] | None = None, vector: bool = False,
@@ -1016,7 +1004,7 @@ def main(argv: Sequence[str] | None = None) -> tuple[str, dict[str, Any]]:
     data["config"]["wall_s"] = time.perf_counter() - t0
     print(md, end="")
     if args.out:
-        print(f"wrote {_write_text(args.out, md)}")
+        print(f"wrote {atomic_write_text(args.out, md)}")
     if args.json:
         path = write_json(data, args.json)
         print(f"wrote {path}; the run's configuration (seeds, numpy/gymnasium/... versions, "

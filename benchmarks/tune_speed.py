@@ -118,7 +118,7 @@ def main() -> None:
               f"(= {r['naive_s_per_gen']:.2f} s/gen, sample {r['naive_sample']})"
               f"  ratio {r['speedup']:.0f}x")
     if a.json:
-        from baselines.tuning.run import write_json
+        from maglev_gym.io import write_json
 
         write_json(res, a.json)
     else:

@@ -45,7 +45,6 @@ import csv
 import io
 import json
 import math
-import os
 import pickle
 import sys
 import time
@@ -71,6 +70,13 @@ from baselines.tuning.controller_problem import (
     requirement_table,
 )
 from baselines.tuning.kalman_problem import KALMAN_OBJECTIVES, W_FIELDS, KalmanProblem
+from maglev_gym.io import (
+    atomic_path,
+    atomic_write_bytes,
+    atomic_write_text,
+    to_jsonable,
+    write_json,
+)
 
 __all__ = [
     "CHECKPOINT",
@@ -97,49 +103,7 @@ SBX_ETA = 20.0
 PM_ETA = 20.0
 
 
-# ----------------------------------------------------------------- atomic I/O
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (tmp file in the same folder, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Atomic text write (UTF-8)."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def to_jsonable(obj: Any) -> Any:
-    """``obj`` with numpy values made Python and non-finite floats made ``None``."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.generic,)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def write_json(data: Any, path: str | Path) -> Path:
-    """Strict JSON (non-finite -> null), atomically."""
-    return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
-
-
+# ----------------------------------------------------------------- I/O
 def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     """Rows of scalars as CSV (non-scalar values JSON-encoded), atomically."""
     keys: list[str] = []
@@ -865,8 +829,9 @@ def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float =
         ax.grid(alpha=0.3)
     fig.tight_layout()
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return path
