@@ -31,8 +31,13 @@ from maglev_gym import fault_kernel as fk
 from maglev_gym.config import EpisodeConfig
 from maglev_gym.faults import FAULT_TYPE_IDS, CompiledFault, FaultSet, fault_type_name, make_faults
 from maglev_gym.functional import (
+    AUX_FIELDS,
     N_NOISE,
+    NOISE_CHANNELS,
+    READING_FIELDS,
+    STATE_FIELDS,
     TERMINATION_REASONS,
+    TRACK_FIELDS,
     batch_step,
     clip_rows,
     observe_rows,
@@ -80,15 +85,24 @@ class _ConfigArrays:
         s = cfg.sensors
         self.cfg = cfg  # keep alive: the cache is keyed by id()
         self.P = p.as_array()
-        self.T = np.array([1.0 if tr.deterministic else 0.0, roughness_std(tr, dt),
-                           tr.final_velocity, tr.accel_limit, tr.jerk_limit, tr.start_time])
-        self.sens_std = np.array([s.gap_noise, s.flux_noise, s.current_noise, s.accel_noise])
+        track = {"deterministic": 1.0 if tr.deterministic else 0.0,
+                 "rough_std": roughness_std(tr, dt), "v_final": tr.final_velocity,
+                 "accel_limit": tr.accel_limit, "jerk_limit": tr.jerk_limit,
+                 "start_time": tr.start_time}
+        self.T = np.array([track[k] for k in TRACK_FIELDS])
+        std = {"gap": s.gap_noise, "flux": s.flux_noise, "current": s.current_noise,
+               "accel": s.accel_noise}
+        self.sens_std = np.array([std[k] for k in READING_FIELDS])
         self.x0 = cfg.initial_vector()
-        self.u_hold = p.R_eff * self.x0[0]  # the voltage that holds the initial current
+        # the voltage that holds the initial current
+        self.u_hold = p.R_eff * self.x0[STATE_FIELDS.index("current")]
         self.saturating = bool(np.isfinite(p.B_sat))
-        self.channels = np.array([self.T[1] > 0, s.gap_noise > 0, s.flux_noise > 0,
-                                  s.current_noise > 0, s.accelerometer and s.accel_noise > 0])
-        self.aux0 = np.array([self.u_hold, self.u_hold, 0.0, 0.0, 0.0, 0.0])
+        channels = {"roughness": track["rough_std"] > 0, "gap": s.gap_noise > 0,
+                    "flux": s.flux_noise > 0, "current": s.current_noise > 0,
+                    "accel": s.accelerometer and s.accel_noise > 0}
+        self.channels = np.array([channels[k] for k in NOISE_CHANNELS])
+        aux0 = {"u": self.u_hold, "u_cmd": self.u_hold}
+        self.aux0 = np.array([aux0.get(k, 0.0) for k in AUX_FIELDS])
         # Faults: validated once; compiled types become slot parameters.
         self.faults_compiled = True
         self.fault_onsets = np.full(s.n, np.inf)
@@ -135,17 +149,17 @@ class BatchEngine:
         self.n_sensors = ns = len(sensor_low)
         self.lo = np.asarray(sensor_low, dtype=np.float64).copy()
         self.hi = np.asarray(sensor_high, dtype=np.float64).copy()
-        self.X = np.zeros((3, n))
+        self.X = np.zeros((len(STATE_FIELDS), n))
         self.t = np.zeros(n)
         self.P = np.zeros((len(KERNEL_FIELDS), n))
-        self.T = np.zeros((6, n))
+        self.T = np.zeros((len(TRACK_FIELDS), n))
         self.RW = np.ascontiguousarray(np.tile(reward.as_array()[:, None], (1, n)))
         self.S = np.zeros((4, n), dtype=np.uint64)
         self.CH = np.zeros((N_NOISE, n), dtype=np.bool_)
-        self.sens_std = np.zeros((4, n))
+        self.sens_std = np.zeros((len(READING_FIELDS), n))
         self.u_span = np.full(n, float(u_span))
-        self.Y = np.zeros((n, 4))
-        self.AUX = np.zeros((6, n))
+        self.Y = np.zeros((n, len(READING_FIELDS)))
+        self.AUX = np.zeros((len(AUX_FIELDS), n))
         self.reward = np.zeros(n)
         self.term = np.zeros(n, dtype=np.int64)
         self.rngs: list[np.random.Generator | None] = [None] * n

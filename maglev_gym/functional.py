@@ -29,27 +29,38 @@ import math
 from numba import njit
 
 from maglev_gym.params import PARAM_INDEX
-from maglev_gym.physics import plant_rhs, rk4_rows
+from maglev_gym.physics import STATE_NAMES, plant_rhs, rk4_rows
 from maglev_gym.rng import normal_local, standard_normal
 from maglev_gym.track import step_mean_velocity
 
 __all__ = [
     "N_NOISE",
+    "NOISE_CHANNELS",
     "TERMINATION_REASONS",
+    "STATE_FIELDS",
     "TRACK_FIELDS",
     "REWARD_FIELDS",
+    "AUX_FIELDS",
+    "READING_FIELDS",
+    "INFO_BLOCK_FIELDS",
     "batch_step",
     "observe_rows",
     "reward_scalar",
     "terminal_scalar",
 ]
 
-N_NOISE = 5
-"""Noise channels per step and env: roughness, gap, flux, current, accel noise."""
-
 TERMINATION_REASONS = ("", "contact", "lift_lost", "non_finite")
 """Terminal codes: 0 alive; 1 gap <= gap_min (magnet touches the rail);
 2 gap >= gap_max (suspension lost, carriage on its landing skids); 3 non-finite state."""
+
+# ------------------------------------------------------------ array layouts
+# Each array below is a structure of arrays (one column per env); its rows are
+# named here once, and the kernels index them through the constants that follow
+# (module-level integers, which numba compiles as constants), as
+# maglev_gym.physics does for the parameter columns.
+STATE_FIELDS = STATE_NAMES
+"""Row layout of the true state ``X`` (3, n): ``[I, zdot, G]``
+(:data:`maglev_gym.physics.STATE_NAMES`)."""
 
 TRACK_FIELDS = ("deterministic", "rough_std", "v_final", "accel_limit", "jerk_limit", "start_time")
 """Row layout of the track array given to :func:`batch_step`."""
@@ -58,11 +69,74 @@ REWARD_FIELDS = ("w_gap", "gap_scale", "w_acc", "acc_scale", "w_current", "curre
                  "termination_penalty", "gap_min", "gap_max")
 """Row layout of the reward/termination array given to :func:`batch_step`."""
 
+AUX_FIELDS = ("u", "u_cmd", "zt_dot", "zddot", "flux", "t_next")
+"""Row layout of the per-step outputs ``AUX`` (6, n): applied voltage [V], voltage command
+[V], rail velocity [m/s], carriage acceleration [m/s^2], true flux density [T] and the time
+at the end of the period [s]."""
+
+NOISE_CHANNELS = ("roughness", "gap", "flux", "current", "accel")
+"""Row layout of the channel flags ``CH`` (5, n): which random draws a row makes."""
+
+N_NOISE = len(NOISE_CHANNELS)
+"""Noise channels per step and env: roughness, gap, flux, current, accel noise."""
+
+READING_FIELDS = ("gap", "flux", "current", "accel")
+"""Column layout of the readings ``Y`` (n, 4) and row layout of the noise stds (4, n)."""
+
+INFO_BLOCK_FIELDS = ("time", *STATE_FIELDS, *AUX_FIELDS[:-1], "gap_deviation")
+"""Row layout of the info block (10, n) written by :func:`info_block`: ``t``, the state
+rows, the ``AUX`` rows but ``t_next``, and ``G - G_o``."""
+
 _GO = PARAM_INDEX["G_o"]
 _IO = PARAM_INDEX["I_o"]
 _R = PARAM_INDEX["R"]
 _UMIN = PARAM_INDEX["u_min"]
 _UMAX = PARAM_INDEX["u_max"]
+
+_XI = STATE_FIELDS.index("current")
+_XV = STATE_FIELDS.index("velocity")
+_XG = STATE_FIELDS.index("gap")
+
+_T_DET = TRACK_FIELDS.index("deterministic")
+_T_ROUGH = TRACK_FIELDS.index("rough_std")
+_T_VF = TRACK_FIELDS.index("v_final")
+_T_ACC = TRACK_FIELDS.index("accel_limit")
+_T_JERK = TRACK_FIELDS.index("jerk_limit")
+_T_START = TRACK_FIELDS.index("start_time")
+
+_W_GAP = REWARD_FIELDS.index("w_gap")
+_S_GAP = REWARD_FIELDS.index("gap_scale")
+_W_ACC = REWARD_FIELDS.index("w_acc")
+_S_ACC = REWARD_FIELDS.index("acc_scale")
+_W_CUR = REWARD_FIELDS.index("w_current")
+_S_CUR = REWARD_FIELDS.index("current_scale")
+_PENALTY = REWARD_FIELDS.index("termination_penalty")
+_GAP_MIN = REWARD_FIELDS.index("gap_min")
+_GAP_MAX = REWARD_FIELDS.index("gap_max")
+
+_A_U = AUX_FIELDS.index("u")
+_A_UCMD = AUX_FIELDS.index("u_cmd")
+_A_ZT = AUX_FIELDS.index("zt_dot")
+_A_ACC = AUX_FIELDS.index("zddot")
+_A_B = AUX_FIELDS.index("flux")
+_A_T = AUX_FIELDS.index("t_next")
+
+_CH_ROUGH = NOISE_CHANNELS.index("roughness")
+_CH_GAP = NOISE_CHANNELS.index("gap")
+_CH_FLUX = NOISE_CHANNELS.index("flux")
+_CH_CUR = NOISE_CHANNELS.index("current")
+_CH_ACC = NOISE_CHANNELS.index("accel")
+
+_Y_GAP = READING_FIELDS.index("gap")
+_Y_FLUX = READING_FIELDS.index("flux")
+_Y_CUR = READING_FIELDS.index("current")
+_Y_ACC = READING_FIELDS.index("accel")
+
+_B_T = INFO_BLOCK_FIELDS.index("time")
+_B_STATE = INFO_BLOCK_FIELDS.index(STATE_FIELDS[0])  # the state rows, in order
+_B_AUX = INFO_BLOCK_FIELDS.index(AUX_FIELDS[0])  # the AUX rows but t_next, in order
+_N_BLOCK_AUX = len(AUX_FIELDS) - 1
+_B_DEV = INFO_BLOCK_FIELDS.index("gap_deviation")
 
 
 @njit(cache=True, inline="always")
@@ -84,9 +158,9 @@ def reward_scalar(gap_dev, zddot, current_dev, RW, i):
     ``exp(-(w_gap (dG/s_gap)^2 + w_acc (zddot/s_acc)^2 + w_current (di/s_i)^2))``.
     """
     c = (
-        RW[0, i] * (gap_dev / RW[1, i]) ** 2
-        + RW[2, i] * (zddot / RW[3, i]) ** 2
-        + RW[4, i] * (current_dev / RW[5, i]) ** 2
+        RW[_W_GAP, i] * (gap_dev / RW[_S_GAP, i]) ** 2
+        + RW[_W_ACC, i] * (zddot / RW[_S_ACC, i]) ** 2
+        + RW[_W_CUR, i] * (current_dev / RW[_S_CUR, i]) ** 2
     )
     return math.exp(-c)
 
@@ -99,13 +173,13 @@ def _sensor_normals(S, CH, i):
     """
     s0, s1, s2, s3 = S[0, i], S[1, i], S[2, i], S[3, i]
     n1 = n2 = n3 = n4 = 0.0
-    if CH[1, i]:
+    if CH[_CH_GAP, i]:
         n1, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
-    if CH[2, i]:
+    if CH[_CH_FLUX, i]:
         n2, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
-    if CH[3, i]:
+    if CH[_CH_CUR, i]:
         n3, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
-    if CH[4, i]:
+    if CH[_CH_ACC, i]:
         n4, s0, s1, s2, s3 = normal_local(s0, s1, s2, s3)
     S[0, i], S[1, i], S[2, i], S[3, i] = s0, s1, s2, s3
     return n1, n2, n3, n4
@@ -120,7 +194,7 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
 
     Args:
         sat: Flux-law flag (``physics.plant_rhs``): True if any row saturates.
-        X: (3, n) true states [I, zdot, G] at ``t``; updated in place.
+        X: (3, n) true states, see :data:`STATE_FIELDS`, at ``t``; updated in place.
         action: (n,) normalised actions in [-1, 1].
         t: (n,) time at the start of the period [s]; advanced by ``dt``.
         active: (n,) bool; inactive rows are left untouched.
@@ -128,90 +202,91 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         T: (6, n) track columns, see :data:`TRACK_FIELDS`.
         RW: (9, n) reward columns, see :data:`REWARD_FIELDS`.
         S: (4, n) uint64 random states (:mod:`maglev_gym.rng`), advanced in place.
-        CH: (5, n) bool: whether row ``i`` uses channel ``c`` (roughness, gap,
-            flux, current, accel noise); unused channels read 0 and draw nothing.
-        sens_std: (4, n) noise std of [gap, flux, current, accel].
+        CH: (5, n) bool: whether row ``i`` uses channel ``c``, see
+            :data:`NOISE_CHANNELS`; unused channels read 0 and draw nothing.
+        sens_std: (4, n) noise std per reading, see :data:`READING_FIELDS`.
         u_span: (n,) volts per unit action.
         dt: control period [s]; n_sub: RK4 substeps.
-        Y: (n, 4) noisy readings [G, B, I, zddot] (before faults and clipping).
-        AUX: (6, n) [u_applied, u_cmd, zt_dot, zddot, B_true, t_next].
+        Y: (n, 4) noisy readings, see :data:`READING_FIELDS` (before faults and clipping).
+        AUX: (6, n) per-step outputs, see :data:`AUX_FIELDS`.
         reward_out: (n,) rewards; term_out: (n,) terminal codes.
     """
     n = X.shape[1]
-    U = AUX[0]
-    ZT = AUX[2]
+    U = AUX[_A_U]
+    ZT = AUX[_A_ZT]
     # 1. inputs held over the period
     for i in range(n):
         if not active[i]:
             continue
         u_cmd = P[_R, i] * P[_IO, i] + u_span[i] * action[i]
-        AUX[1, i] = u_cmd
+        AUX[_A_UCMD, i] = u_cmd
         U[i] = min(max(u_cmd, P[_UMIN, i]), P[_UMAX, i])
         zt = 0.0
-        if CH[0, i]:
-            zt = T[1, i] * standard_normal(S, i)
-        if T[0, i] != 0.0:
-            zt += step_mean_velocity(t[i], dt, T[2, i], T[3, i], T[4, i], T[5, i])
+        if CH[_CH_ROUGH, i]:
+            zt = T[_T_ROUGH, i] * standard_normal(S, i)
+        if T[_T_DET, i] != 0.0:
+            zt += step_mean_velocity(t[i], dt, T[_T_VF, i], T[_T_ACC, i], T[_T_JERK, i],
+                                     T[_T_START, i])
         ZT[i] = zt
     # 2. plant (vectorised RK4)
     rk4_rows(sat, X, U, ZT, P, active, dt, n_sub)
     # 3. acceleration and flux at the end of the period (vectorised; off-domain rows fixed below)
     for i in range(n):
-        _, acc, _, b = plant_rhs(sat, X[0, i], X[1, i], X[2, i], U[i], ZT[i], P, i)
+        _, acc, _, b = plant_rhs(sat, X[_XI, i], X[_XV, i], X[_XG, i], U[i], ZT[i], P, i)
         on = active[i]
-        AUX[3, i] = acc if on else AUX[3, i]
-        AUX[4, i] = b if on else AUX[4, i]
+        AUX[_A_ACC, i] = acc if on else AUX[_A_ACC, i]
+        AUX[_A_B, i] = b if on else AUX[_A_B, i]
     # 4. readings, termination, reward
     for i in range(n):
         if not active[i]:
             continue
-        c = X[0, i]
-        v = X[1, i]
-        g = X[2, i]
+        c = X[_XI, i]
+        v = X[_XV, i]
+        g = X[_XG, i]
         if g > 0.0 and math.isfinite(c) and math.isfinite(v) and math.isfinite(g):
-            acc = AUX[3, i]
-            b = AUX[4, i]
+            acc = AUX[_A_ACC, i]
+            b = AUX[_A_B, i]
         else:
             acc = math.nan
             b = math.nan
-            AUX[3, i] = acc
-            AUX[4, i] = b
-        code = terminal_scalar(c, g, acc, RW[7, i], RW[8, i])
+            AUX[_A_ACC, i] = acc
+            AUX[_A_B, i] = b
+        code = terminal_scalar(c, g, acc, RW[_GAP_MIN, i], RW[_GAP_MAX, i])
         term_out[i] = code
         if code == 0:
             reward_out[i] = reward_scalar(g - P[_GO, i], acc, c - P[_IO, i], RW, i)
             n1, n2, n3, n4 = _sensor_normals(S, CH, i)
-            Y[i, 0] = g + sens_std[0, i] * n1
-            Y[i, 1] = b + sens_std[1, i] * n2
-            Y[i, 2] = c + sens_std[2, i] * n3
-            Y[i, 3] = acc + sens_std[3, i] * n4
+            Y[i, _Y_GAP] = g + sens_std[_Y_GAP, i] * n1
+            Y[i, _Y_FLUX] = b + sens_std[_Y_FLUX, i] * n2
+            Y[i, _Y_CUR] = c + sens_std[_Y_CUR, i] * n3
+            Y[i, _Y_ACC] = acc + sens_std[_Y_ACC, i] * n4
         else:
-            reward_out[i] = -RW[6, i]
+            reward_out[i] = -RW[_PENALTY, i]
             # Keep readings finite so that the observation stays in its space.
-            Y[i, 0] = g if math.isfinite(g) else 0.0
-            Y[i, 1] = b if math.isfinite(b) else 0.0
-            Y[i, 2] = c if math.isfinite(c) else 0.0
-            Y[i, 3] = acc if math.isfinite(acc) else 0.0
+            Y[i, _Y_GAP] = g if math.isfinite(g) else 0.0
+            Y[i, _Y_FLUX] = b if math.isfinite(b) else 0.0
+            Y[i, _Y_CUR] = c if math.isfinite(c) else 0.0
+            Y[i, _Y_ACC] = acc if math.isfinite(acc) else 0.0
         # k dt exactly (k = number of periods), not a running sum that drifts by ulps.
         t[i] = math.floor(t[i] / dt + 1.5) * dt
-        AUX[5, i] = t[i]
+        AUX[_A_T, i] = t[i]
 
 
 @njit(cache=True)
 def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
-    """Noisy readings [G, B, I, zddot] of ``rows`` without stepping (at a reset)."""
+    """Noisy readings (:data:`READING_FIELDS`) of ``rows`` without stepping (at a reset)."""
     for r in range(rows.shape[0]):
         i = rows[r]
-        c = X[0, i]
-        g = X[2, i]
-        _, acc, _, b = plant_rhs(sat, c, X[1, i], g, 0.0, 0.0, P, i)
+        c = X[_XI, i]
+        g = X[_XG, i]
+        _, acc, _, b = plant_rhs(sat, c, X[_XV, i], g, 0.0, 0.0, P, i)
         n1, n2, n3, n4 = _sensor_normals(S, CH, i)
-        Y[i, 0] = g + sens_std[0, i] * n1
-        Y[i, 1] = b + sens_std[1, i] * n2
-        Y[i, 2] = c + sens_std[2, i] * n3
-        Y[i, 3] = acc + sens_std[3, i] * n4
-        AUX[3, i] = acc
-        AUX[4, i] = b
+        Y[i, _Y_GAP] = g + sens_std[_Y_GAP, i] * n1
+        Y[i, _Y_FLUX] = b + sens_std[_Y_FLUX, i] * n2
+        Y[i, _Y_CUR] = c + sens_std[_Y_CUR, i] * n3
+        Y[i, _Y_ACC] = acc + sens_std[_Y_ACC, i] * n4
+        AUX[_A_ACC, i] = acc
+        AUX[_A_B, i] = b
 
 
 @njit(cache=True)
@@ -225,7 +300,7 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
     rewards (0 for rows that were reset instead of stepped: NEXT_STEP
     autoreset), the next autoreset mask, the observation clipped to the sensor
     ranges (if ``clip``; with faults the env clips after applying them) and
-    the info block (10, n): ``t, I, zdot, G, u, u_cmd, zt_dot, zddot, B, G - G_o``.
+    the info block (10, n), see :data:`INFO_BLOCK_FIELDS`.
 
     Returns:
         ``(n_terminated, n_autoreset)``.
@@ -256,19 +331,19 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
 
 @njit(cache=True)
 def info_block(t, X, AUX, P, block):
-    """Ground truth of every row into ``block`` (10, n): ``t, I, zdot, G, u, u_cmd, zt_dot,
-    zddot, B, G - G_o`` (the vector env's info arrays are views of it)."""
+    """Ground truth of every row into ``block`` (10, n), see :data:`INFO_BLOCK_FIELDS`
+    (the vector env's info arrays are views of it)."""
     n = X.shape[1]
     for i in range(n):
-        block[0, i] = t[i]
-    for k in range(3):
+        block[_B_T, i] = t[i]
+    for k in range(X.shape[0]):
         for i in range(n):
-            block[1 + k, i] = X[k, i]
-    for k in range(5):
+            block[_B_STATE + k, i] = X[k, i]
+    for k in range(_N_BLOCK_AUX):
         for i in range(n):
-            block[4 + k, i] = AUX[k, i]
+            block[_B_AUX + k, i] = AUX[k, i]
     for i in range(n):
-        block[9, i] = X[2, i] - P[_GO, i]
+        block[_B_DEV, i] = X[_XG, i] - P[_GO, i]
     return block
 
 

@@ -51,3 +51,40 @@ def test_sampled_fault_parameters_follow_the_severity_table():
             assert sev is None
         else:
             assert 1.0 - 1e-9 <= sev < 1.5 + 1e-9
+
+
+# ------------------------------------------------- 2. named array layouts
+def test_functional_layouts_are_named_and_consistent():
+    from maglev_gym import functional as F
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.reward import RewardSpec
+
+    assert F.N_NOISE == len(F.NOISE_CHANNELS) == 5
+    assert F.INFO_BLOCK_FIELDS == ("time", "current", "velocity", "gap", "u", "u_cmd", "zt_dot",
+                                   "zddot", "flux", "gap_deviation")
+    env = MaglevEMSEnv(track={"mode": "both", "speed": 12.0, "start_time": 0.25},
+                       sensors={"flux_noise": 0.0}, reward={"gap_min": 2e-3})
+    env.reset(seed=0)
+    eng = env._engine
+    tr = env.config.track
+    T = dict(zip(F.TRACK_FIELDS, eng.T[:, 0].tolist(), strict=True))
+    assert T["deterministic"] == 1.0 and T["rough_std"] > 0
+    assert (T["v_final"], T["accel_limit"], T["jerk_limit"], T["start_time"]) == (
+        tr.final_velocity, tr.accel_limit, tr.jerk_limit, 0.25)
+    RW = dict(zip(F.REWARD_FIELDS, eng.RW[:, 0].tolist(), strict=True))
+    spec = RewardSpec(gap_min=2e-3)
+    assert RW == {k: getattr(spec, k) for k in F.REWARD_FIELDS} and RW["gap_min"] == 2e-3
+    CH = dict(zip(F.NOISE_CHANNELS, eng.CH[:, 0].tolist(), strict=True))
+    assert CH == {"roughness": True, "gap": True, "flux": False, "current": True,
+                  "accel": False}
+    _, _, _, _, info = env.step(np.array([0.1]))
+    AUX = dict(zip(F.AUX_FIELDS, eng.AUX[:, 0].tolist(), strict=True))
+    assert (AUX["u"], AUX["u_cmd"], AUX["zt_dot"], AUX["zddot"], AUX["flux"], AUX["t_next"]) == (
+        info["voltage"], info["voltage_command"], info["rail_velocity"], info["zddot"],
+        info["flux"], info["time"])
+    block = F.info_block(eng.t, eng.X, eng.AUX, eng.P, np.empty((10, 1)))[:, 0]
+    B = dict(zip(F.INFO_BLOCK_FIELDS, block.tolist(), strict=True))
+    assert (B["time"], B["gap"], B["current"], B["gap_deviation"]) == (
+        info["time"], info["true_gap"], info["current"], info["gap_deviation"])
+    X = dict(zip(F.STATE_FIELDS, eng.X[:, 0].tolist(), strict=True))
+    assert X["gap"] == info["true_gap"] and X["velocity"] == info["velocity"]
