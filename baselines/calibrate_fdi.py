@@ -126,7 +126,7 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
             sig = pol.signals(st)
             for r, k in enumerate(_KEYS):
                 np.maximum(mx[r], np.where(alive, np.abs(sig[k]), 0.0), out=mx[r])
-        alarm, _ = pol.diagnosis(st)
+        alarm = pol.diagnosis(st).alarm
         for r, k in enumerate(_KEYS):
             out[k].append(mx[r])
         out["alarm"].append(alarm)

@@ -35,7 +35,8 @@ drive it further out, the integrator is frozen for that step. This keeps the
 PI from winding up while a failed gap sensor (or a large disturbance) holds the
 action at a limit. ``anti_windup="none"`` disables it (pure linear controller).
 
-**Policy interface.** :class:`Policy` mirrors stable-baselines3's
+**Policy interface.** :class:`~maglev_gym.evaluation.interfaces.Policy` (the
+benchmark's) mirrors stable-baselines3's
 ``predict(observation, state, episode_start, deterministic) -> (action, state)``;
 one controller object serves a batch of envs, the per-env controller states
 travelling in ``state`` (shape ``(n_envs, n_states)``).
@@ -58,6 +59,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numba import njit
 
+from maglev_gym.evaluation.interfaces import Policy
 from maglev_gym.params import EMSParams
 
 __all__ = [
@@ -299,30 +301,6 @@ def pi_tf(gains: ClassicalGains, dt: float | None = None, method: str = "tustin"
 
 
 # ------------------------------------------------------------------------ protocols
-@runtime_checkable
-class Policy(Protocol):
-    """A controller usable in place of a stable-baselines3 model.
-
-    ``predict`` takes an observation of shape ``(obs_dim,)`` or
-    ``(n_envs, obs_dim)`` and returns the action (shape ``(1,)`` or
-    ``(n_envs, 1)``, in ``[-1, 1]``) and the new recurrent state.
-    """
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: np.ndarray | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Action for ``observation``; see the class docstring."""
-        ...
-
-    def reset(self) -> None:
-        """Forget any stored internal state."""
-        ...
-
-
 @runtime_checkable
 class GapSource(Protocol):
     """Where the outer loop's gap signal comes from.

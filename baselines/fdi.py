@@ -147,6 +147,7 @@ from baselines.controllers import (
     observation_batch,
 )
 from baselines.kalman import SteadyStateKalman
+from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 
 __all__ = [
@@ -594,10 +595,14 @@ class FaultTolerantGap:
             raise FDIError(f"state must have {self.n_states} columns, got shape {st.shape}")
         return st
 
-    def diagnosis(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(alarm bool (n,), isolated int (n,): 0 gap, 1 flux, 2 current, -1 none)``."""
+    def diagnosis(self, state: np.ndarray) -> Diagnosis:
+        """``Diagnosis(alarm bool (n,), isolated int (n,): 0 gap, 1 flux, 2 current, -1 none,
+        fault_type (n,))``: the voting FDI isolates a sensor but does not tell the fault's
+        type, so ``fault_type`` is ``UNKNOWN_TYPE`` (-1) wherever it alarms, 0 elsewhere."""
         st = self._rows(state)
-        return st[:, _IDX["alarm"]] > 0.5, np.rint(st[:, _IDX["isolated"]]).astype(np.int64)
+        alarm = st[:, _IDX["alarm"]] > 0.5
+        return Diagnosis(alarm, np.rint(st[:, _IDX["isolated"]]).astype(np.int64),
+                         np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64))
 
     def signals(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """Internal signals of the last step, each ``(n,)``.
@@ -686,8 +691,8 @@ class FTCController(ClassicalController):
             raise ControllerError(f"state must have {self.n_states} columns, got {st.shape}")
         return st[:, 3:]
 
-    def diagnosis(self, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(alarm (n,), isolated (n,))``; see :meth:`FaultTolerantGap.diagnosis`."""
+    def diagnosis(self, state: np.ndarray | None = None) -> Diagnosis:
+        """``Diagnosis(alarm, isolated, fault_type)``; see :meth:`FaultTolerantGap.diagnosis`."""
         return self.fdi.diagnosis(self._gs_state(state))
 
     def signals(self, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -755,18 +760,3 @@ def paper_ftc(params: EMSParams | None = None, dt: float = 1e-3,
         **kwargs: See :func:`ftc_controller`.
     """
     return ftc_controller(PAPER_GAINS, params, dt, thresholds, **kwargs)
-
-
-def _register() -> None:
-    try:
-        from baselines.policies import register_policy
-    except ImportError:  # pragma: no cover - registry not available
-        return
-
-    def _factory(env_params: EMSParams | None = None, dt: float = 1e-3) -> FTCController:
-        return paper_ftc(env_params, dt)
-
-    register_policy("paper-ftc", _factory, overwrite=True)
-
-
-_register()

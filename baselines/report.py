@@ -7,7 +7,7 @@ Usage::
 
 Every number of the tables is computed here from the project's own functions
 (:func:`baselines.analysis.analyse`, :func:`baselines.evaluate.evaluate`,
-:mod:`baselines.metrics`); none is typed by hand, except the source's
+:mod:`maglev_gym.evaluation.metrics`); none is typed by hand, except the source's
 published figures (:data:`SOURCE_FIGURES`). The Markdown goes to stdout (and
 to ``--out``), the data and the run's configuration to ``--json`` (both
 written atomically: temporary file, then ``os.replace``); progress goes to
@@ -53,12 +53,12 @@ stderr.
    seeds 0-127 and validated on 100000-100127, :mod:`baselines.calibrate_fdi`)
    of ``nominal-rough``, ``nominal-gradient`` and the fault-free rough +
    gradient track of the single-fault scenarios (:data:`NOMINAL_BOTH`).
-4. *Whole catalogue*: means over seeds of :mod:`baselines.metrics` for
+4. *Whole catalogue*: means over seeds of :mod:`maglev_gym.evaluation.metrics` for
    ``paper`` and ``paper-ftc`` on every catalogue scenario (or
    ``--scenarios``), through :func:`baselines.evaluate.evaluate`.
 5. *predict() cost*: microseconds per ``policy.predict(obs)`` call for one
    env (``obs`` of shape ``(1, n_sensors)``, state passed back as in
-   :mod:`baselines.rollout`), median over repeats.
+   :mod:`maglev_gym.evaluation.rollout`), median over repeats.
 
 **JSON.** ``{"config": {...}, "linear": {...}, "reproduction": [...],
 "stochastic_agreement": [...], "fault_tolerance": [...], "false_alarms":
@@ -96,10 +96,10 @@ from baselines.analysis import (
     lyap_batch,
 )
 from baselines.controllers import PAPER_GAINS, ClassicalGains
-from baselines.evaluate import NOISELESS, evaluate
-from baselines.metrics import TRANSIENT, aggregate, settling_time, window_rms
-from baselines.policies import make_policy
-from baselines.rollout import EpisodeRecord
+from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
+from maglev_gym.evaluation.metrics import TRANSIENT, aggregate, settling_time, window_rms
+from maglev_gym.evaluation.registry import make_policy
+from maglev_gym.evaluation.rollout import EpisodeRecord
 from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.params import EMSParams
 from maglev_gym.scenarios import (
@@ -670,7 +670,8 @@ def _format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> s
         "",
         f"At t = 1 s the gap sensor reads coloured noise around 0 m. Seeds 0..{n - 1}. "
         "Detection delay: first alarm at or after the onset; isolation correct: the gap "
-        "sensor isolated at the end of the episode (`baselines.metrics`). The deviation "
+        "sensor isolated at the end of the episode (`maglev_gym.evaluation.metrics`). The "
+        "deviation "
         "compares the true gap after the onset with the same controller's run on the "
         "fault-free scenario with the same track and seed (identical rail and sensor noise "
         "up to the onset); for a lost suspension it stops at the termination.",
@@ -713,7 +714,7 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
     body = []
     for r in results:
         m = r["metrics"]
-        cells = [f"`{r['scenario']}`", r["controller"]]
+        cells = [f"`{r['scenario']}`", r["policy"]]
         for key, _, sc in _CAT_KEYS:
             v = m.get(key)
             if key in ("survived", "isolation_correct"):
@@ -726,7 +727,7 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
         "### 4. Whole catalogue",
         "",
         f"Means over seeds 0..{n - 1} (`baselines.evaluate.evaluate`, definitions in "
-        "`baselines.metrics`; RMS after the start-up transient; survived and "
+        "`maglev_gym.evaluation.metrics`; RMS after the start-up transient; survived and "
         "isolation_correct are fractions of seeds; detection_delay is the mean over the "
         "seeds where the alarm sounded, '-' when it never did or there is no FDI). "
         "Environment defaults (sensor noise on). Fault-free rows: seeds 0..127 are the FDI's "
@@ -745,7 +746,7 @@ def predict_cost(policy: Any, calls: int = 2000, repeats: int = 7,
 
     Observations are recorded from a short closed-loop episode of ``scenario``
     (seed 0) and replayed, with the state passed back as in
-    :mod:`baselines.rollout`.
+    :mod:`maglev_gym.evaluation.rollout`.
 
     Args:
         policy: The policy.

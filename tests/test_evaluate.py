@@ -8,11 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from baselines import evaluate, policies
 from baselines.controllers import load_controller
-from baselines.metrics import METRIC_KEYS
-from baselines.policies import Diagnoser, PolicyError, SignalProvider, make_policy
-from baselines.rollout import rollout, rollout_vector
+from maglev_gym.evaluation import evaluate
+from maglev_gym.evaluation import registry as policies
+from maglev_gym.evaluation.interfaces import Diagnoser, SignalProvider
+from maglev_gym.evaluation.metrics import METRIC_KEYS
+from maglev_gym.evaluation.registry import PolicyError, make_policy
+from maglev_gym.evaluation.rollout import rollout, rollout_vector
 from maglev_gym.scenarios import ScenarioError
 
 
@@ -123,6 +125,7 @@ def test_diagnoser_interface_is_recorded():
     assert 0.0 <= out["detection_delay"] < 0.01
     assert out["false_alarms"] == 0
     assert out["isolation_correct"] is True
+    assert rollout(make_policy("paper"), "nominal-rough", 0).metrics()["false_alarms"] is None
     vec = rollout_vector(pol, "paper-gap-failure-gradient", [0, 1])
     assert _same(vec[0].metrics(), out)
     np.testing.assert_array_equal(vec[0].signals["gap_used"], rec.signals["gap_used"])
@@ -133,7 +136,7 @@ def test_diagnoser_interface_is_recorded():
 
 # -------------------------------------------------------------- registry
 def test_registry_and_errors(tmp_path, monkeypatch):
-    monkeypatch.setattr(policies, "_REGISTRY", dict(policies._REGISTRY))  # undo after the test
+    monkeypatch.setattr(policies, "_NAMES", dict(policies._NAMES))  # undo after the test
     assert "paper" in policies.registered_policies()
     policies.register_policy("toy-diag", lambda params=None, dt=1e-3: ThresholdDiagnoser(),
                              overwrite=True)
@@ -157,8 +160,8 @@ def test_cli_json(tmp_path, capsys):
     path = tmp_path / "out.json"
     evaluate.main(["--controller", "paper", "--scenario", "nominal-rough", "--seeds", "2",
                    "--json", str(path)])
-    data = json.loads(path.read_text())  # strict JSON (NaN written as null)
-    assert data["controller"] == "paper" and data["scenario"] == "nominal-rough"
+    (data,) = json.loads(path.read_text())  # strict JSON (NaN written as null), a list
+    assert data["policy"] == "paper" and data["scenario"] == "nominal-rough"
     assert data["seeds"] == [0, 1]
     assert set(METRIC_KEYS) | {"n_seeds"} == set(data["metrics"])
     assert data["metrics"]["n_seeds"] == 2 and data["metrics"]["survived"] == 1.0

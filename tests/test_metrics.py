@@ -1,4 +1,4 @@
-"""Closed-form checks of baselines.metrics."""
+"""Closed-form checks of maglev_gym.evaluation.metrics."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from baselines import metrics as m
+from maglev_gym.evaluation import metrics as m
 
 
 def _t(duration: float = 5.0, dt: float = 1e-3) -> np.ndarray:
@@ -150,7 +150,7 @@ def test_episode_metrics_keys_and_values():
     assert math.isnan(out["settling_time"])
     assert out["survived"] is True
     assert math.isnan(out["detection_delay"])
-    assert out["false_alarms"] == 0
+    assert out["false_alarms"] is None  # no detector: the figure does not exist
     assert out["isolation_correct"] is None
     assert out["duration"] == pytest.approx(5.0)
 

@@ -11,9 +11,9 @@ import pytest
 from baselines import report
 from baselines.analysis import Requirements, analyse, check_requirements, noise_rms_batch
 from baselines.controllers import PAPER_GAINS
-from baselines.evaluate import NOISELESS, evaluate
-from baselines.metrics import window_rms
-from baselines.policies import make_policy
+from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
+from maglev_gym.evaluation.metrics import window_rms
+from maglev_gym.evaluation.registry import make_policy
 
 SEEDS = 2
 SCENARIOS = ["nominal-rough", "paper-gap-failure-rough"]
@@ -160,7 +160,7 @@ def test_fault_tolerance_and_catalogue(run):
     assert fa["seeds"] == [report.FA_SEED_OFFSET, report.FA_SEED_OFFSET + 1]
     assert fa["episode_seconds"] == pytest.approx(3 * 2 * 5.0, rel=1e-6)
     cat = data["catalogue"]
-    assert [(c["scenario"], c["controller"]) for c in cat] == [
+    assert [(c["scenario"], c["policy"]) for c in cat] == [
         (s, c) for s in SCENARIOS for c in report.CONTROLLERS]
     assert cat[-1]["metrics"]["survived"] == res["metrics"]["survived"]
     assert "| `paper-gap-failure-rough` | paper-ftc |" in run[0]

@@ -2,5 +2,5 @@
 
 To come: they will train on :class:`maglev_gym.scenarios.ScenarioSampler` splits and
 implement the same ``predict()`` protocol as :mod:`baselines.controllers`, so that
-:mod:`baselines.evaluate` scores them with :mod:`baselines.metrics`.
+:mod:`baselines.evaluate` scores them with :mod:`maglev_gym.evaluation.metrics`.
 """

@@ -635,9 +635,9 @@ _GRAD = ("gap_peak", "u_peak", "settling_time")
 def _env_figures(gain_list: Sequence[ClassicalGains], problem: ControllerProblem, n_seeds: int,
                  seed0: int, noisy: bool) -> list[dict[str, float]]:
     """Nonlinear env figures of each design (rough: mean over seeds; gradient: one run
-    without noise, several with), through :func:`baselines.rollout.rollout_vector`."""
+    without noise, several with), through :func:`maglev_gym.evaluation.rollout.rollout_vector`."""
     from baselines.controllers import ClassicalController
-    from baselines.rollout import rollout_vector
+    from maglev_gym.evaluation.rollout import rollout_vector
 
     c = problem.config
     kw: dict[str, Any] = {"dt": c.dt}
@@ -759,7 +759,7 @@ def validate_kalman(problem: KalmanProblem, out_dir: str | Path, n_seeds: int = 
 
     from baselines.controllers import ClassicalController
     from baselines.kalman import SteadyStateKalman, default_W
-    from baselines.rollout import rollout_vector
+    from maglev_gym.evaluation.rollout import rollout_vector
 
     out = Path(out_dir)
     selected = json.loads((out / "selected.json").read_text())
@@ -802,8 +802,8 @@ def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float =
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from baselines.policies import make_policy
-    from baselines.rollout import rollout
+    from maglev_gym.evaluation.registry import make_policy
+    from maglev_gym.evaluation.rollout import rollout
 
     rec = rollout(make_policy("paper-ftc", dt=dt), "paper-gap-failure-gradient", seed,
                   env_kwargs={"dt": dt})

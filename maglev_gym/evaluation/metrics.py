@@ -3,7 +3,7 @@
 Pure functions over the arrays of one recorded episode (numpy, SI units). Every
 evaluation in the project (:mod:`baselines.evaluate`, training callbacks, the
 README tables) computes its figures here, through :func:`episode_metrics` on an
-:class:`~baselines.rollout.EpisodeRecord` and :func:`aggregate` over seeds.
+:class:`~maglev_gym.evaluation.rollout.EpisodeRecord` and :func:`aggregate` over seeds.
 
 **Samples.** An episode of ``T`` control steps is recorded at the ``T + 1``
 sample times ``t_k = k dt`` (``k = 0`` is the reset). ``gap`` is the true air
@@ -94,6 +94,7 @@ __all__ = [
     "isolation_correct",
     "episode_metrics",
     "aggregate",
+    "confidence_intervals",
 ]
 
 TRANSIENT: float = 0.5
@@ -140,7 +141,9 @@ class MetricsError(ValueError):
 
 
 class RecordLike(Protocol):
-    """What :func:`episode_metrics` reads from a record (:class:`~baselines.rollout.EpisodeRecord`).
+    """What :func:`episode_metrics` reads from a record.
+
+    (:class:`~maglev_gym.evaluation.rollout.EpisodeRecord` is one.)
 
     Arrays have one entry per sample (``T + 1``); ``alarm`` / ``isolated`` are
     ``None`` without a diagnoser.
@@ -303,13 +306,17 @@ def detection_delay(t: Any, alarm: Any, onset: float) -> float:
         onset: Fault onset [s] (``inf`` for no fault).
 
     Returns:
-        The delay, or ``NaN`` if no fault is in the episode or it is missed.
+        The delay from the first alarm that *rises* at or after the onset, or
+        ``NaN`` if no fault is in the episode or it is missed. An alarm raised
+        before the onset and still on is a false alarm, not a detection: it
+        never gives a zero delay.
     """
     t = _vec("t", t)
     a = _alarm_vec(alarm, t)
     if not _fault_in_episode(t, onset):
         return math.nan
-    hit = np.flatnonzero(a & (t >= onset))
+    rising = a & ~np.concatenate(([False], a[:-1]))
+    hit = np.flatnonzero(rising & (t >= onset))
     return float(t[hit[0]] - onset) if hit.size else math.nan
 
 
@@ -350,7 +357,7 @@ def episode_metrics(
     """All metrics of one recorded episode (definitions in the module docstring).
 
     Args:
-        record: A :class:`~baselines.rollout.EpisodeRecord` (see :class:`RecordLike`).
+        record: A :class:`~maglev_gym.evaluation.rollout.EpisodeRecord` (see :class:`RecordLike`).
         transient: Start-up transient [s] excluded from the RMS figures.
         settle_frac: Settling band fraction of the peak.
         settle_floor: Settling band floor [m].
@@ -367,8 +374,8 @@ def episode_metrics(
     _same_length(t, gap=gap, zddot=zdd, current=cur, voltage=volt)
     onset = float(record.fault_onset)
     in_ep = _fault_in_episode(t, onset)
-    if record.alarm is None:
-        delay, n_false = math.nan, 0
+    if record.alarm is None:  # no detector: neither figure exists ("-", never 0)
+        delay, n_false = math.nan, None
     else:
         delay = detection_delay(t, record.alarm, onset)
         n_false = false_alarms(t, record.alarm, onset if in_ep else math.inf)
@@ -428,4 +435,61 @@ def aggregate(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
             out[k] = float(np.mean(finite_or_inf)) if finite_or_inf.size else math.nan
         # non-numeric entries (names) are not aggregated
     out["n_seeds"] = len(rows)
+    return out
+
+
+def _t95(n: int) -> float:
+    """Two-sided 95 % Student-t quantile for ``n - 1`` degrees of freedom."""
+    from scipy.stats import t as student_t
+
+    return float(student_t.ppf(0.975, n - 1))
+
+
+def _wilson(k: float, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a fraction ``k / n``."""
+    z = 1.959963984540054
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def confidence_intervals(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """95 % confidence intervals across episodes of :func:`episode_metrics` dicts.
+
+    For every key :func:`aggregate` averages: ``{"mean", "low", "high", "n"}``
+    with ``n`` the episodes that enter the figure. Fractions (bool metrics):
+    Wilson score interval. Numbers: Student-t interval of the mean over the
+    non-NaN values (``low == high == mean`` for one value; NaN where there is
+    none; an ``inf`` value makes the interval ``inf``). ``None`` where the
+    metric does not exist (every value ``None``).
+    """
+    rows = list(per_seed)
+    agg = aggregate(rows)
+    out: dict[str, Any] = {}
+    for k in agg:
+        if k == "n_seeds":
+            continue
+        present = [r[k] for r in rows if r.get(k) is not None]
+        if agg[k] is None or not present:
+            out[k] = None
+            continue
+        if all(isinstance(v, (bool, np.bool_)) for v in present):
+            n = len(present)
+            lo, hi = _wilson(float(sum(bool(v) for v in present)), n)
+        else:
+            arr = np.asarray(present, dtype=float)
+            arr = arr[~np.isnan(arr)]
+            n = int(arr.size)
+            if n == 0:
+                lo = hi = math.nan
+            elif not np.isfinite(arr).all():
+                lo = hi = math.inf
+            elif n == 1:
+                lo = hi = float(arr[0])
+            else:
+                half = _t95(n) * float(np.std(arr, ddof=1)) / math.sqrt(n)
+                lo, hi = float(arr.mean()) - half, float(arr.mean()) + half
+        out[k] = {"mean": agg[k], "low": lo, "high": hi, "n": n}
     return out

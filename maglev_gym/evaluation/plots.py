@@ -10,7 +10,7 @@ b. ``{label}_gap_errors.png``: measured minus estimated gap and measured minus
    is the policy's ``gap_estimated`` signal; the calculated gap is the policy's
    ``gap_calculated`` signal or, if it exposes none, the magnet law
    ``G_o B_o I / (I_o B)`` applied to the measured current and flux
-   (:attr:`~baselines.rollout.EpisodeRecord.calculated_gap`).
+   (:attr:`~maglev_gym.evaluation.rollout.EpisodeRecord.calculated_gap`).
 c. ``{label}_gap_signals_failure.png``: measured, estimated and calculated gap
    on ``paper-gap-failure-gradient`` (gap sensor failing at 1 s), and the true gap.
 d. ``{label}_fault_vs_nominal.png``: true gap with the fault
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.rollout import EpisodeRecord
+from maglev_gym.evaluation.rollout import EpisodeRecord
 from maglev_gym.io import atomic_path
 
 __all__ = [
@@ -214,7 +214,7 @@ def make_plots(labels: list[str], get: RecordGetter,
     Args:
         labels: Policy display labels (file name prefixes).
         get: ``get(label, scenario)`` -> seed-0 record with signals (e.g. a cache
-            around :func:`baselines.rollout.rollout`).
+            around :func:`maglev_gym.evaluation.rollout.rollout`).
         out_dir: Output folder (created).
 
     Returns:

@@ -18,12 +18,12 @@ diagnosis at the end of the episode is recorded too. The time limit is
 else the registered 5000.
 
 **Recorded samples** (``T + 1`` for an episode of ``T`` steps, index ``k`` at
-``t_k = k dt``; see :mod:`baselines.metrics`): ``t``, true ``gap`` [m],
+``t_k = k dt``; see :mod:`maglev_gym.evaluation.metrics`): ``t``, true ``gap`` [m],
 ``zddot`` [m/s^2], ``current`` [A], ``voltage`` (applied, [V]); with
 ``record_signals``: ``obs`` (measured, ``(T + 1, n_sensors)``), ``flux`` [T],
 ``fault_active`` (per sensor), ``action``, and the policy's ``signals``
-(:class:`~baselines.policies.SignalProvider`). If the policy is a
-:class:`~baselines.policies.Diagnoser`: ``alarm`` (bool) and ``isolated``
+(:class:`~maglev_gym.evaluation.registry.SignalProvider`). If the policy is a
+:class:`~maglev_gym.evaluation.registry.Diagnoser`: ``alarm`` (bool) and ``isolated``
 (sensor index, ``-1`` none), always recorded.
 """
 
@@ -38,13 +38,13 @@ import gymnasium as gym
 import numpy as np
 
 import maglev_gym  # noqa: F401  (registers MaglevEMS-v0)
-from baselines.controllers import Policy
-from baselines.metrics import episode_metrics
-from baselines.policies import Diagnoser, SignalProvider
 from maglev_gym.config import EpisodeConfig
+from maglev_gym.evaluation.interfaces import Diagnoser, Policy, SignalProvider, as_diagnosis
+from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
 
-__all__ = ["RolloutError", "EpisodeRecord", "rollout", "rollout_vector", "resolve_scenario"]
+__all__ = ["RolloutError", "EpisodeRecord", "StepSample", "rollout", "rollout_vector",
+           "resolve_scenario"]
 
 ENV_ID = "MaglevEMS-v0"
 
@@ -68,9 +68,12 @@ class EpisodeRecord:
         obs: Measured observations ``(n, n_sensors)`` (``None`` if not recorded).
         flux: True flux density [T] (``None`` if not recorded).
         fault_active: Per-sensor fault flags ``(n, n_sensors)`` (or ``None``).
+        fault_label: Per-sensor fault type codes ``(n, n_sensors)`` (``info["fault_label"]``,
+            0 healthy; or ``None``).
         action: Policy action ``(n,)`` (the last one is not applied; or ``None``).
         alarm: Diagnoser alarm ``(n,)`` bool, ``None`` without a diagnoser.
         isolated: Diagnoser's isolated sensor ``(n,)`` int (-1 none), or ``None``.
+        fault_type: Diagnoser's diagnosed fault type code ``(n,)`` (-1 unknown), or ``None``.
         signals: The policy's exposed signals, name -> ``(n,)``.
         terminated: The episode ended by termination.
         truncated: The episode reached its time limit.
@@ -112,9 +115,11 @@ class EpisodeRecord:
     obs: np.ndarray | None = None
     flux: np.ndarray | None = None
     fault_active: np.ndarray | None = None
+    fault_label: np.ndarray | None = None
     action: np.ndarray | None = None
     alarm: np.ndarray | None = None
     isolated: np.ndarray | None = None
+    fault_type: np.ndarray | None = None
     signals: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -141,8 +146,30 @@ class EpisodeRecord:
         return np.where(b != 0, g, np.nan)
 
     def metrics(self, **kwargs: Any) -> dict[str, Any]:
-        """:func:`baselines.metrics.episode_metrics` of this episode (kwargs passed on)."""
+        """:func:`~maglev_gym.evaluation.metrics.episode_metrics` of this episode (kwargs on)."""
         return episode_metrics(self, **kwargs)
+
+
+@dataclass(frozen=True)
+class StepSample:
+    """What a step observer receives at sample ``k`` (arrays over the batch's envs).
+
+    Attributes:
+        k: Sample index (``t_k = k dt``).
+        obs: Observation ``(n_envs, n_sensors)``.
+        info: The env's info (single env: values with a leading env axis of 1).
+        action: The policy's action ``(n_envs, 1)``.
+        diagnosis: The policy's :class:`~maglev_gym.evaluation.interfaces.Diagnosis`,
+            or ``None`` without a diagnoser.
+        signals: The policy's signals (empty without a signal provider).
+    """
+
+    k: int
+    obs: np.ndarray
+    info: dict[str, Any]
+    action: np.ndarray
+    diagnosis: Any
+    signals: dict[str, np.ndarray]
 
 
 # ----------------------------------------------------------------- helpers
@@ -210,9 +237,11 @@ class _Recorder:
         if full:
             self.buf["obs"] = np.empty((n, capacity, n_sensors))
             self.buf["fault_active"] = np.zeros((n, capacity, n_sensors), dtype=bool)
+            self.buf["fault_label"] = np.zeros((n, capacity, n_sensors), dtype=np.int64)
         if diagnoser:
             self.buf["alarm"] = np.zeros((n, capacity), dtype=bool)
             self.buf["isolated"] = np.full((n, capacity), -1, dtype=np.int64)
+            self.buf["fault_type"] = np.zeros((n, capacity), dtype=np.int64)
         self.signals: dict[str, np.ndarray] = {}
 
     def _grow(self) -> None:
@@ -224,7 +253,7 @@ class _Recorder:
         self.cap *= 2
 
     def add(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
-            policy: Any, state: Any) -> None:
+            policy: Any, state: Any, observers: Sequence[Any] = ()) -> None:
         if k >= self.cap:
             self._grow()
         b = self.buf
@@ -238,15 +267,22 @@ class _Recorder:
             b["action"][:, k] = np.asarray(action, dtype=np.float64).reshape(self.n, -1)[:, 0]
             b["obs"][:, k] = obs
             b["fault_active"][:, k] = info["fault_active"]
+            b["fault_label"][:, k] = info["fault_label"]
+        diag = sig = None
         if self.diag:
-            alarm, isolated = policy.diagnosis(state)
-            b["alarm"][:, k] = np.asarray(alarm, dtype=bool).reshape(self.n)
-            b["isolated"][:, k] = np.asarray(isolated, dtype=np.int64).reshape(self.n)
+            diag = as_diagnosis(policy.diagnosis(state), self.n)
+            b["alarm"][:, k] = diag.alarm
+            b["isolated"][:, k] = diag.isolated
+            b["fault_type"][:, k] = diag.fault_type
+        if self.sig or (observers and isinstance(policy, SignalProvider)):
+            sig = policy.signals(state)
         if self.sig:
-            for name, val in policy.signals(state).items():
+            for name, val in sig.items():
                 if name not in self.signals:
                     self.signals[name] = np.full((self.n, self.cap), np.nan)
                 self.signals[name][:, k] = np.asarray(val, dtype=np.float64).reshape(self.n)
+        for obs_fn in observers:
+            obs_fn(StepSample(k, obs, info, action, diag, sig or {}))
 
     def record(self, i: int, length: int, **meta: Any) -> EpisodeRecord:
         b = self.buf
@@ -256,6 +292,7 @@ class _Recorder:
             voltage=get["voltage"], obs=get.get("obs"), flux=get.get("flux"),
             fault_active=get.get("fault_active"), action=get.get("action"),
             alarm=get.get("alarm"), isolated=get.get("isolated"),
+            fault_label=get.get("fault_label"), fault_type=get.get("fault_type"),
             signals={k: v[i, :length].copy() for k, v in self.signals.items()},
             **meta,
         )
@@ -280,6 +317,7 @@ def _batch(info: dict[str, Any]) -> dict[str, Any]:
     keys = ("time", "true_gap", "zddot", "current", "voltage", "flux")
     out = {k: np.array([info[k]], dtype=np.float64) for k in keys}
     out["fault_active"] = np.asarray(info["fault_active"], dtype=bool)[None, :]
+    out["fault_label"] = np.asarray(info["fault_label"], dtype=np.int64)[None, :]
     return out
 
 
@@ -324,17 +362,23 @@ def rollout(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     record_signals: bool = True,
+    observers: Sequence[Any] = (),
 ) -> EpisodeRecord:
     """Run one episode of ``MaglevEMS-v0`` with ``policy`` and record it.
 
     Args:
-        policy: Any :class:`~baselines.controllers.Policy` (optionally a
-            :class:`~baselines.policies.Diagnoser` / :class:`~baselines.policies.SignalProvider`).
+        policy: Any :class:`~maglev_gym.evaluation.interfaces.Policy` (optionally a
+            ``Diagnoser`` / ``SignalProvider``, :mod:`maglev_gym.evaluation.interfaces`).
         scenario: Catalogue name or :class:`~maglev_gym.scenarios.Scenario`.
         seed: Reset seed (integer >= 0).
         env_kwargs: Extra ``gym.make`` keyword arguments (``dt``, ``sensors``, ...).
-        record_signals: Also record observations, flux, fault flags, actions and
-            policy signals (the metrics need none of them).
+        record_signals: Also record observations, flux, fault flags and labels,
+            actions and policy signals (the control metrics need none of them; the
+            classification metrics need the fault flags and labels).
+        observers: Callables ``observer(sample: StepSample)`` called at every
+            recorded sample with the batch's observation, info, action, the
+            policy's diagnosis and signals (e.g. to calibrate thresholds on
+            residuals without writing another loop).
 
     Returns:
         The :class:`EpisodeRecord`.
@@ -365,7 +409,7 @@ def rollout(
         while True:
             obs2 = np.asarray(obs, dtype=np.float64)[None, :]
             action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-            rec.add(k, obs2, _batch(info), action, policy, state)
+            rec.add(k, obs2, _batch(info), action, policy, state, observers)
             if terminated or truncated:
                 break
             obs, _, terminated, truncated, info = env.step(action[0].astype(np.float32))
@@ -385,6 +429,7 @@ def rollout_vector(
     seeds: Sequence[int],
     env_kwargs: dict[str, Any] | None = None,
     record_signals: bool = True,
+    observers: Sequence[Any] = (),
 ) -> list[EpisodeRecord]:
     """Run one episode per seed at once on the native vector env.
 
@@ -400,6 +445,8 @@ def rollout_vector(
         seeds: Distinct integer seeds >= 0 (one sub-env each).
         env_kwargs: Extra ``gym.make_vec`` keyword arguments.
         record_signals: See :func:`rollout`.
+        observers: See :func:`rollout` (arrays there are ``(n_envs, ...)``;
+            a sub-env's samples after its episode end belong to its autoreset).
 
     Returns:
         One :class:`EpisodeRecord` per seed, in ``seeds`` order.
@@ -436,7 +483,7 @@ def rollout_vector(
         while True:
             obs2 = np.asarray(obs, dtype=np.float64)
             action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-            rec.add(k, obs2, info, action, policy, state)
+            rec.add(k, obs2, info, action, policy, state, observers)
             if not alive.any():
                 break
             obs, _, te, tr, info = venv.step(action.astype(np.float32))

@@ -1,0 +1,86 @@
+"""The classical baseline's entries in the benchmark's policy registry.
+
+Called through the ``maglev_gym.policies`` entry point (``pyproject.toml``):
+
+* ``"paper"``: the source's classical controller
+  (:func:`baselines.controllers.load_controller`);
+* ``"paper-ftc"``: the same with the fault-tolerant gap of :mod:`baselines.fdi`
+  (analytic redundancy + Kalman + voting);
+* scheme ``"ftc:<controller>[@<thresholds>]"``: any classical controller
+  (``paper`` or a controller JSON file, e.g.
+  ``ftc:results/tune-controller/selected.json``) fed by the fault-tolerant gap,
+  with the default FDI thresholds or a thresholds file of that design's own
+  (``python -m baselines.calibrate_fdi --controller <controller> --out
+  <thresholds JSON>``); label ``ftc:<controller stem>[@<thresholds stem>]``;
+* files ``*.json``: a controller JSON file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from maglev_gym.evaluation.registry import (
+    PolicyError,
+    register_loader,
+    register_policy,
+    register_scheme,
+)
+
+__all__ = ["register", "FTC_SCHEME", "FTC_USAGE"]
+
+FTC_SCHEME = "ftc"
+FTC_USAGE = "ftc:<controller JSON or paper>[@<thresholds JSON>]"
+
+
+def _paper(env_params: Any = None, dt: float = 1e-3):
+    from baselines.controllers import load_controller
+
+    return load_controller("paper", params=env_params, dt=dt)
+
+
+def _paper_ftc(env_params: Any = None, dt: float = 1e-3):
+    from baselines.fdi import paper_ftc
+
+    return paper_ftc(env_params, dt)
+
+
+def _split_ftc(rest: str) -> tuple[str, str | None]:
+    ctrl, sep, th = rest.partition("@")
+    if not ctrl.strip() or (sep and not th.strip()):
+        raise PolicyError(f"policy 'ftc:{rest}': expected {FTC_USAGE!r}")
+    return ctrl, (th if sep else None)
+
+
+def _ftc(rest: str, env_params: Any = None, dt: float = 1e-3):
+    from baselines.fdi import ftc_controller
+
+    ctrl, th = _split_ftc(rest)
+    if ctrl.lower() != "paper" and not Path(ctrl).is_file():
+        raise PolicyError(f"policy 'ftc:{rest}': controller file {ctrl!r} does not exist")
+    if th is not None and not Path(th).is_file():
+        raise PolicyError(f"policy 'ftc:{rest}': thresholds file {th!r} does not exist")
+    return ftc_controller(ctrl, params=env_params, dt=dt, thresholds=th)
+
+
+def _ftc_label(rest: str) -> str:
+    try:
+        ctrl, th = _split_ftc(rest)
+    except PolicyError:
+        return f"ftc:{rest}"
+    label = "ftc:" + (ctrl if ctrl.lower() == "paper" else Path(ctrl).stem)
+    return label if th is None else f"{label}@{Path(th).stem}"
+
+
+def _json_file(path: Path, env_params: Any = None, dt: float = 1e-3):
+    from baselines.controllers import load_controller
+
+    return load_controller(path, params=env_params, dt=dt)
+
+
+def register() -> None:
+    """Register ``paper``, ``paper-ftc``, the ``ftc:`` scheme and ``*.json`` files."""
+    register_policy("paper", _paper)
+    register_policy("paper-ftc", _paper_ftc)
+    register_scheme(FTC_SCHEME, _ftc, label=_ftc_label, usage=FTC_USAGE)
+    register_loader(".json", _json_file)

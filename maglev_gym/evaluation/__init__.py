@@ -1,0 +1,18 @@
+"""The benchmark protocol, shared by every method: interfaces, registry, rollout, metrics.
+
+* :mod:`~maglev_gym.evaluation.interfaces`: ``Policy`` (SB3's ``predict``),
+  ``Diagnoser`` (alarm, isolated sensor, fault type), ``SignalProvider``;
+* :mod:`~maglev_gym.evaluation.registry`: policy names, ``<scheme>:`` prefixes
+  and file loaders, filled by packages through the ``maglev_gym.policies``
+  entry-point group (``baselines`` and ``training`` are plug-ins, peers);
+* :mod:`~maglev_gym.evaluation.rollout`: the one evaluation loop (single and
+  native vector env, step observers);
+* :mod:`~maglev_gym.evaluation.metrics` and
+  :mod:`~maglev_gym.evaluation.classification`: the one definition of every
+  control, survival and FDI figure, with 95 % confidence intervals;
+* :mod:`~maglev_gym.evaluation.evaluate` and
+  :mod:`~maglev_gym.evaluation.leaderboard`: the CLIs
+  ``python -m maglev_gym.evaluate`` and ``python -m maglev_gym.leaderboard``.
+
+Nothing here imports a method's package.
+"""

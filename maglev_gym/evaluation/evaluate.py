@@ -1,0 +1,371 @@
+"""Score any registered policy on scenarios: ``python -m maglev_gym.evaluate``.
+
+Usage::
+
+    python -m maglev_gym.evaluate --policy paper --scenario all --seeds 3
+    python -m maglev_gym.evaluate --policy paper --policy paper-ftc \\
+        --scenario paper-gap-failure-gradient --seeds 10 --json out.json --plots figs/
+    python -m maglev_gym.evaluate --policy paper --policy paper-ftc --split test \\
+        --episodes 20 --json r.json
+
+* ``--policy SPEC`` (repeatable): a registered name, ``<scheme>:<rest>`` (e.g.
+  ``ftc:<controller JSON>``) or a policy file
+  (:mod:`maglev_gym.evaluation.registry`). ``--controller`` is an alias.
+* ``--scenario NAME|all|PATH`` (repeatable): a catalogue scenario
+  (:func:`maglev_gym.scenarios.list_scenarios`), ``all`` (the whole catalogue
+  in catalogue order) or the path of a scenario JSON file (a
+  :class:`~maglev_gym.scenarios.Scenario` as a dict), so any off-catalogue
+  case runs from the command line; each is run with seeds ``0 .. N-1``
+  (``--seeds N``, default 3).
+* ``--split train|val|test --episodes N``: instead, the split's first ``N``
+  fixed scenarios (:func:`maglev_gym.scenarios.fixed_split`), episode ``i``
+  reset with seed ``i``; scored as one entry named ``split:<split>``.
+* ``--vector``: run the seeds of a scenario together on the native vector env
+  (same results).
+* ``--noiseless``, ``--transient T``, ``--json PATH``, ``--plots DIR`` as named.
+
+The table (stdout) shows per scenario and policy the means over episodes, with
+units in the column heads; a figure that does not exist (no detector, never
+settled, missed) prints ``-``, as the JSON stores ``null``. Progress goes to stderr.
+
+**JSON.** A list of entries, one per policy and scenario::
+
+    {
+      "policy": "paper-ftc",            # display label
+      "policy_spec": "paper-ftc",       # what --policy said
+      "scenario": "nominal-rough",      # or "split:test"
+      "seeds": [0, 1, 2],
+      "transient": 0.5,                 # [s]
+      "env_kwargs": {},
+      "metrics": {...},                 # means, metrics.aggregate (SI units)
+      "ci95": {"zddot_rms": {"mean", "low", "high", "n"}, ...},   # across episodes
+      "classification": {...} | null,   # per-step FDI figures, classification module
+      "per_seed": [{"seed": 0, "scenario": ..., ...metrics..., "termination_reason": str}]
+    }
+
+Non-finite numbers (NaN: not applicable or missed; inf: never settled) are
+written as ``null``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from maglev_gym.evaluation.classification import classify_records
+from maglev_gym.evaluation.interfaces import Policy
+from maglev_gym.evaluation.metrics import (
+    METRIC_KEYS,
+    METRIC_UNITS,
+    TRANSIENT,
+    aggregate,
+    confidence_intervals,
+)
+from maglev_gym.evaluation.registry import (
+    PolicyError,
+    make_policy,
+    policy_label,
+    registered_policies,
+    registered_schemes,
+)
+from maglev_gym.evaluation.rollout import EpisodeRecord, rollout, rollout_vector
+from maglev_gym.io import write_json
+from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
+
+__all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS"]
+
+_MM_KEYS = ("gap_rms", "gap_peak")
+
+NOISELESS: dict[str, Any] = {"sensors": {"gap_noise": 0.0, "flux_noise": 0.0,
+                                         "current_noise": 0.0, "accel_noise": 0.0}}
+"""``env_kwargs`` of ``--noiseless``."""
+
+
+def _score(records: Sequence[EpisodeRecord], seeds: Sequence[int], transient: float,
+           **meta: Any) -> dict[str, Any]:
+    per_seed = []
+    for s, rec in zip(seeds, records, strict=True):
+        per_seed.append({"seed": s, "scenario": rec.scenario, **rec.metrics(transient=transient),
+                         "termination_reason": rec.termination_reason})
+    rows = [{k: r[k] for k in METRIC_KEYS} for r in per_seed]
+    return {**meta, "seeds": list(seeds), "transient": transient,
+            "metrics": aggregate(rows), "ci95": confidence_intervals(rows),
+            "classification": classify_records(records), "per_seed": per_seed}
+
+
+def evaluate(
+    policy: Policy,
+    scenario: str | Scenario,
+    seeds: Sequence[int],
+    *,
+    label: str = "",
+    spec: str = "",
+    vector: bool = False,
+    transient: float = TRANSIENT,
+    keep: Sequence[int] = (),
+    env_kwargs: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], dict[int, EpisodeRecord]]:
+    """Run ``policy`` on ``scenario`` for every seed and score it.
+
+    Args:
+        policy: The policy.
+        scenario: Catalogue scenario name or a :class:`Scenario`.
+        seeds: Reset seeds.
+        label: Policy display label for the result.
+        spec: The policy spec as given.
+        vector: Use :func:`~maglev_gym.evaluation.rollout.rollout_vector`.
+        transient: RMS transient [s].
+        keep: Seeds whose records to return (e.g. ``(0,)`` for the plots).
+        env_kwargs: Extra env keyword arguments.
+
+    Returns:
+        ``(result entry of the module's JSON schema, {seed: record} for keep)``.
+    """
+    seeds = list(seeds)
+    if vector:
+        records = rollout_vector(policy, scenario, seeds, env_kwargs)
+    else:
+        records = [rollout(policy, scenario, s, env_kwargs) for s in seeds]
+    name = scenario.name if isinstance(scenario, Scenario) else scenario
+    result = _score(records, seeds, transient, policy=label, policy_spec=spec, scenario=name,
+                    env_kwargs=env_kwargs or {})
+    kept = {s: r for s, r in zip(seeds, records, strict=True) if s in set(keep)}
+    return result, kept
+
+
+def evaluate_split(policy: Policy, split: str, episodes: int, *, label: str = "",
+                   spec: str = "", transient: float = TRANSIENT,
+                   env_kwargs: dict[str, Any] | None = None
+                   ) -> tuple[dict[str, Any], list[EpisodeRecord]]:
+    """Score ``policy`` on the first ``episodes`` fixed scenarios of ``split``.
+
+    Episode ``i`` runs :func:`~maglev_gym.scenarios.fixed_split` ``(split, episodes)[i]``
+    reset with seed ``i``.
+
+    Returns:
+        ``(one result entry named "split:<split>", the records in episode order)``.
+    """
+    scenarios = fixed_split(split, episodes)
+    seeds = list(range(episodes))
+    records = [rollout(policy, sc, s, env_kwargs) for sc, s in zip(scenarios, seeds, strict=True)]
+    return _score(records, seeds, transient, policy=label, policy_spec=spec,
+                  scenario=f"split:{split}", env_kwargs=env_kwargs or {}), records
+
+
+# --------------------------------------------------------------------- output
+_DISPLAY: dict[str, tuple[str, float]] = {
+    "gap_rms": ("mm", 1e3), "gap_peak": ("mm", 1e3), "detection_delay": ("ms", 1e3),
+    "settling_time": ("s", 1.0),
+}
+
+
+def _head(key: str) -> str:
+    unit = _DISPLAY.get(key, (METRIC_UNITS.get(key, "-"), 1.0))[0]
+    return key if unit == "-" else f"{key} [{unit}]"
+
+
+def _fmt(key: str, value: Any) -> str:
+    """A table cell: ``-`` for a figure that does not exist (None / NaN / never settled)."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "-"
+        if math.isinf(value):
+            return "never" if key == "settling_time" else "-"
+        value *= _DISPLAY.get(key, ("", 1.0))[1]
+        if key in ("survived", "isolation_correct"):
+            return f"{value:.2f}"
+        return f"{value:.4g}"
+    return str(value)
+
+
+def format_table(results: Sequence[dict[str, Any]]) -> str:
+    """Plain-text table: one row per result, columns scenario, policy, metric means (units)."""
+    head = ["scenario", "policy"] + [_head(k) for k in METRIC_KEYS] + ["n"]
+    rows = [[r["scenario"], r["policy"]]
+            + [_fmt(k, r["metrics"].get(k)) for k in METRIC_KEYS]
+            + [str(r["metrics"]["n_seeds"])] for r in results]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
+              for i, h in enumerate(head)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i < 2 else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
+
+    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+# ------------------------------------------------------------------------ CLI
+def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentParser:
+    schemes = ", ".join(repr(u) for u in registered_schemes().values())
+    p = argparse.ArgumentParser(
+        prog=prog,
+        description="Score policies on maglev-gym scenarios (catalogue, scenario files or a "
+                    "sampler split).",
+    )
+    p.add_argument("--policy", "--controller", dest="policy", action="append", required=True,
+                   metavar="SPEC",
+                   help=f"registered name {registered_policies()}, a scheme ({schemes}) or a "
+                        "policy file (e.g. a controller JSON); repeat to compare")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scenario", action="append", metavar="NAME|all|PATH",
+                     help="catalogue scenario, 'all' (catalogue order) or a scenario JSON "
+                          "file; repeatable")
+    src.add_argument("--split", choices=("train", "val", "test"),
+                     help="score on the split's fixed scenarios instead (with --episodes)")
+    p.add_argument("--episodes", type=int, default=None, metavar="N",
+                   help="episodes of --split (default 20)")
+    p.add_argument("--seeds", type=int, default=3, metavar="N",
+                   help="per --scenario: episodes with seeds 0..N-1 (default 3)")
+    p.add_argument("--json", metavar="PATH", help="write results as JSON (atomic)")
+    p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--vector", action="store_true",
+                   help="run a scenario's seeds together on the native vector env")
+    p.add_argument("--noiseless", action="store_true",
+                   help="set every sensor's noise std to 0")
+    p.add_argument("--transient", type=float, default=TRANSIENT, metavar="T",
+                   help=f"start-up transient [s] excluded from RMS figures (default {TRANSIENT})")
+    return p
+
+
+def resolve_scenarios(names: Sequence[str]) -> list[Scenario]:
+    """Scenarios from catalogue names, ``all`` and scenario JSON file paths (no duplicates).
+
+    Raises:
+        ScenarioError: an unknown name (the message lists the catalogue) or a bad file.
+    """
+    out: list[Scenario] = []
+    for name in names:
+        path = Path(name)
+        if name != "all" and name not in list_scenarios() and (
+                path.suffix.lower() == ".json" or path.is_file()):
+            if not path.is_file():
+                raise ScenarioError(f"scenario file {name!r} does not exist")
+            try:
+                data = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise ScenarioError(f"scenario file {name!r} is not valid JSON: {exc}") from exc
+            if not isinstance(data, dict):
+                raise ScenarioError(f"scenario file {name!r} must hold one Scenario dict")
+            found = [Scenario.from_dict(data)]
+        elif name == "all":
+            found = [get_scenario(s) for s in list_scenarios()]
+        elif name in list_scenarios():
+            found = [get_scenario(name)]
+        else:
+            raise ScenarioError(
+                f"unknown scenario {name!r}; the catalogue has {list_scenarios()} "
+                "(or give 'all' or the path of a scenario JSON file)")
+        for sc in found:
+            if all(sc.name != o.name for o in out):
+                out.append(sc)
+    return out
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def make_policies(specs: Sequence[str], parser: argparse.ArgumentParser
+                  ) -> dict[str, tuple[str, Policy]]:
+    """``{unique label: (spec, policy)}``; a bad spec is a parser error."""
+    policies: dict[str, tuple[str, Policy]] = {}
+    for spec in specs:
+        try:
+            pol = make_policy(spec)
+        except PolicyError as exc:
+            parser.error(f"--policy: {exc}")
+        label = policy_label(spec)
+        while label in policies:
+            label += "'"
+        policies[label] = (spec, pol)
+    return policies
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.evaluate"
+         ) -> list[dict[str, Any]]:
+    """Run the CLI (module docstring); returns the result entries.
+
+    Raises:
+        SystemExit: bad arguments (unknown scenario or policy, seeds < 1), with
+            the reason on stderr.
+    """
+    parser = _parser(prog)
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds {args.seeds}: must be an integer >= 1")
+    if args.episodes is not None and (args.split is None or args.episodes < 1):
+        parser.error(f"--episodes {args.episodes}: needs --split and must be >= 1")
+    if not (math.isfinite(args.transient) and args.transient >= 0):
+        parser.error(f"--transient {args.transient}: must be a finite number >= 0")
+    try:
+        scenarios = resolve_scenarios(args.scenario) if args.scenario else []
+    except ScenarioError as exc:
+        parser.error(f"--scenario: {exc}")
+    policies = make_policies(args.policy, parser)
+    env_kwargs = NOISELESS if args.noiseless else None
+    results: list[dict[str, Any]] = []
+    t_start = time.perf_counter()
+    plot_cache: dict[tuple[str, str], EpisodeRecord] = {}
+    if args.split:
+        n = args.episodes or 20
+        for label, (spec, pol) in policies.items():
+            t0 = time.perf_counter()
+            results.append(evaluate_split(pol, args.split, n, label=label, spec=spec,
+                                          transient=args.transient, env_kwargs=env_kwargs)[0])
+            _log(f"split {args.split} / {label}: {n} episodes in "
+                 f"{time.perf_counter() - t0:.1f} s")
+        where = f"{n} episodes of the {args.split} split"
+    else:
+        from maglev_gym.evaluation.plots import PLOT_SCENARIOS
+
+        seeds = list(range(args.seeds))
+        keep = (0,) if args.plots else ()
+        n_total = len(scenarios) * len(policies)
+        i = 0
+        for sc in scenarios:
+            for label, (spec, pol) in policies.items():
+                i += 1
+                t0 = time.perf_counter()
+                res, kept = evaluate(pol, sc, seeds, label=label, spec=spec,
+                                     vector=args.vector, transient=args.transient,
+                                     env_kwargs=env_kwargs,
+                                     keep=keep if sc.name in PLOT_SCENARIOS else ())
+                if 0 in kept:
+                    plot_cache[(label, sc.name)] = kept[0]
+                results.append(res)
+                _log(f"[{i}/{n_total}] {sc.name} / {label}: {len(seeds)} seeds in "
+                     f"{time.perf_counter() - t0:.1f} s")
+        where = f"seeds 0..{args.seeds - 1}"
+    print(f"Means over {where} (RMS after {args.transient:g} s"
+          f"{'; noiseless sensors' if args.noiseless else ''}; '-': does not exist):")
+    print(format_table(results))
+    _log(f"total {time.perf_counter() - t_start:.1f} s")
+    if args.json:
+        print(f"wrote {write_json(results, args.json)}")
+    if args.plots and not args.split:
+        from maglev_gym.evaluation.plots import make_plots
+
+        def get(label: str, scenario: str) -> EpisodeRecord:
+            if (label, scenario) not in plot_cache:
+                plot_cache[(label, scenario)] = rollout(policies[label][1], scenario, 0,
+                                                        env_kwargs)
+            return plot_cache[(label, scenario)]
+
+        paths, notes = make_plots(list(policies), get, args.plots)
+        for note in notes:
+            print(f"note: {note}")
+        for p in paths:
+            print(f"plot: {p}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""What the benchmark asks of a method: a policy, and optionally a diagnosis and its signals.
+
+* :class:`Policy`: ``predict(observation, state, episode_start, deterministic)
+  -> (action, state)`` exactly as a stable-baselines3 model's, so an SB3 model
+  satisfies it unchanged; ``reset()`` is optional (called before an episode
+  batch when present).
+* :class:`Diagnoser`: ``diagnosis(state) -> Diagnosis(alarm, isolated,
+  fault_type)`` per env, from the state ``predict`` just returned: ``alarm``
+  bool ``(n_envs,)`` (a fault is currently signalled), ``isolated`` int
+  ``(n_envs,)`` (index of the isolated sensor in observation order, 0 gap,
+  1 flux, 2 current; :data:`NONE` = -1 for none) and ``fault_type`` int
+  ``(n_envs,)``: the diagnosed fault type as the env's ``info["fault_label"]``
+  codes (:func:`maglev_gym.faults.fault_type_name`; 0 healthy), or
+  :data:`UNKNOWN_TYPE` = -1 where the method detects a fault but cannot tell
+  its type. A method that returns only ``(alarm, isolated)`` is read as
+  ``fault_type = -1`` wherever it alarms (:func:`as_diagnosis`).
+* :class:`SignalProvider`: ``signals(state) -> {name: (n_envs,) array}``,
+  every internal signal worth recording: for the classical FDI the gap
+  estimates and all residuals, including the coil-circuit residual that tells
+  flux from current faults.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Policy", "Diagnoser", "SignalProvider", "Diagnosis", "as_diagnosis", "NONE",
+           "UNKNOWN_TYPE"]
+
+NONE = -1
+"""``isolated`` value: no sensor isolated."""
+UNKNOWN_TYPE = -1
+"""``fault_type`` value: a fault is signalled but its type is not diagnosed."""
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """A controller usable in place of a stable-baselines3 model.
+
+    ``predict`` takes an observation of shape ``(obs_dim,)`` or
+    ``(n_envs, obs_dim)`` and returns the action (shape ``(1,)`` or
+    ``(n_envs, 1)``, in ``[-1, 1]``) and the new recurrent state.
+    """
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Action for ``observation``; see the class docstring."""
+        ...
+
+
+class Diagnosis(NamedTuple):
+    """Per-env diagnosis (module docstring)."""
+
+    alarm: np.ndarray
+    isolated: np.ndarray
+    fault_type: np.ndarray
+
+
+@runtime_checkable
+class Diagnoser(Protocol):
+    """A policy that reports fault detection, isolation and type (module docstring)."""
+
+    def diagnosis(self, state: Any) -> Diagnosis:
+        """:class:`Diagnosis` for ``state``."""
+        ...
+
+
+@runtime_checkable
+class SignalProvider(Protocol):
+    """A policy that exposes internal signals to record (module docstring)."""
+
+    def signals(self, state: Any) -> dict[str, np.ndarray]:
+        """``{name: array (n_envs,)}`` for ``state``."""
+        ...
+
+
+def as_diagnosis(value: Any, n: int) -> Diagnosis:
+    """A :class:`Diagnosis` of ``n`` envs from what ``diagnosis()`` returned.
+
+    Accepts a 3-tuple (or :class:`Diagnosis`) or a 2-tuple ``(alarm, isolated)``
+    (fault type then unknown wherever it alarms).
+
+    Raises:
+        TypeError: anything else, or arrays of the wrong size.
+    """
+    if not isinstance(value, tuple) or len(value) not in (2, 3):
+        raise TypeError(f"diagnosis() must return (alarm, isolated[, fault_type]), got {value!r}")
+    alarm = np.asarray(value[0], dtype=bool).reshape(-1)
+    isolated = np.asarray(value[1], dtype=np.int64).reshape(-1)
+    if len(value) == 3:
+        ftype = np.asarray(value[2], dtype=np.int64).reshape(-1)
+    else:
+        ftype = np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64)
+    for name, a in (("alarm", alarm), ("isolated", isolated), ("fault_type", ftype)):
+        if a.size != n:
+            raise TypeError(f"diagnosis() {name} has {a.size} entries for {n} env(s)")
+    return Diagnosis(alarm, isolated, ftype)

@@ -1,0 +1,199 @@
+"""Side-by-side table of policies on the whole catalogue and the test split.
+
+``python -m maglev_gym.leaderboard --policy paper --policy paper-ftc --out DIR``
+writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically). Every
+method, classical or learned, is scored by the same loop
+(:func:`maglev_gym.evaluation.evaluate.evaluate`) and metrics, on the same
+scenarios and seeds:
+
+* **catalogue**: every catalogue scenario with seeds ``0 .. S-1`` (``--seeds``);
+* **test split**: the test split's first ``E`` fixed scenarios (``--episodes``),
+  episode ``i`` with seed ``i``.
+
+Figures per policy and part, each the mean over the part's episodes with its
+95 % confidence interval across episodes (Wilson for fractions, Student-t for
+means; :func:`maglev_gym.evaluation.metrics.confidence_intervals`):
+``survived`` (fraction of episodes), ``zddot_rms``, ``gap_peak``, ``u_peak``;
+and for a policy with a detector ``detection_delay`` (faulty episodes where it
+detected; how many it missed is listed), ``false_alarms`` per episode,
+``isolation_correct``, and the per-step ``detection_rate``, ``false_alarm_rate``
+and ``correct_diagnosis_rate`` (:mod:`maglev_gym.evaluation.classification`),
+whose CIs are across episodes of the per-episode rates. ``-`` where a figure
+does not exist (no detector, no faulty episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from maglev_gym.evaluation.classification import ClassificationCounts
+from maglev_gym.evaluation.evaluate import evaluate, evaluate_split, make_policies
+from maglev_gym.evaluation.metrics import confidence_intervals, detection_delay
+from maglev_gym.io import atomic_write_text, write_json
+from maglev_gym.scenarios import get_scenario, list_scenarios
+
+__all__ = ["COLUMNS", "leaderboard", "format_markdown", "main"]
+
+COLUMNS: tuple[tuple[str, str, float], ...] = (
+    ("survived", "survived", 1.0),
+    ("zddot_rms", "zddot_rms [m/s²]", 1.0),
+    ("gap_peak", "gap_peak [mm]", 1e3),
+    ("u_peak", "u_peak [V]", 1.0),
+    ("detection_delay", "delay [ms]", 1e3),
+    ("false_alarms", "false alarms / episode", 1.0),
+    ("isolation_correct", "isolation correct", 1.0),
+    ("detection_rate", "detection rate (steps)", 1.0),
+    ("false_alarm_rate", "false-alarm rate (steps)", 1.0),
+    ("correct_diagnosis_rate", "correct diagnosis (steps)", 1.0),
+)
+"""``(key, column head, display scale)`` of the table, in order."""
+
+_STEP_KEYS = ("detection_rate", "false_alarm_rate", "correct_diagnosis_rate")
+
+
+def _episode_rows(records: Sequence[Any], per_seed: Sequence[dict[str, Any]]
+                  ) -> tuple[list[dict[str, Any]], ClassificationCounts | None]:
+    """Per-episode figures (metrics + per-step rates) and the pooled counts."""
+    pooled = None
+    rows = []
+    for rec, ps in zip(records, per_seed, strict=True):
+        row = {k: ps[k] for k, _, _ in COLUMNS if k in ps}
+        if rec.alarm is not None and rec.fault_active is not None:
+            one = ClassificationCounts(rec.sensor_names)
+            one.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
+                          rec.fault_type)
+            if pooled is None:
+                pooled = ClassificationCounts(rec.sensor_names)
+            pooled.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
+                             rec.fault_type)
+            if math.isfinite(rec.fault_onset) and rec.fault_onset <= rec.t[-1]:
+                pooled.add_delay(detection_delay(rec.t, rec.alarm, rec.fault_onset))
+            ov = one.summary()["overall"]
+            row.update({k: ov[k] for k in _STEP_KEYS})
+        else:
+            row.update({k: None for k in _STEP_KEYS})
+        rows.append(row)
+    return rows, pooled
+
+
+def _part(label: str, runs: list[tuple[dict[str, Any], list[Any]]]) -> dict[str, Any]:
+    rows: list[dict[str, Any]] = []
+    pooled: ClassificationCounts | None = None
+    for res, records in runs:
+        r, p = _episode_rows(records, res["per_seed"])
+        rows += r
+        if p is not None:
+            if pooled is None:
+                pooled = p
+            else:  # merge counts of the scenario into the part's pool
+                for key, g in p.groups.items():
+                    for k, v in g.items():
+                        pooled.groups[key][k] += v
+                for a, cols in p.sensor_confusion.items():
+                    for b, n in cols.items():
+                        pooled.sensor_confusion[a][b] += n
+                for a, cols in p.type_confusion.items():
+                    for b, n in cols.items():
+                        pooled.type_confusion[a][b] += n
+                pooled.delays += p.delays
+    # rates where they are undefined (NaN) are left out of their mean, not counted as 0;
+    # fractions' intervals stay within [0, 1]
+    figs = confidence_intervals(rows)
+    for k in _STEP_KEYS:
+        if figs.get(k) is not None:
+            figs[k]["low"] = max(0.0, figs[k]["low"])
+            figs[k]["high"] = min(1.0, figs[k]["high"])
+    return {"policy": label, "episodes": len(rows), "figures": figs,
+            "classification": None if pooled is None else pooled.summary()}
+
+
+def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
+                parser: argparse.ArgumentParser | None = None, log=None) -> dict[str, Any]:
+    """Score every policy on the catalogue and the test split (module docstring)."""
+    parser = parser or argparse.ArgumentParser()
+    policies = make_policies(specs, parser)
+    log = log or (lambda msg: None)
+    seed_list = list(range(seeds))
+    catalogue, test = [], []
+    for label, (spec, pol) in policies.items():
+        t0 = time.perf_counter()
+        runs = []
+        for name in list_scenarios():
+            res, kept = evaluate(pol, get_scenario(name), seed_list, label=label, spec=spec,
+                                 vector=vector, keep=seed_list)
+            runs.append((res, [kept[s] for s in seed_list]))
+        catalogue.append(_part(label, runs))
+        log(f"{label}: catalogue ({len(list_scenarios())} x {seeds} seeds) in "
+            f"{time.perf_counter() - t0:.1f} s")
+        t0 = time.perf_counter()
+        res, recs = evaluate_split(pol, "test", episodes, label=label, spec=spec)
+        test.append(_part(label, [(res, recs)]))
+        log(f"{label}: test split ({episodes} episodes) in {time.perf_counter() - t0:.1f} s")
+    return {"policies": list(policies), "specs": [s for s, _ in policies.values()],
+            "seeds": seed_list, "test_episodes": episodes,
+            "catalogue_scenarios": list_scenarios(), "catalogue": catalogue, "test": test}
+
+
+def _cell(fig: dict[str, Any] | None, scale: float) -> str:
+    if fig is None or fig["mean"] is None or (isinstance(fig["mean"], float)
+                                              and math.isnan(fig["mean"])):
+        return "-"
+    m, lo, hi = (fig[k] * scale if isinstance(fig[k], (int, float)) else fig[k]
+                 for k in ("mean", "low", "high"))
+    if not math.isfinite(m):
+        return "-"
+    return f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
+
+
+def format_markdown(board: dict[str, Any]) -> str:
+    """The two tables (catalogue, test split) as Markdown."""
+    out = []
+    for part, title in (("catalogue", f"Whole catalogue ({len(board['catalogue_scenarios'])} "
+                                      f"scenarios x {len(board['seeds'])} seeds)"),
+                        ("test", f"Test split ({board['test_episodes']} episodes)")):
+        head = ["policy"] + [h for _, h, _ in COLUMNS] + ["missed detections"]
+        lines = [f"### {title}", "", "Mean [95 % CI] across episodes; `-`: does not exist.", "",
+                 "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
+        for row in board[part]:
+            figs = row["figures"]
+            cls = row["classification"]
+            missed = "-" if cls is None else (f"{cls['detection_delay']['missed']} / "
+                                              f"{cls['detection_delay']['episodes']}")
+            cells = [f"`{row['policy']}`"] + [_cell(figs.get(k), sc) for k, _, sc in COLUMNS]
+            lines.append("| " + " | ".join(cells + [missed]) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """``python -m maglev_gym.leaderboard`` (module docstring)."""
+    p = argparse.ArgumentParser(prog="python -m maglev_gym.leaderboard",
+                                description="Side-by-side table of policies on the catalogue "
+                                            "and the test split.")
+    p.add_argument("--policy", action="append", required=True, metavar="SPEC",
+                   help="policy spec (as python -m maglev_gym.evaluate); repeat")
+    p.add_argument("--out", required=True, metavar="DIR", help="write leaderboard.md/.json here")
+    p.add_argument("--seeds", type=int, default=5, metavar="N", help="catalogue seeds (5)")
+    p.add_argument("--episodes", type=int, default=20, metavar="N", help="test episodes (20)")
+    args = p.parse_args(argv)
+    if args.seeds < 1 or args.episodes < 1:
+        p.error(f"--seeds {args.seeds} / --episodes {args.episodes}: must be >= 1")
+    board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
+                        log=lambda m: print(m, file=sys.stderr, flush=True))
+    md = format_markdown(board)
+    out = Path(args.out)
+    atomic_write_text(out / "leaderboard.md", md)
+    write_json(board, out / "leaderboard.json")
+    print(md)
+    print(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.json'}")
+    return board
+
+
+if __name__ == "__main__":
+    main()

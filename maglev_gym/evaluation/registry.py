@@ -1,0 +1,240 @@
+"""The policy registry: names, scheme prefixes and file loaders, filled by plug-ins.
+
+A policy spec (what ``--policy`` takes) is resolved in this order:
+
+1. a registered **name** (``"paper"``, ``"paper-ftc"``, ...);
+2. a registered **scheme** prefix ``"<scheme>:<rest>"`` (``"ftc:<controller>"``
+   from :mod:`baselines`; room for ``"sb3:<zip>"`` and a learned detector's
+   scheme from :mod:`training`): the scheme's factory gets ``<rest>``;
+3. an existing **file**, by its suffix (``.json`` controller files from
+   :mod:`baselines`).
+
+The registry itself knows no method. Packages register through the Python
+entry-point group :data:`ENTRY_POINT_GROUP` (``maglev_gym.policies``): each
+entry point names a callable that is called once, with no arguments, the
+first time a name is looked up, and calls :func:`register_policy`,
+:func:`register_scheme` and :func:`register_loader`. In a package's
+``pyproject.toml``::
+
+    [project.entry-points."maglev_gym.policies"]
+    mypkg = "mypkg.registration:register"
+
+A factory is called as ``factory(env_params, dt)`` (a name),
+``factory(rest, env_params, dt)`` (a scheme) or ``loader(path, env_params,
+dt)`` (a file) and returns a :class:`~maglev_gym.evaluation.interfaces.Policy`.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from maglev_gym.evaluation.interfaces import Policy
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "PolicyError",
+    "register_policy",
+    "register_scheme",
+    "register_loader",
+    "registered_policies",
+    "registered_schemes",
+    "make_policy",
+    "policy_label",
+    "load_plugins",
+]
+
+ENTRY_POINT_GROUP = "maglev_gym.policies"
+
+
+class PolicyError(ValueError):
+    """Unknown policy spec, unreadable policy file or a bad registration."""
+
+
+@dataclass(frozen=True)
+class _Scheme:
+    factory: Callable[..., Policy]
+    label: Callable[[str], str] | None
+    usage: str
+
+
+_NAMES: dict[str, Callable[..., Policy]] = {}
+_SCHEMES: dict[str, _Scheme] = {}
+_LOADERS: dict[str, Callable[..., Policy]] = {}
+_loaded = False
+_plugin_errors: dict[str, str] = {}
+
+
+def _check_key(kind: str, key: Any) -> str:
+    if not isinstance(key, str) or not key.strip() or key != key.strip():
+        raise PolicyError(f"{kind} must be a non-empty string without outer spaces, got {key!r}")
+    return key
+
+
+def _put(table: dict, kind: str, key: str, value: Any, same: Any, overwrite: bool) -> None:
+    old = table.get(key)
+    if old is not None and same(old) is not same(value) and not overwrite:
+        raise PolicyError(f"{kind} {key!r} is already registered; pass overwrite=True")
+    table[key] = value
+
+
+def register_policy(name: str, factory: Callable[..., Policy], *, overwrite: bool = False) -> None:
+    """Register ``factory(env_params, dt) -> Policy`` under ``name``.
+
+    Raises:
+        PolicyError: bad name (empty, or containing ``":"``, which marks a
+            scheme) or factory, or a clash (re-registering the very same factory
+            is a no-op).
+    """
+    _check_key("policy name", name)
+    if ":" in name:
+        raise PolicyError(f"policy name {name!r} may not contain ':' (that marks a scheme)")
+    if not callable(factory):
+        raise PolicyError(f"factory for policy {name!r} must be callable, got {factory!r}")
+    _put(_NAMES, "policy", name, factory, lambda f: f, overwrite)
+
+
+def register_scheme(scheme: str, factory: Callable[..., Policy], *,
+                    label: Callable[[str], str] | None = None, usage: str = "",
+                    overwrite: bool = False) -> None:
+    """Register the prefix ``"<scheme>:"``: ``factory(rest, env_params, dt) -> Policy``.
+
+    Args:
+        scheme: Prefix without the colon, e.g. ``"ftc"``, ``"sb3"``.
+        factory: Builds the policy from the text after the colon.
+        label: ``label(rest) -> display label`` (default ``"<scheme>:<rest>"``).
+        usage: One line shown in errors and ``--help``, e.g.
+            ``"ftc:<controller JSON>[@<thresholds JSON>]"``.
+    """
+    _check_key("scheme", scheme)
+    if ":" in scheme:
+        raise PolicyError(f"scheme {scheme!r}: give it without the colon")
+    if not callable(factory):
+        raise PolicyError(f"factory for scheme {scheme!r} must be callable, got {factory!r}")
+    _put(_SCHEMES, "scheme", scheme, _Scheme(factory, label, usage or f"{scheme}:<spec>"),
+         lambda s: s.factory, overwrite)
+
+
+def register_loader(suffix: str, loader: Callable[..., Policy], *,
+                    overwrite: bool = False) -> None:
+    """Register ``loader(path, env_params, dt) -> Policy`` for files named ``*<suffix>``."""
+    _check_key("suffix", suffix)
+    if not suffix.startswith("."):
+        raise PolicyError(f"suffix {suffix!r} must start with '.'")
+    _put(_LOADERS, "loader for", suffix.lower(), loader, lambda f: f, overwrite)
+
+
+def load_plugins(reload: bool = False) -> dict[str, str]:
+    """Call every entry point of :data:`ENTRY_POINT_GROUP` once (again with ``reload``).
+
+    Returns:
+        ``{entry point name: error}`` for plug-ins that failed to load (they are
+        reported in lookup errors, not raised, so one broken plug-in does not
+        hide the others).
+    """
+    global _loaded
+    if _loaded and not reload:
+        return dict(_plugin_errors)
+    _loaded = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            ep.load()()
+        except Exception as exc:  # a plug-in's own failure, reported on lookup
+            _plugin_errors[ep.name] = f"{type(exc).__name__}: {exc}"
+        else:
+            _plugin_errors.pop(ep.name, None)
+    return dict(_plugin_errors)
+
+
+def registered_policies() -> list[str]:
+    """Registered names (after loading the plug-ins)."""
+    load_plugins()
+    return sorted(_NAMES)
+
+
+def registered_schemes() -> dict[str, str]:
+    """``{scheme: usage}`` of the registered schemes."""
+    load_plugins()
+    return {k: v.usage for k, v in sorted(_SCHEMES.items())}
+
+
+def _known() -> str:
+    parts = [f"names {sorted(_NAMES)}"]
+    if _SCHEMES:
+        parts.append("schemes " + ", ".join(repr(s.usage) for s in _SCHEMES.values()))
+    if _LOADERS:
+        parts.append("files " + ", ".join(f"*{k}" for k in sorted(_LOADERS)))
+    msg = "; ".join(parts)
+    if _plugin_errors:
+        msg += f"; plug-ins that failed to load: {_plugin_errors}"
+    return msg
+
+
+def _split(key: str) -> tuple[str, str] | None:
+    scheme, sep, rest = key.partition(":")
+    if sep and scheme in _SCHEMES:
+        return scheme, rest
+    return None
+
+
+def make_policy(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> Policy:
+    """Build a policy from a name, ``<scheme>:<rest>`` or a file (module docstring).
+
+    Args:
+        spec: The policy spec.
+        env_params: Plant parameters the method is built for
+            (:class:`~maglev_gym.params.EMSParams`; ``None`` nominal).
+        dt: Control period [s] (the env's ``dt``).
+
+    Raises:
+        PolicyError: unknown spec, a file of a kind nothing loads, or a
+            factory's own error (its message included).
+    """
+    load_plugins()
+    key = str(spec)
+    try:
+        if key in _NAMES:
+            return _NAMES[key](env_params, dt)
+        split = _split(key)
+        if split is not None:
+            scheme, rest = split
+            if not rest.strip():
+                raise PolicyError(f"policy {key!r}: expected {_SCHEMES[scheme].usage!r}")
+            return _SCHEMES[scheme].factory(rest, env_params, dt)
+        path = Path(key)
+        if path.is_file():
+            loader = _LOADERS.get(path.suffix.lower())
+            if loader is None:
+                hint = ""
+                if path.suffix.lower() == ".zip":
+                    hint = (" It looks like a stable-baselines3 model: give it as "
+                            f"'sb3:{key}'" + ("" if "sb3" in _SCHEMES else
+                                              " (needs the training package, "
+                                              "pip install -e '.[train]')") + ".")
+                raise PolicyError(
+                    f"policy file {key!r}: no loader for "
+                    f"{path.suffix or 'files without a suffix'!r}."
+                    f"{hint} Known: {_known()}")
+            return loader(path, env_params, dt)
+    except PolicyError:
+        raise
+    except (ValueError, OSError, UnicodeDecodeError) as exc:
+        raise PolicyError(f"cannot build policy {key!r}: {exc}") from exc
+    raise PolicyError(f"unknown policy {key!r}; known: {_known()}")
+
+
+def policy_label(spec: str | Path) -> str:
+    """Short display label: the name; a scheme's label; a file's stem."""
+    load_plugins()
+    key = str(spec)
+    if key in _NAMES:
+        return key
+    split = _split(key)
+    if split is not None:
+        scheme, rest = split
+        lab = _SCHEMES[scheme].label
+        return lab(rest) if lab is not None else key
+    return Path(key).stem

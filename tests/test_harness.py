@@ -1,0 +1,257 @@
+"""The benchmark harness (maglev_gym.evaluation): plug-in registry, CIs, classification, CLIs."""
+
+from __future__ import annotations
+
+import ast
+import json
+import math
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from maglev_gym.evaluation import evaluate as ev
+from maglev_gym.evaluation import registry
+from maglev_gym.evaluation.classification import ClassificationCounts
+from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis, Policy, as_diagnosis
+from maglev_gym.evaluation.leaderboard import main as leaderboard_main
+from maglev_gym.evaluation.metrics import confidence_intervals
+from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
+from maglev_gym.evaluation.rollout import rollout
+from maglev_gym.faults import FAULT_TYPE_IDS, fault_type_name
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------- entry points
+def test_policy_registered_from_outside_through_entry_point(tmp_path, monkeypatch):
+    """A package outside the repo, installed with an entry point, is found by name."""
+    (tmp_path / "extpol.py").write_text(textwrap.dedent("""
+        import numpy as np
+        from maglev_gym.evaluation.registry import register_policy, register_scheme
+
+        class Hold:
+            def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                obs = np.atleast_2d(obs)
+                return np.zeros((obs.shape[0], 1)), state
+
+        def register():
+            register_policy("ext-hold", lambda params=None, dt=1e-3: Hold())
+            register_scheme("ext", lambda rest, params=None, dt=1e-3: Hold(),
+                            label=lambda rest: "ext:" + rest.upper())
+    """))
+    dist = tmp_path / "extpol-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: extpol\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(
+        f"[{registry.ENTRY_POINT_GROUP}]\nextpol = extpol:register\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.load_plugins()  # the installed plug-ins first, so the undo keeps them
+    for table in ("_NAMES", "_SCHEMES", "_LOADERS"):
+        monkeypatch.setattr(registry, table, dict(getattr(registry, table)))
+    registry.load_plugins(reload=True)
+    assert "ext-hold" in registry.registered_policies()
+    pol = make_policy("ext-hold")
+    assert isinstance(pol, Policy) and not hasattr(pol, "reset")  # reset() is optional
+    assert rollout(pol, "nominal-rough", 0).terminated  # u = 0: the magnet drops
+    assert policy_label("ext:abc") == "ext:ABC" and "ext" in registry.registered_schemes()
+    # the baselines plug-in registered through the same group
+    assert {"paper", "paper-ftc"} <= set(registry.registered_policies())
+    assert "ftc" in registry.registered_schemes()
+
+
+def test_registry_errors(tmp_path):
+    with pytest.raises(PolicyError, match="ftc:<controller"):
+        make_policy("nope")  # the message lists names and schemes
+    z = tmp_path / "model.zip"
+    z.write_bytes(b"PK\x03\x04\xaa\xbb binary")
+    with pytest.raises(PolicyError, match="sb3:"):
+        make_policy(str(z))
+    with pytest.raises(PolicyError, match="':'"):
+        registry.register_policy("a:b", lambda p=None, dt=1e-3: None)
+    with pytest.raises(PolicyError, match="already registered"):
+        registry.register_policy("paper", lambda p=None, dt=1e-3: None)
+
+
+def test_as_diagnosis():
+    d = as_diagnosis((np.array([True, False]), np.array([0, -1])), 2)
+    assert isinstance(d, Diagnosis) and d.fault_type.tolist() == [UNKNOWN_TYPE, 0]
+    with pytest.raises(TypeError, match="entries"):
+        as_diagnosis((np.array([True]), np.array([0, 1])), 2)
+
+
+# ---------------------------------------------------------------- CIs
+def test_confidence_intervals_against_scipy():
+    rng = np.random.default_rng(1)
+    x = rng.normal(2.0, 0.5, 12)
+    rows = [{"a": float(v), "ok": bool(v > 2), "none": None, "n": math.nan} for v in x]
+    ci = confidence_intervals(rows)
+    lo, hi = scipy.stats.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=scipy.stats.sem(x))
+    assert ci["a"]["low"] == pytest.approx(lo) and ci["a"]["high"] == pytest.approx(hi)
+    assert ci["a"]["n"] == 12 and ci["none"] is None and math.isnan(ci["n"]["mean"])
+    k = int(sum(r["ok"] for r in rows))
+    p, z, n = k / 12, scipy.stats.norm.ppf(0.975), 12  # Wilson score interval, by hand
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    assert ci["ok"]["low"] == pytest.approx(c - h) and ci["ok"]["high"] == pytest.approx(c + h)
+
+
+# ------------------------------------------------------- classification
+def test_classification_counts_by_hand():
+    """Ten steps, gap fault from step 4 (bias), alarm from 6, isolating flux at 6, gap from 7."""
+    T, ns = 10, 3
+    fa = np.zeros((T, ns), bool)
+    fa[4:, 0] = True
+    lab = np.zeros((T, ns), np.int64)
+    bias = FAULT_TYPE_IDS["bias"] if isinstance(FAULT_TYPE_IDS, dict) else 1
+    lab[4:, 0] = bias
+    alarm = np.zeros(T, bool)
+    alarm[2] = True  # a false alarm step
+    alarm[6:] = True
+    iso = np.full(T, -1)
+    iso[6] = 1
+    iso[7:] = 0
+    ftype = np.where(alarm, UNKNOWN_TYPE, 0)
+    c = ClassificationCounts(("gap", "flux", "current"))
+    c.add_steps(fa, lab, alarm, iso, ftype)
+    s = c.summary()
+    o = s["overall"]
+    assert (o["faulty_steps"], o["detected_steps"], o["isolated_ok"]) == (6, 4, 3)
+    assert (o["healthy_steps"], o["false_alarm_steps"]) == (4, 1)
+    assert o["detection_rate"] == 4 / 6 and o["false_alarm_rate"] == 1 / 4
+    assert o["correct_diagnosis_rate"] == 3 / 4
+    g = [r for r in s["per_group"] if r["sensor"] == "gap"]
+    assert len(g) == 1 and g[0]["fault_type"] == fault_type_name(bias)
+    assert s["sensor_confusion"]["gap"] == {"none": 2, "flux": 1, "gap": 3}
+    assert s["sensor_confusion"]["none"] == {"none": 4}  # the false alarm isolated nothing
+    assert s["type_confusion"][fault_type_name(bias)]["unknown"] == 4
+    assert s["type_confusion"]["healthy"]["unknown"] == 1
+    empty = ClassificationCounts(("gap",)).summary()
+    assert math.isnan(empty["overall"]["detection_rate"])  # undefined, not 0
+    assert empty["detection_delay"]["missed"] == 0
+    assert math.isnan(empty["detection_delay"]["median"])
+
+
+def test_observers_see_every_sample():
+    seen = []
+    rec = rollout(make_policy("paper-ftc"), "paper-gap-failure-gradient", 0,
+                  observers=[lambda s: seen.append((s.k, s.diagnosis.alarm[0],
+                                                    s.signals["residual_circuit"][0]))])
+    assert [k for k, _, _ in seen] == list(range(rec.t.size))
+    np.testing.assert_array_equal([a for _, a, _ in seen], rec.alarm)
+    np.testing.assert_array_equal([r for _, _, r in seen], rec.signals["residual_circuit"])
+
+
+# ----------------------------------------------------------------- CLIs
+def test_evaluate_split_json_has_ci_and_classification(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    ev.main(["--policy", "paper", "--policy", "paper-ftc", "--split", "test", "--episodes", "3",
+             "--json", str(out)])
+    data = json.loads(out.read_text())
+    assert [d["policy"] for d in data] == ["paper", "paper-ftc"]
+    assert all(d["scenario"] == "split:test" and len(d["per_seed"]) == 3 for d in data)
+    paper, ftc = data
+    assert paper["classification"] is None and paper["metrics"]["false_alarms"] is None
+    assert ftc["classification"]["overall"]["healthy_steps"] > 0
+    assert set(ftc["ci95"]["survived"]) == {"mean", "low", "high", "n"}
+    assert ftc["ci95"]["survived"]["low"] <= ftc["metrics"]["survived"]
+    table = capsys.readouterr().out
+    assert "gap_peak [mm]" in table and "detection_delay [ms]" in table and "inf" not in table
+
+
+def test_evaluate_scenario_file_and_unknown_name(tmp_path, capsys):
+    from maglev_gym.scenarios import get_scenario
+
+    d = get_scenario("bias-gap").to_dict()
+    d["name"] = "my-case"
+    f = tmp_path / "case.json"
+    f.write_text(json.dumps(d))
+    (res,) = ev.main(["--policy", "paper", "--scenario", str(f), "--seeds", "1"])
+    assert res["scenario"] == "my-case"
+    with pytest.raises(SystemExit):
+        ev.main(["--policy", "paper", "--scenario", "no-such"])
+    err = capsys.readouterr().err
+    assert "nominal-rough" in err and "paper-gap-failure-rough" in err  # the catalogue listed
+
+
+def test_baselines_evaluate_alias(capsys):
+    from baselines.evaluate import main
+
+    (res,) = main(["--controller", "paper", "--scenario", "nominal-rough", "--seeds", "1"])
+    assert res["policy"] == "paper"
+
+
+def test_leaderboard_writes_both_files(tmp_path):
+    board = leaderboard_main(["--policy", "paper", "--policy", "paper-ftc", "--out",
+                              str(tmp_path), "--seeds", "1", "--episodes", "2"])
+    md = (tmp_path / "leaderboard.md").read_text()
+    data = json.loads((tmp_path / "leaderboard.json").read_text())
+    assert "`paper-ftc`" in md and "Test split" in md and "[" in md
+    assert data["policies"] == ["paper", "paper-ftc"] == board["policies"]
+    cat = {r["policy"]: r for r in data["catalogue"]}
+    assert cat["paper"]["episodes"] == len(data["catalogue_scenarios"])
+    assert cat["paper"]["classification"] is None
+    survived = {k: v["figures"]["survived"]["mean"] for k, v in cat.items()}
+    assert survived["paper-ftc"] > survived["paper"]
+
+
+# ------------------------------------------------------------ structure
+def _imports(path: Path, pkg: str) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}
+    return out
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for top in ("maglev_gym", "baselines", "training"):
+        for p in (ROOT / top).rglob("*.py"):
+            parts = list(p.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            mods[".".join(parts)] = p
+    return mods
+
+
+def test_maglev_gym_imports_no_method_package():
+    for name, path in _modules().items():
+        if name.startswith("maglev_gym"):
+            bad = {m for m in _imports(path, name) if m.split(".")[0] in ("baselines", "training")}
+            assert not bad, f"{name} imports {bad}"
+
+
+def test_no_import_cycles():
+    """No two project modules import each other, directly or through others (any scope)."""
+    mods = _modules()
+    graph = {n: {m for m in _imports(p, n) if m in mods and m != n} for n, p in mods.items()}
+    # a package's __init__ is not an edge target for its own submodules' imports of names
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph[n]):
+            if state.get(m) == 1:
+                cyc = stack[stack.index(m):] + [m]
+                if not all(a.startswith(b + ".") or b.startswith(a + ".")
+                           for a, b in zip(cyc, cyc[1:], strict=False)):
+                    raise AssertionError(f"import cycle: {' -> '.join(cyc)}")
+            elif m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    sys.setrecursionlimit(10000)
+    for n in sorted(graph):
+        if n not in state:
+            visit(n)
