@@ -12,6 +12,8 @@ from gymnasium import spaces
 
 from maglev_gym.config import EpisodeConfig, OptionsError, config_from_scenario, resolve_options
 from maglev_gym.engine import BatchEngine
+from maglev_gym.functional import AUX_FIELDS, INFO_BLOCK_FIELDS, STATE_FIELDS, info_block
+from maglev_gym.info import build_info
 from maglev_gym.params import EMSParams
 from maglev_gym.reward import RewardSpec
 from maglev_gym.sensors import SensorSpec
@@ -22,6 +24,10 @@ __all__ = ["MaglevEMSEnv", "ActionError", "build_base_config", "DEFAULT_TRACK"]
 DEFAULT_TRACK = TrackSpec(mode="stochastic")
 """The env's track when neither ``track`` nor ``scenario`` is given: the rough
 high-quality track of spec section 5 (A_r = 1e-7 m, V_v = 15 m/s)."""
+
+
+_ZT = AUX_FIELDS.index("zt_dot")
+_GAP = STATE_FIELDS.index("gap")
 
 
 class ActionError(ValueError):
@@ -208,6 +214,7 @@ class MaglevEMSEnv(gym.Env):
         self._engine = BatchEngine(1, self.dt, self.n_substeps, self.u_span, self.reward_spec,
                                    s.low, s.high)
         self._action = np.zeros(1)
+        self._block = np.empty((len(INFO_BLOCK_FIELDS), 1))
         self._active = np.ones(1, dtype=bool)
         self._done = True
         self.config: EpisodeConfig = self.base_config
@@ -268,15 +275,13 @@ class MaglevEMSEnv(gym.Env):
         if terminated:
             info["termination_reason"] = eng.termination_reason(0)
         if self.render_mode is not None:
-            self._rail_z += eng.AUX[2, 0] * self.dt
+            self._rail_z += eng.AUX[_ZT, 0] * self.dt
             self._record(obs)
         return obs, float(eng.reward[0]), terminated, False, info
 
     def _info(self) -> dict[str, Any]:
         eng = self._engine
-        x = eng.X[:, 0]
-        current, velocity, gap = x.tolist()
-        u, u_cmd, zt_dot, zddot, flux, t = eng.AUX[:, 0].tolist()
+        block = info_block(eng.t, eng.X, eng.AUX, eng.P, self._block)[:, 0].tolist()
         if not eng._faulty[0]:
             n = eng.n_sensors
             active = np.zeros(n, dtype=bool)
@@ -288,30 +293,13 @@ class MaglevEMSEnv(gym.Env):
             label = eng.fault_label[0].copy()
             onset = eng.fault_onset[0].copy()
             types = eng.fault_types(0)
-        return {
-            "time": t,
-            "true_gap": gap,
-            "gap_deviation": gap - self.config.params.G_o,
-            "zddot": zddot,
-            "flux": flux,
-            "current": current,
-            "velocity": velocity,
-            "state": x.copy(),
-            "voltage": u,
-            "voltage_command": u_cmd,
-            "rail_velocity": zt_dot,
-            "fault_active": active,
-            "fault_label": label,
-            "fault_type": types,
-            "fault_onset": onset,
-            "sensor_names": self.sensor_names,
-            "scenario": self.config.scenario,
-        }
+        return build_info(block, eng.X[:, 0].copy(), active, label, types, onset,
+                          self.sensor_names, self.config.scenario)
 
     # -------------------------------------------------------------- render
     def _record(self, obs: np.ndarray) -> None:
         eng = self._engine
-        self._history.append((float(eng.t[0]), float(eng.X[2, 0]), float(obs[0])))
+        self._history.append((float(eng.t[0]), float(eng.X[_GAP, 0]), float(obs[0])))
         if len(self._history) > 2000:
             del self._history[:1000]
 

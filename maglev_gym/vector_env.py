@@ -16,20 +16,25 @@ from numba import njit
 from maglev_gym.config import OptionsError, resolve_options
 from maglev_gym.engine import BatchEngine, fault_type_names
 from maglev_gym.env import ActionError, build_base_config, check_dt
-from maglev_gym.functional import TERMINATION_REASONS, info_block
+from maglev_gym.functional import (
+    AUX_FIELDS,
+    INFO_BLOCK_FIELDS,
+    STATE_FIELDS,
+    TERMINATION_REASONS,
+    info_block,
+)
+from maglev_gym.info import INFO_KEYS, STATE_ROWS, build_info
 from maglev_gym.params import PARAM_INDEX
 from maglev_gym.reward import RewardSpec
 
 __all__ = ["MaglevEMSVectorEnv"]
 
 
-INFO_KEYS = ("time", "true_gap", "gap_deviation", "zddot", "flux", "current", "velocity", "state",
-             "voltage", "voltage_command", "rail_velocity", "fault_active", "fault_label",
-             "fault_onset", "fault_type", "scenario")
-"""Keys of the per-step info (``termination_reason`` is added where envs terminated)."""
-
-
 _REASONS = np.array(TERMINATION_REASONS)  # fixed-width str: fast fancy indexing
+_U = AUX_FIELDS.index("u")
+_B = AUX_FIELDS.index("flux")
+_I = STATE_FIELDS.index("current")
+_GAP = STATE_FIELDS.index("gap")
 
 
 @njit(cache=True)
@@ -67,7 +72,8 @@ class MaglevEMSVectorEnv(VectorEnv):
     single env.
 
     ``info`` is a dict of arrays of length ``num_envs`` with the single env's
-    keys (``state`` is (n, 3); per-sensor entries are (n, n_sensors);
+    keys, built by the same :func:`maglev_gym.info.build_info` (``state`` is
+    (n, 3); per-sensor entries and ``sensor_names`` are (n, n_sensors);
     ``termination_reason`` is a str array, "" where not terminated), and
     Gymnasium's boolean ``_key`` masks.
     """
@@ -146,6 +152,8 @@ class MaglevEMSVectorEnv(VectorEnv):
         )
         for arr in self._healthy:
             arr.flags.writeable = False
+        self._sensor_names = np.array([self.sensor_names] * n, dtype=str).reshape(n, s.n)
+        self._sensor_names.flags.writeable = False
         self._scenario_names = np.array([c.scenario for c in self.base_configs], dtype=object)
         self._scenario_names.flags.writeable = False
         mask = np.ones(n, dtype=bool)
@@ -254,8 +262,8 @@ class MaglevEMSVectorEnv(VectorEnv):
               ) -> dict[str, Any]:
         eng = self._engine
         if block is None:  # one fresh copy of the engine's columns; info arrays view it
-            block = info_block(eng.t, eng.X, eng.AUX, eng.P, np.empty((10, self.num_envs)))
-        t, current, velocity, gap, u, u_cmd, zt, zddot, flux, gap_dev = block
+            block = info_block(eng.t, eng.X, eng.AUX, eng.P,
+                               np.empty((len(INFO_BLOCK_FIELDS), self.num_envs)))
         if eng.any_faulty:
             fault_active = eng.fault_active.copy()
             fault_label = eng.fault_label.copy()
@@ -263,24 +271,8 @@ class MaglevEMSVectorEnv(VectorEnv):
             fault_type = fault_type_names()[fault_label]
         else:  # read-only constants: nothing can change them
             fault_active, fault_label, fault_onset, fault_type = self._healthy
-        info: dict[str, Any] = {
-            "time": t,
-            "true_gap": gap,
-            "gap_deviation": gap_dev,
-            "zddot": zddot,
-            "flux": flux,
-            "current": current,
-            "velocity": velocity,
-            "state": block[1:4].T,
-            "voltage": u,
-            "voltage_command": u_cmd,
-            "rail_velocity": zt,
-            "fault_active": fault_active,
-            "fault_label": fault_label,
-            "fault_onset": fault_onset,
-            "fault_type": fault_type,
-            "scenario": self._scenario_names,
-        }
+        info = build_info(block, block[STATE_ROWS].T, fault_active, fault_label, fault_type,
+                          fault_onset, self._sensor_names, self._scenario_names)
         info.update(self._masks)
         if terminated is not None and self._n_terminated:
             # Code 0 (alive, or reset this step) maps to "".
@@ -299,10 +291,10 @@ class MaglevEMSVectorEnv(VectorEnv):
         frames = []
         for i in range(self.num_envs):
             frames.append(render_frame(
-                time=float(eng.t[i]), gap=float(eng.X[2, i]),
+                time=float(eng.t[i]), gap=float(eng.X[_GAP, i]),
                 G_o=float(eng.P[PARAM_INDEX["G_o"], i]),
-                rail_z=0.0, flux=float(eng.AUX[4, i]),
-                current=float(eng.X[0, i]), voltage=float(eng.AUX[0, i]),
+                rail_z=0.0, flux=float(eng.AUX[_B, i]),
+                current=float(eng.X[_I, i]), voltage=float(eng.AUX[_U, i]),
                 sensor_names=self.sensor_names, fault_types=eng.fault_types(i), history=(),
                 terminated=bool(eng.term[i] != 0), gap_limits=self.gap_limits))
         return tuple(frames)

@@ -88,3 +88,43 @@ def test_functional_layouts_are_named_and_consistent():
         info["time"], info["true_gap"], info["current"], info["gap_deviation"])
     X = dict(zip(F.STATE_FIELDS, eng.X[:, 0].tolist(), strict=True))
     assert X["gap"] == info["true_gap"] and X["velocity"] == info["velocity"]
+
+
+# ----------------------------------------------------- 3. one info builder
+def test_single_and_vector_info_have_the_same_keys_from_one_builder():
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.info import INFO_KEYS
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    env = MaglevEMSEnv(scenario="bias-gap", sensors={"accelerometer": True})
+    venv = MaglevEMSVectorEnv(3, scenario="bias-gap", sensors={"accelerometer": True})
+    _, sinfo = env.reset(seed=4)
+    _, vinfo = venv.reset(seed=4)
+    assert tuple(sinfo) == INFO_KEYS
+    assert tuple(k for k in vinfo if not k.startswith("_")) == INFO_KEYS
+    assert all(vinfo["_" + k].all() for k in INFO_KEYS)
+    for _ in range(3):
+        _, _, _, _, sinfo = env.step(np.array([0.01]))
+        _, _, _, _, vinfo = venv.step(np.full((3, 1), 0.01))
+    for key in INFO_KEYS:
+        v = vinfo[key][0]
+        if key == "sensor_names":
+            assert tuple(v.tolist()) == sinfo[key] == ("gap", "flux", "current", "accel")
+        elif key == "fault_type":
+            assert tuple(v.tolist()) == sinfo[key]
+        else:
+            np.testing.assert_array_equal(v, sinfo[key])
+
+
+def test_vector_info_sensor_names_are_per_env_and_read_only():
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    venv = MaglevEMSVectorEnv(4)
+    _, info = venv.reset(seed=0)
+    names = info["sensor_names"]
+    assert names.shape == (4, 3) and names.tolist() == [["gap", "flux", "current"]] * 4
+    assert info["_sensor_names"].all()
+    with pytest.raises(ValueError):
+        names[0, 0] = "accel"
+    _, _, _, _, info = venv.step(np.zeros((4, 1)))
+    assert info["sensor_names"].tolist() == [["gap", "flux", "current"]] * 4
