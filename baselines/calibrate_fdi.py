@@ -239,16 +239,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=128, help="episodes per track (default 128)")
     ap.add_argument("--safety", type=float, default=1.5, help="safety factor (default 1.5)")
     ap.add_argument("--seed-offset", type=int, default=100000, help="first validation seed")
-    ap.add_argument("--out", type=Path, default=None,
-                    help=f"output JSON (default {THRESHOLDS_PATH}, only for the paper controller)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="output JSON (required: nothing is written into the installed "
+                         f"package; the shipped thresholds are baselines/data/"
+                         f"{THRESHOLDS_PATH.name})")
     ap.add_argument("--controller", default="paper",
                     help="closed-loop controller: 'paper' (default) or a controller JSON file")
     args = ap.parse_args(argv)
-    if args.out is None:
-        if str(args.controller).lower() != "paper":
-            ap.error(f"--controller {args.controller!r}: pass --out (the default thresholds "
-                     "file belongs to the paper controller)")
-        args.out = THRESHOLDS_PATH
     try:
         result = calibrate(args.seeds, args.safety, args.seed_offset,
                            controller=args.controller)

@@ -37,8 +37,13 @@ from typing import Any
 
 from baselines.analysis import INNER_HOLDS, Requirements
 from baselines.controllers import DISCRETISATIONS, PAPER_GAINS, ClassicalGains, load_controller
-from baselines.tuning.controller_problem import REQUIREMENT_PRESETS, ControllerProblem, TuningError
-from baselines.tuning.kalman_problem import KalmanProblem
+from baselines.tuning.controller_problem import (
+    CONTROLLER_OBJECTIVES,
+    REQUIREMENT_PRESETS,
+    ControllerProblem,
+    TuningError,
+)
+from baselines.tuning.kalman_problem import KALMAN_OBJECTIVES, KalmanProblem
 from baselines.tuning.run import (
     CHECKPOINT,
     log,
@@ -164,10 +169,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     def progress(st: dict[str, Any]) -> None:
         if args.quiet or (st["gen"] % every and st["gen"] not in (1, args.gen)):
             return
+        names = (CONTROLLER_OBJECTIVES if args.kind == "controller" else KALMAN_OBJECTIVES)
         best = ("-" if st["best"] is None
-                else "[" + ", ".join(f"{v:.4g}" for v in st["best"]) + "]")
+                else "(" + ", ".join(f"{n} {v:.4g}" for n, v in zip(names, st["best"],
+                                                                   strict=True)) + ")")
         log(f"gen {st['gen']:4d}/{args.gen}  evals {st['n_eval']:6d}  feasible "
-            f"{st['n_feasible']:3d}/{args.pop}  min CV {st['cv_min']:.3g}  best {best}  "
+            f"{st['n_feasible']:3d}/{args.pop}  min CV {st['cv_min']:.3g}  best per objective "
+            f"{best}  "
             f"HV {st['hv_normalised']:.4f}  {st['elapsed_s']:.1f} s")
 
     log(f"tuning {args.kind}: pop {args.pop}, {args.gen} generations, seed {args.seed}, "

@@ -136,6 +136,9 @@ def test_calibrate_with_controller(tuned_json, tmp_path):
     with pytest.raises(SystemExit) as exc:
         calibrate_main(["--seeds", "1", "--controller", str(tuned_json)])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:  # nor the paper's: never into the package by default
+        calibrate_main(["--seeds", "1"])
+    assert exc.value.code == 2
     out = tmp_path / "th.json"
     assert calibrate_main(["--seeds", "1", "--controller", "no/such.json",
                            "--out", str(out)]) == 2
