@@ -1,11 +1,20 @@
-"""Shared construction of the frozen spec dataclasses from plain dicts."""
+"""Shared construction of the frozen spec dataclasses from plain dicts, and their checks."""
 
 from __future__ import annotations
 
 import dataclasses
 from typing import Any, TypeVar
 
+import numpy as np
+
 T = TypeVar("T")
+
+
+def is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number: a Python or NumPy int or float, not a bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
 
 
 def spec_from_dict(cls: type[T], data: Any, error: type[Exception], what: str) -> T:

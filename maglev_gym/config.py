@@ -25,30 +25,37 @@ option key         meaning
 
 Unknown keys or bad values raise :class:`OptionsError` (or the typed error of
 the piece: ``ParameterError``, ``TrackError``, ``SensorError``, ``FaultError``,
-``ScenarioError``), all subclasses of ``ValueError``.
+``ScenarioError``, and :class:`~maglev_gym.options.InitialStateError`, an
+``OptionsError``), all subclasses of ``ValueError``.
+
+Each piece is validated once on its way to the engine: a scenario when it is
+built (:class:`~maglev_gym.scenarios.Scenario`), its faults included; fault
+specs given as an option when they are built
+(:func:`~maglev_gym.faults.make_faults`); an :class:`EpisodeConfig` then only
+checks that its faults are on observed sensors
+(:func:`~maglev_gym.faults.check_faults`), and the engine steps the config's
+fault objects without building them again.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from maglev_gym.faults import Fault, check_faults, make_faults
+from maglev_gym.options import INITIAL_STATE_KEYS, OptionsError, check_initial_state
 from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.physics import equilibrium_current
+from maglev_gym.scenarios import Scenario, get_scenario
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec
 
-__all__ = ["EpisodeConfig", "OptionsError", "OPTION_KEYS", "resolve_options"]
+__all__ = ["EpisodeConfig", "OptionsError", "OPTION_KEYS", "INITIAL_STATE_KEYS",
+           "resolve_options", "config_from_scenario"]
 
 OPTION_KEYS = ("scenario", "track", "faults", "params", "sensors", "initial_state")
-INITIAL_STATE_KEYS = ("gap", "current", "velocity")
-
-
-class OptionsError(ValueError):
-    """Reset options or env arguments are invalid."""
 
 
 @dataclass(frozen=True)
@@ -59,17 +66,30 @@ class EpisodeConfig:
         params: Plant parameters.
         sensors: Sensor noise and ranges.
         track: Track input.
-        faults: Fault specs (plain dicts; built into objects at reset).
+        faults: The sensor faults, as validated :class:`~maglev_gym.faults.Fault`
+            objects (spec dicts given here are built on construction). They are
+            shared, read-only prototypes: the engine reads the built-in types'
+            parameters and steps copies of any other type.
         initial_state: Optional overrides of the initial state.
         scenario: Name of the scenario this config came from ("" if none).
+
+    Raises:
+        FaultError: an invalid fault spec, or a fault on a sensor that
+            ``sensors`` does not observe.
     """
 
     params: EMSParams = field(default_factory=EMSParams)
     sensors: SensorSpec = field(default_factory=SensorSpec)
     track: TrackSpec = field(default_factory=TrackSpec)
-    faults: tuple[dict, ...] = ()
+    faults: tuple[Fault, ...] = ()
     initial_state: dict[str, float] = field(default_factory=dict)
     scenario: str = ""
+
+    def __post_init__(self) -> None:
+        if self.faults:
+            object.__setattr__(self, "faults", check_faults(self.faults, self.sensors.names))
+        else:
+            object.__setattr__(self, "faults", ())
 
     def initial_vector(self) -> np.ndarray:
         """Initial true state ``[I, zdot, G]``.
@@ -85,40 +105,13 @@ class EpisodeConfig:
         return np.array([current, float(self.initial_state.get("velocity", 0.0)), gap])
 
 
-def _check_initial_state(state: Any, gap_min: float, gap_max: float) -> dict[str, float]:
-    if state is None:
-        return {}
-    if not isinstance(state, dict):
-        raise OptionsError(f"initial_state must be a dict, got {type(state).__name__}")
-    unknown = sorted(set(state) - set(INITIAL_STATE_KEYS))
-    if unknown:
-        raise OptionsError(
-            f"unknown initial_state key(s) {unknown}; allowed: {list(INITIAL_STATE_KEYS)}"
-        )
-    out = {}
-    for k, v in state.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-            raise OptionsError(f"initial_state[{k!r}] must be a number, got {v!r}")
-        if not math.isfinite(v):
-            raise OptionsError(f"initial_state[{k!r}] = {v!r} must be finite")
-        out[k] = float(v)
-    if "gap" in out and not gap_min < out["gap"] < gap_max:
-        raise OptionsError(
-            f"initial_state['gap'] = {out['gap']!r} m must lie in ({gap_min}, {gap_max}) m"
-        )
-    return out
-
-
-def _check_faults(faults: Any, sensor_names: tuple[str, ...]) -> tuple[dict, ...]:
-    from maglev_gym.faults import FaultSet, make_faults
-
+def _build_faults(faults: Any) -> tuple[Fault, ...]:
+    """Fault objects of a ``faults`` option (built from the specs: their validation)."""
     if faults is None:
         return ()
     if not isinstance(faults, (list, tuple)):
         raise OptionsError(f"faults must be a list of fault specs, got {type(faults).__name__}")
-    # Build once to validate (types, keys, values, sensors present).
-    FaultSet(make_faults(list(faults)), sensor_names)
-    return tuple(dict(f) for f in faults)
+    return tuple(make_faults(list(faults)))
 
 
 def resolve_options(
@@ -175,12 +168,10 @@ def resolve_options(
         )
         cfg = replace(cfg, track=spec)
     if "faults" in options:
-        cfg = replace(cfg, faults=_check_faults(options["faults"], cfg.sensors.names))
+        cfg = replace(cfg, faults=_build_faults(options["faults"]))
     if "initial_state" in options:
-        cfg = replace(cfg, initial_state=_check_initial_state(options["initial_state"],
-                                                              *gap_limits))
-    if cfg.faults:
-        _check_faults(cfg.faults, cfg.sensors.names)
+        cfg = replace(cfg, initial_state=check_initial_state(options["initial_state"],
+                                                             gap_limits))
     return cfg
 
 
@@ -189,10 +180,10 @@ def config_from_scenario(base: EpisodeConfig, scenario: Any,
     """Episode configuration of a scenario (name, Scenario or dict) over ``base``.
 
     The scenario's parameter and sensor overrides apply on top of the env's
-    own; its track, faults and initial state replace the env's.
+    own; its track, faults and initial state replace the env's. The scenario
+    was validated when it was built; here its faults are checked against the
+    env's observed sensors and its initial gap against the env's gap limits.
     """
-    from maglev_gym.scenarios import Scenario, get_scenario
-
     if isinstance(scenario, str):
         sc = get_scenario(scenario)
     elif isinstance(scenario, Scenario):
@@ -212,7 +203,7 @@ def config_from_scenario(base: EpisodeConfig, scenario: Any,
         params=params,
         sensors=sensors,
         track=TrackSpec.from_dict(sc.track),
-        faults=_check_faults(list(sc.faults), sensors.names),
-        initial_state=_check_initial_state(sc.initial_state, *gap_limits),
+        faults=sc.fault_objects(),
+        initial_state=check_initial_state(sc.initial_state, gap_limits),
         scenario=sc.name,
     )

@@ -103,19 +103,20 @@ class _ConfigArrays:
         self.channels = np.array([channels[k] for k in NOISE_CHANNELS])
         aux0 = {"u": self.u_hold, "u_cmd": self.u_hold}
         self.aux0 = np.array([aux0.get(k, 0.0) for k in AUX_FIELDS])
-        # Faults: validated once; compiled types become slot parameters.
+        # Faults: the config's validated objects (not built again); compiled
+        # types become slot parameters.
         self.faults_compiled = True
         self.fault_onsets = np.full(s.n, np.inf)
         self.slots: tuple[np.ndarray, ...] = ()
         self.random_slots: list[int] = []
         if cfg.faults:
-            fs = FaultSet(make_faults(list(cfg.faults)), s.names)
-            onsets = np.asarray(fs.onsets, dtype=np.float64)
-            self.fault_onsets = np.where(np.isnan(onsets), np.inf, onsets)
-            self.faults_compiled = all(isinstance(f, CompiledFault) for f in fs.faults)
+            fl = cfg.faults
+            index = {name: k for k, name in enumerate(s.names)}
+            for f in fl:  # earliest onset per sensor
+                k = index[f.sensor]
+                self.fault_onsets[k] = min(self.fault_onsets[k], f.onset)
+            self.faults_compiled = all(isinstance(f, CompiledFault) for f in fl)
             if self.faults_compiled:
-                index = {name: k for k, name in enumerate(s.names)}
-                fl = fs.faults
                 self.slots = (
                     np.array([f.kind for f in fl], dtype=np.int64),
                     np.array([index[f.sensor] for f in fl], dtype=np.int64),
@@ -261,7 +262,7 @@ class BatchEngine:
             for k in arr.random_slots:
                 self.f_S[:, j0 + k] = seed_state(rng)
             self.fault_count[i] = m
-        else:  # a user-registered fault type: its Python objects step it
+        else:  # a user-registered fault type: fresh copies of its Python objects step it
             self._py_faulty[i] = True
             fs = FaultSet(make_faults(list(cfg.faults)), cfg.sensors.names)
             fs.reset(rng)

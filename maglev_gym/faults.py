@@ -80,6 +80,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from maglev_gym import fault_kernel as fk
+from maglev_gym._spec import is_real
 from maglev_gym.rng import seed_state
 from maglev_gym.sensors import SENSOR_NAMES
 
@@ -102,6 +103,7 @@ __all__ = [
     "register_fault",
     "make_fault",
     "make_faults",
+    "check_faults",
     "fault_type_id",
     "fault_type_name",
 ]
@@ -146,16 +148,10 @@ DEFAULT_MAGNITUDES: dict[str, dict[str, float]] = {
 _BASE_KEYS = ("type", "sensor", "onset", "duration", "magnitude")
 
 
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
-
-
 def _real(owner: str, name: str, value: Any, *, low: float = -math.inf,
           low_open: bool = False) -> float:
     """Check that ``value`` is a finite real number ``>= low`` (``> low`` if open)."""
-    if not _is_real(value):
+    if not is_real(value):
         raise FaultError(f"{owner}.{name} must be a real number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
@@ -588,15 +584,62 @@ def make_faults(specs: Sequence[Mapping[str, Any] | Fault] | None) -> list[Fault
     """
     if specs is None:
         return []
+    _check_list(specs)
+    return [_build(k, spec, copy=True) for k, spec in enumerate(specs)]
+
+
+def check_faults(faults: Sequence[Mapping[str, Any] | Fault],
+                 sensor_names: Sequence[str]) -> tuple[Fault, ...]:
+    """Faults validated for an env observing ``sensor_names``: the one check on the way to a reset.
+
+    Spec dicts are built (which validates them); :class:`Fault` objects are
+    taken as they are (already valid; not copied). Every fault must be on an
+    observed sensor.
+
+    Raises:
+        FaultError: not a list, an invalid spec (the message gives its
+            position), bad sensor names or a fault on a sensor that is not observed.
+    """
+    _check_list(faults)
+    index = _sensor_index(sensor_names)
+    built = tuple(_build(k, f, copy=False) for k, f in enumerate(faults))
+    _check_observed(built, index)
+    return built
+
+
+def _check_list(specs: Any) -> None:
     if isinstance(specs, (Mapping, str, bytes)) or not isinstance(specs, Sequence):
         raise FaultError(f"fault specs must be a list of dicts, got {type(specs).__name__}")
-    out = []
-    for k, spec in enumerate(specs):
-        try:
-            out.append(make_fault(spec))
-        except FaultError as err:
-            raise FaultError(f"fault #{k}: {err}") from None
-    return out
+
+
+def _build(k: int, spec: Mapping[str, Any] | Fault, copy: bool) -> Fault:
+    if isinstance(spec, Fault) and not copy:
+        return spec
+    try:
+        return make_fault(spec)
+    except FaultError as err:
+        raise FaultError(f"fault #{k}: {err}") from None
+
+
+def _sensor_index(sensor_names: Sequence[str]) -> dict[str, int]:
+    """Position of each observed sensor (the names must be distinct sensor names)."""
+    names = tuple(sensor_names)
+    bad = [s for s in names if s not in SENSOR_NAMES]
+    if bad or len(set(names)) != len(names) or not names:
+        raise FaultError(
+            f"sensor_names {names!r} must be distinct names among {SENSOR_NAMES}"
+        )
+    return {s: i for i, s in enumerate(names)}
+
+
+def _check_observed(faults: Sequence[Fault], index: dict[str, int]) -> None:
+    """Every fault must be on an observed sensor (a key of ``index``)."""
+    for k, f in enumerate(faults):
+        if f.sensor not in index:
+            raise FaultError(
+                f"fault #{k} ({f.type_name}) is on sensor {f.sensor!r}, which is not "
+                f"observed; observed sensors: {tuple(index)}"
+            )
 
 
 class FaultSet:
@@ -623,21 +666,10 @@ class FaultSet:
     def __init__(self, faults: Sequence[Fault | Mapping[str, Any]],
                  sensor_names: Sequence[str]) -> None:
         names = tuple(sensor_names)
-        bad = [s for s in names if s not in SENSOR_NAMES]
-        if bad or len(set(names)) != len(names) or not names:
-            raise FaultError(
-                f"sensor_names {names!r} must be distinct names among {SENSOR_NAMES}"
-            )
+        index = _sensor_index(names)
         built = [f if isinstance(f, Fault) else make_fault(f) for f in faults]
-        index = {s: i for i, s in enumerate(names)}
-        steps = []
-        for k, f in enumerate(built):
-            if f.sensor not in index:
-                raise FaultError(
-                    f"fault #{k} ({f.type_name}) is on sensor {f.sensor!r}, which is not "
-                    f"observed; observed sensors: {names}"
-                )
-            steps.append((index[f.sensor], f))
+        _check_observed(built, index)
+        steps = [(index[f.sensor], f) for f in built]
         self._faults: tuple[Fault, ...] = tuple(built)
         self._names = names
         self._n = len(names)

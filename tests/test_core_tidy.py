@@ -128,3 +128,122 @@ def test_vector_info_sensor_names_are_per_env_and_read_only():
         names[0, 0] = "accel"
     _, _, _, _, info = venv.step(np.zeros((4, 1)))
     assert info["sensor_names"].tolist() == [["gap", "flux", "current"]] * 4
+
+
+# ------------------------------------------- 4. one rule, validated once
+@pytest.mark.parametrize(
+    ("state", "match"),
+    [
+        ({"height": 0.01}, r"unknown initial_state key\(s\) \['height'\]; allowed"),
+        ({"gap": -0.01}, r"initial_state\['gap'\] = -0\.01 must be > 0 \(absolute gap in m\)"),
+        ({"current": float("nan")}, r"initial_state\['current'\] = nan must be a finite number"),
+        ({"velocity": True}, r"initial_state\['velocity'\] = True must be a finite number"),
+        ([("gap", 0.01)], r"initial_state must be a dict or None, got list"),
+    ],
+)
+def test_initial_state_one_rule_one_error_for_scenarios_and_options(state, match):
+    from maglev_gym.config import OptionsError
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.options import InitialStateError, check_initial_state
+
+    with pytest.raises(InitialStateError, match=match):
+        check_initial_state(state)
+    base = dict(name="x", version=1, description="", track={"mode": "none"}, faults=())
+    with pytest.raises(scenarios.ScenarioError, match=r"scenario 'x': " + match) as err:
+        scenarios.Scenario(**base, initial_state=state)
+    assert isinstance(err.value.__cause__, InitialStateError)
+    if "gap" in match:  # the env checks the gap against its own limits (next test)
+        match = match.replace(r"must be > 0", r"must lie in \(0\.001, 0\.03\)")
+    with pytest.raises(InitialStateError, match=match) as err:
+        MaglevEMSEnv().reset(seed=0, options={"initial_state": state})
+    assert isinstance(err.value, OptionsError)  # as before the tidy
+    with pytest.raises(InitialStateError, match=match):
+        MaglevEMSEnv(initial_state=state)
+
+
+def test_initial_gap_rule_uses_the_env_gap_limits():
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.options import InitialStateError
+
+    sc = scenarios.Scenario("x", 1, "", {"mode": "none"}, (), initial_state={"gap": 0.05})
+    match = r"initial_state\['gap'\] = 0\.05 must lie in \(0\.001, 0\.03\) \(absolute gap in m\)"
+    for opts in ({"initial_state": {"gap": 0.05}}, {"scenario": sc}):
+        with pytest.raises(InitialStateError, match=match):
+            MaglevEMSEnv().reset(seed=0, options=opts)
+    _, info = MaglevEMSEnv(reward={"gap_max": 0.06}).reset(seed=0, options={"scenario": sc})
+    assert info["true_gap"] == 0.05
+
+
+def test_is_real_has_one_home():
+    import maglev_gym._spec as spec
+    import maglev_gym.faults as faults
+    import maglev_gym.scenarios.sampler as sampler
+    import maglev_gym.scenarios.scenario as scenario
+
+    for mod in (faults, sampler, scenario):
+        assert mod.is_real is spec.is_real and not hasattr(mod, "_is_real")
+    assert spec.is_real(1) and spec.is_real(np.float32(2.0)) and spec.is_real(np.int64(3))
+    assert not spec.is_real(True) and not spec.is_real(np.bool_(True)) and not spec.is_real("1")
+
+
+@pytest.fixture
+def count_fault_builds(monkeypatch):
+    from maglev_gym.faults import Fault
+
+    calls = []
+    original = Fault.__post_init__
+
+    def counted(self):
+        calls.append(type(self).__name__)
+        original(self)
+
+    monkeypatch.setattr(Fault, "__post_init__", counted)
+    return calls
+
+
+def test_faults_are_built_once_on_the_way_to_a_reset(count_fault_builds):
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    calls = count_fault_builds
+    env = MaglevEMSEnv()
+    spec = {"type": "bias", "sensor": "gap", "onset": 0.1}
+    for opts in ({"faults": [spec]},
+                 {"scenario": {"name": "x", "version": 1, "description": "",
+                               "track": {"mode": "none"}, "faults": [spec]}},
+                 {"scenario": "bias-gap"}):  # catalogue: built at import, copied here
+        calls.clear()
+        env.reset(seed=0, options=opts)
+        assert len(calls) == (0 if opts.get("scenario") == "bias-gap" else 1), opts
+    sampled = MaglevEMSEnv(scenario_sampler=scenarios.ScenarioSampler("train", fault_prob=1.0))
+    venv = MaglevEMSVectorEnv(3, scenario_sampler=scenarios.ScenarioSampler("val", fault_prob=1.0))
+    calls.clear()
+    for seed in range(4):
+        sampled.reset(seed=seed)
+    venv.reset(seed=0)
+    assert len(calls) == 4 + 3  # one per sampled fault: the sampler's Scenario builds it
+
+
+def test_fault_errors_stay_typed_and_clear():
+    from maglev_gym.config import EpisodeConfig, OptionsError
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.faults import FaultError
+
+    env = MaglevEMSEnv()
+    with pytest.raises(FaultError, match=r"fault #1: unknown fault type 'spike'"):
+        env.reset(options={"faults": [{"type": "bias", "sensor": "gap"},
+                                      {"type": "spike", "sensor": "gap"}]})
+    not_observed = (r"fault #0 \(bias\) is on sensor 'accel', which is not observed; observed "
+                    r"sensors: \('gap', 'flux', 'current'\)")
+    with pytest.raises(FaultError, match=not_observed):
+        env.reset(options={"faults": [{"type": "bias", "sensor": "accel"}]})
+    sc = scenarios.Scenario("acc", 1, "", {"mode": "none"}, ({"type": "bias", "sensor": "accel"},),
+                            sensors={"accelerometer": True})
+    with pytest.raises(FaultError, match=r"sensor 'accel', which is not observed"):
+        env.reset(options={"scenario": sc})
+    with pytest.raises(OptionsError, match="faults must be a list"):
+        env.reset(options={"faults": {"type": "bias"}})
+    cfg = EpisodeConfig(faults=[{"type": "gain", "sensor": "flux"}])  # dicts are built
+    assert cfg.faults[0].magnitude == DEFAULT_MAGNITUDES["gain"]["flux"]
+    with pytest.raises(FaultError, match="fault #0: .*magnitude"):
+        EpisodeConfig(faults=[{"type": "noise", "sensor": "flux", "magnitude": -1.0}])

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym._spec import is_real
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_REGISTRY, FAULT_TYPES
 from maglev_gym.scenarios.scenario import (
     _NOMINAL_MEAN_ON,
@@ -22,7 +23,6 @@ from maglev_gym.scenarios.scenario import (
     FAULT_SENSORS,
     Scenario,
     ScenarioError,
-    _is_real,
 )
 
 __all__ = [
@@ -159,7 +159,7 @@ class ScenarioSampler:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ScenarioError(f"seed = {seed!r} must be an integer >= 0")
         for name, p in (("fault_prob", fault_prob), ("transient_prob", transient_prob)):
-            if not _is_real(p) or not 0.0 <= p <= 1.0:
+            if not is_real(p) or not 0.0 <= p <= 1.0:
                 raise ScenarioError(f"{name} = {p!r} must be in [0, 1]")
         fault_types = tuple(fault_types)
         bad = [t for t in fault_types if t not in FAULT_TYPES]
@@ -171,7 +171,7 @@ class ScenarioSampler:
         if bad or not sensors:
             raise ScenarioError(f"sensors {list(sensors)!r} must be a non-empty subset of "
                                 f"{FAULT_SENSORS}")
-        if not _is_real(duration) or not (math.isfinite(duration) and duration > 0):
+        if not is_real(duration) or not (math.isfinite(duration) and duration > 0):
             raise ScenarioError(f"duration = {duration!r} must be a finite number > 0")
         self.split = split
         self.seed = int(seed)

@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from maglev_gym.faults import FaultError, FaultSet, IntermittentFault, make_faults
+from maglev_gym._spec import is_real
+from maglev_gym.faults import Fault, FaultError, IntermittentFault, check_faults, make_faults
+from maglev_gym.options import INITIAL_STATE_KEYS, InitialStateError, check_initial_state
 from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.sensors import SensorError, SensorSpec
 from maglev_gym.track import TrackError, TrackSpec
@@ -39,9 +41,6 @@ class ScenarioError(ValueError):
     """A scenario is invalid, or an unknown scenario or split was requested."""
 
 
-INITIAL_STATE_KEYS: tuple[str, ...] = ("gap", "current", "velocity")
-"""Allowed initial-state keys: absolute gap [m], coil current [A], carriage velocity [m/s]."""
-
 FAULT_SENSORS: tuple[str, ...] = ("gap", "flux", "current")
 """Sensors the catalogue and the sampler put faults on."""
 
@@ -49,12 +48,6 @@ EPISODE_DURATION = 5.0
 """Duration [s] of catalogue and sampled episodes."""
 
 _NOMINAL_MEAN_ON: float = IntermittentFault.__dataclass_fields__["mean_on"].default
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
 
 
 @dataclass(frozen=True)
@@ -71,8 +64,8 @@ class Scenario:
         params: :class:`~maglev_gym.params.EMSParams` overrides.
         sensors: :class:`~maglev_gym.sensors.SensorSpec` overrides.
         initial_state: ``None`` (env default) or a dict with keys among
-            :data:`INITIAL_STATE_KEYS` (absolute gap [m] > 0, current [A],
-            velocity [m/s]).
+            :data:`~maglev_gym.options.INITIAL_STATE_KEYS` (absolute gap [m] > 0,
+            current [A], velocity [m/s]; :func:`~maglev_gym.options.check_initial_state`).
         duration: Episode duration [s] (> 0), or ``None`` for the env default.
 
     Raises:
@@ -124,38 +117,35 @@ class Scenario:
         if isinstance(self.faults, (Mapping, str)) or not isinstance(self.faults, Sequence):
             raise ScenarioError(f"{where}: faults must be a list of dicts, got {self.faults!r}")
         try:
-            built = make_faults(list(self.faults))
-            FaultSet(built, sensor_spec.names)
+            built = check_faults(make_faults(list(self.faults)), sensor_spec.names)
         except FaultError as err:
             raise ScenarioError(f"{where}: faults: {err}") from err
         set_(self, "faults", tuple(f.to_dict() for f in built))
+        set_(self, "_fault_objects", built)  # not a field: data stays the dicts above
         if self.initial_state is not None:
-            set_(self, "initial_state", self._check_initial_state(where, self.initial_state))
+            try:
+                set_(self, "initial_state", check_initial_state(self.initial_state))
+            except InitialStateError as err:
+                raise ScenarioError(f"{where}: {err}") from err
         if self.duration is not None:
-            if not _is_real(self.duration) or not (math.isfinite(self.duration)
+            if not is_real(self.duration) or not (math.isfinite(self.duration)
                                                    and self.duration > 0):
                 raise ScenarioError(f"{where}: duration = {self.duration!r} must be a finite "
                                     "number > 0 or None")
             set_(self, "duration", float(self.duration))
 
-    @staticmethod
-    def _check_initial_state(where: str, state: Any) -> dict[str, float]:
-        if not isinstance(state, Mapping):
-            raise ScenarioError(f"{where}: initial_state must be a dict or None, got {state!r}")
-        unknown = sorted(set(state) - set(INITIAL_STATE_KEYS))
-        if unknown:
-            raise ScenarioError(f"{where}: unknown initial_state key(s) {unknown}; allowed: "
-                                f"{list(INITIAL_STATE_KEYS)}")
-        out = {}
-        for key, value in state.items():
-            if not _is_real(value) or not math.isfinite(value):
-                raise ScenarioError(f"{where}: initial_state[{key!r}] = {value!r} must be a "
-                                    "finite number")
-            out[key] = float(value)
-        if "gap" in out and not out["gap"] > 0:
-            raise ScenarioError(f"{where}: initial_state['gap'] = {out['gap']!r} must be > 0 "
-                                "(absolute gap in m)")
-        return out
+    def fault_objects(self) -> tuple[Fault, ...]:
+        """The validated fault objects of :attr:`faults`, built once on construction.
+
+        The env's configuration uses them instead of building the specs again.
+        They are shared, read-only prototypes: do not step them (copy them with
+        :func:`~maglev_gym.faults.make_faults` to get fresh ones).
+        """
+        built = self.__dict__.get("_fault_objects")
+        if built is None:  # e.g. unpickled from a version without it
+            built = tuple(make_faults(list(self.faults)))
+            object.__setattr__(self, "_fault_objects", built)
+        return built
 
     # ----------------------------------------------------------- conversions
     def to_dict(self) -> dict[str, Any]:
