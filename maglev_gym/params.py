@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.magnet import equilibrium_current
+
 __all__ = [
     "EMSParams",
     "ParameterError",
@@ -176,10 +178,12 @@ class EMSParams:
 
         The current at which the magnet force balances
         ``total_mass * g - f_ext``; equals ``I_o`` for the nominal plant.
-        Saturation is taken into account by bisection on the flux law.
-        """
-        from maglev_gym.physics import equilibrium_current  # local: avoid cycle
+        Saturation is taken into account by bisection on the flux law
+        (:func:`maglev_gym.magnet.equilibrium_current`).
 
+        Raises:
+            maglev_gym.magnet.EquilibriumError: no current lifts the load.
+        """
         return equilibrium_current(self)
 
     # ------------------------------------------------------------- conversions

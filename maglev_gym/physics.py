@@ -1,8 +1,14 @@
 """Nonlinear EMS quarter-car physics as pure, batched functions.
 
 This module is the only place where the equations of spec section 3 are
-written. Every caller (the single env, the native vector env, the tuner's
-time simulations and the tests) goes through it.
+written (the magnet's flux law, which :class:`~maglev_gym.params.EMSParams`
+also needs for its equilibrium current, lives in :mod:`maglev_gym.magnet` and
+is compiled in here). Every nonlinear simulation (the single env, the native
+vector env, the rollouts of the baselines and the tests) goes through it. The
+tuner (``baselines.tuning``, ``baselines.analysis``) does not: it designs and
+scores controllers on the linear model of spec section 4
+(:mod:`maglev_gym.linear`), which the tests check against this module's
+:func:`numerical_linearisation`.
 
 State (absolute values, one row per environment, leading axis = batch)::
 
@@ -44,9 +50,13 @@ import math
 import numpy as np
 from numba import njit
 
+from maglev_gym import magnet
+from maglev_gym.magnet import EquilibriumError
 from maglev_gym.params import KERNEL_FIELDS, PARAM_INDEX, EMSParams
 
 __all__ = [
+    "PhysicsError",
+    "EquilibriumError",
     "STATE_NAMES",
     "as_param_matrix",
     "param_columns",
@@ -66,6 +76,11 @@ __all__ = [
 ]
 
 STATE_NAMES = ("current", "velocity", "gap")
+
+
+class PhysicsError(ValueError):
+    """An argument of the batched physics functions has the wrong shape."""
+
 
 _G = PARAM_INDEX["g"]
 _BO = PARAM_INDEX["B_o"]
@@ -90,41 +105,29 @@ def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
         n: Batch size.
     """
     arr = params.as_array() if isinstance(params, EMSParams) else np.asarray(params, np.float64)
-    if arr.shape[-1] != len(KERNEL_FIELDS):
-        raise ValueError(
-            f"parameter vectors must have {len(KERNEL_FIELDS)} entries (EMSParams.as_array()), "
-            f"got shape {arr.shape}"
+    if arr.ndim not in (1, 2) or arr.shape[-1] != len(KERNEL_FIELDS):
+        raise PhysicsError(
+            f"parameter vectors have shape {arr.shape}; allowed: ({len(KERNEL_FIELDS)},) or "
+            f"(n, {len(KERNEL_FIELDS)}) (EMSParams.as_array() entries)"
         )
     if arr.ndim == 1:
         arr = np.broadcast_to(arr, (n, arr.shape[0]))
     if arr.shape[0] != n:
-        raise ValueError(f"parameter matrix has {arr.shape[0]} rows, expected {n}")
+        raise PhysicsError(
+            f"parameter matrix has {arr.shape[0]} rows; allowed: 1 vector or n = {n} rows"
+        )
     return np.ascontiguousarray(arr, dtype=np.float64)
 
 
 # ------------------------------------------------------------------ flux laws
-# A flux law maps the ideal (linear) flux density ``B_lin = k I / G`` to the
-# actual ``B`` and returns ``h = dB/dB_lin``. The kernels take a loop-invariant
-# flag ``sat`` choosing the law; LLVM unswitches the loop on it, so the ideal
-# magnet's straight-line code vectorises (SIMD over the batch) while the
-# saturating law's power functions run only where asked for.
-@njit(cache=True, inline="always")
-def flux_ideal(b_lin, b_sat, n_sat):
-    """Ideal magnet: ``B = B_lin``, ``h = 1``."""
-    return b_lin, 1.0
-
-
-@njit(cache=True, inline="always")
-def flux_saturating(b_lin, b_sat, n_sat):
-    """Smooth saturation ``B = B_lin / (1 + (|B_lin|/B_sat)^n)^(1/n)`` and ``h``.
-
-    ``h = s^(-1/n) - r^n s^(-1/n - 1)`` with ``r = |B_lin|/B_sat``,
-    ``s = 1 + r^n``; ``B_sat = inf`` gives the ideal magnet.
-    """
-    rn = (abs(b_lin) / b_sat) ** n_sat
-    s = 1.0 + rn
-    f = s ** (-1.0 / n_sat)
-    return b_lin * f, f - rn * f / s
+# A flux law (maglev_gym.magnet, where it is written once) maps the ideal
+# (linear) flux density ``B_lin = k I / G`` to the actual ``B`` and returns
+# ``h = dB/dB_lin``. The kernels take a loop-invariant flag ``sat`` choosing
+# the law; LLVM unswitches the loop on it, so the ideal magnet's straight-line
+# code vectorises (SIMD over the batch) while the saturating law's power
+# functions run only where asked for.
+flux_ideal = njit(cache=True, inline="always")(magnet.flux_ideal)
+flux_saturating = njit(cache=True, inline="always")(magnet.flux_saturating)
 
 
 def _law(P: np.ndarray) -> bool:
@@ -235,8 +238,10 @@ def _rows(a, n) -> np.ndarray:
 
 def _soa(x) -> np.ndarray:
     x = np.atleast_2d(np.asarray(x, np.float64))
-    if x.shape[-1] != 3:
-        raise ValueError(f"states must have shape (n, 3), got {x.shape}")
+    if x.ndim != 2 or x.shape[-1] != len(STATE_NAMES):
+        raise PhysicsError(
+            f"states have shape {x.shape}; allowed: (3,) or (n, 3) ([I, zdot, G] per row)"
+        )
     return np.array(x.T, dtype=np.float64, order="C", copy=True)  # kernels work in place
 
 
@@ -303,37 +308,7 @@ def transition(x, u, zt_dot, dt: float, n_substeps: int, params):
 
 
 # ----------------------------------------------------------- operating point
-def equilibrium_current(params: EMSParams, gap: float | None = None) -> float:
-    """Current [A] whose lift balances the load at ``gap`` (default ``G_o``).
-
-    Solves ``F_o (B(I, G)/B_o)^2 + f_ext = (M + payload) g`` for ``I > 0`` by
-    bisection (closed form for the ideal magnet).
-
-    Raises:
-        ValueError: the load cannot be lifted (saturation caps the force).
-    """
-    gap = params.G_o if gap is None else float(gap)
-    need = params.total_mass * params.g - params.f_ext
-    if need <= 0:
-        raise ValueError(f"net load {need!r} N must be > 0 for a suspended equilibrium")
-    b_need = params.B_o * math.sqrt(need / params.F_o)
-    k = params.flux_constant
-    if math.isinf(params.B_sat):
-        return b_need * gap / k
-    if b_need >= params.B_sat:
-        raise ValueError(
-            f"flux {b_need:.3f} T needed for the load exceeds B_sat = {params.B_sat} T"
-        )
-    lo, hi = 0.0, b_need * gap / k
-    while flux_density(hi, gap, params)[0] < b_need:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if flux_density(mid, gap, params)[0] < b_need:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+equilibrium_current = magnet.equilibrium_current
 
 
 def equilibrium_state(params: EMSParams) -> np.ndarray:

@@ -247,3 +247,73 @@ def test_fault_errors_stay_typed_and_clear():
     assert cfg.faults[0].magnitude == DEFAULT_MAGNITUDES["gain"]["flux"]
     with pytest.raises(FaultError, match="fault #0: .*magnitude"):
         EpisodeConfig(faults=[{"type": "noise", "sensor": "flux", "magnitude": -1.0}])
+
+
+# ------------------------------------- 5. physics: typed errors, no circle
+def test_physics_raises_typed_errors_naming_value_and_range():
+    from maglev_gym import physics
+    from maglev_gym.params import EMSParams
+
+    with pytest.raises(physics.PhysicsError, match=r"shape \(5,\); allowed: \(22,\) or \(n, 22\)"):
+        physics.as_param_matrix(np.zeros(5), 2)
+    with pytest.raises(physics.PhysicsError, match=r"3 rows; allowed: 1 vector or n = 2 rows"):
+        physics.param_columns(np.tile(EMSParams().as_array(), (3, 1)), 2)
+    shape = r"states have shape \(2, 4\); allowed: \(3,\) or \(n, 3\)"
+    with pytest.raises(physics.PhysicsError, match=shape):
+        physics.derivatives(np.zeros((2, 4)), 0.0, 0.0, EMSParams())
+    with pytest.raises(physics.EquilibriumError, match=r"net load .* = -19\.0 N must be > 0"):
+        physics.equilibrium_current(EMSParams(mass=1.0, g=1.0, f_ext=20.0, F_o=1.0))
+    with pytest.raises(physics.EquilibriumError, match=r"flux 1\.000 T needed for the load must "
+                                                      r"be < B_sat = 0\.9 T"):
+        _ = EMSParams(B_sat=0.9).I_eq
+    for err in (physics.PhysicsError, physics.EquilibriumError):
+        assert issubclass(err, ValueError)
+
+
+def test_params_does_not_import_physics():
+    import ast
+    import pathlib
+    import subprocess
+    import sys
+
+    import maglev_gym.params as params
+
+    tree = ast.parse(pathlib.Path(params.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "maglev_gym.physics" not in imported
+    code = ("import sys; from maglev_gym.params import EMSParams; "
+            "i = EMSParams(B_sat=1.5, payload=100.0).I_eq; "
+            "assert 'maglev_gym.physics' not in sys.modules and 'numba' not in sys.modules; "
+            "print(repr(i))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    from maglev_gym import physics
+
+    p = params.EMSParams(B_sat=1.5, payload=100.0)
+    assert float(out.stdout) == physics.equilibrium_current(p) == p.I_eq
+
+
+def test_equilibrium_uses_the_kernels_flux_law_bit_for_bit():
+    from maglev_gym import magnet, physics
+    from maglev_gym.params import EMSParams
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        p = EMSParams(B_sat=float(rng.uniform(0.8, 3.0)), sat_exponent=float(rng.uniform(1, 8)))
+        current, gap = rng.uniform(0, 40, 8), rng.uniform(1e-3, 0.04, 8)
+        kernel = physics.flux_density(current, gap, p)
+        direct = [magnet._saturated_flux(float(c), float(g), p.flux_constant, p.B_sat,
+                                         p.sat_exponent) for c, g in zip(current, gap, strict=True)]
+        np.testing.assert_array_equal(kernel, direct)
+        if p.B_sat > 1.0:
+            i = p.I_eq
+            force = physics.magnet_force(i, p.G_o, p)[0]
+            assert force == pytest.approx(p.total_mass * p.g, rel=1e-9)
+
+
+def test_physics_docstring_says_the_tuner_runs_on_the_linear_model():
+    from maglev_gym import physics
+
+    doc = " ".join(physics.__doc__.split())
+    assert "tuner's time simulations" not in doc
+    assert "linear model" in doc and "numerical_linearisation" in doc
