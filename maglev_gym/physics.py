@@ -4,11 +4,11 @@ This module is the only place where the equations of spec section 3 are
 written (the magnet's flux law, which :class:`~maglev_gym.params.EMSParams`
 also needs for its equilibrium current, lives in :mod:`maglev_gym.magnet` and
 is compiled in here). Every nonlinear simulation (the single env, the native
-vector env, the rollouts of the baselines and the tests) goes through it. The
-tuner (``baselines.tuning``, ``baselines.analysis``) does not: it designs and
-scores controllers on the linear model of spec section 4
-(:mod:`maglev_gym.linear`), which the tests check against this module's
-:func:`numerical_linearisation`.
+vector env, the rollouts and the tests) goes through it. The tuner
+(``baselines.tuning``, ``baselines.analysis``) does not: it designs and scores
+controllers on the linear model of spec section 4 (:mod:`maglev_gym.linear`),
+which the tests check against this module's :func:`numerical_linearisation`;
+only its final checks of the chosen designs run the env, through rollouts.
 
 State (absolute values, one row per environment, leading axis = batch)::
 
