@@ -229,8 +229,6 @@ def test_maglev_gym_imports_no_method_package():
             assert not bad, f"{name} imports {bad}"
 
 
-@pytest.mark.xfail(strict=True, reason="open: maglev_gym.params.I_eq imports maglev_gym.physics, "
-                   "which imports params (issue 7, section 3); strict, so it fails once fixed")
 def test_no_import_cycles():
     """No two project modules import each other, directly or through others (any scope)."""
     mods = _modules()
