@@ -10,7 +10,8 @@ option key         meaning
 =================  ==========================================================
 ``scenario``       a catalogue name (``maglev_gym.scenarios``), a
                    :class:`~maglev_gym.scenarios.Scenario` or its dict; sets
-                   all pieces below (each may still be overridden)
+                   all pieces below (each may still be overridden) and the
+                   episode's duration (the envs truncate at its end)
 ``track``          dict of :class:`~maglev_gym.track.TrackSpec` fields, e.g.
                    ``{"mode": "stochastic", "roughness": 2e-7}`` (merged onto
                    the default track)
@@ -39,11 +40,13 @@ fault objects without building them again.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from maglev_gym._spec import is_real
 from maglev_gym.faults import Fault, check_faults, make_faults
 from maglev_gym.options import INITIAL_STATE_KEYS, OptionsError, check_initial_state
 from maglev_gym.params import EMSParams, ParameterError
@@ -72,10 +75,13 @@ class EpisodeConfig:
             parameters and steps copies of any other type.
         initial_state: Optional overrides of the initial state.
         scenario: Name of the scenario this config came from ("" if none).
+        duration: The scenario's episode duration [s], or ``None``: the envs
+            truncate the episode at step :meth:`max_steps` (besides any time limit).
 
     Raises:
         FaultError: an invalid fault spec, or a fault on a sensor that
             ``sensors`` does not observe.
+        OptionsError: a duration that is not ``None`` or a finite number > 0.
     """
 
     params: EMSParams = field(default_factory=EMSParams)
@@ -84,12 +90,26 @@ class EpisodeConfig:
     faults: tuple[Fault, ...] = ()
     initial_state: dict[str, float] = field(default_factory=dict)
     scenario: str = ""
+    duration: float | None = None
 
     def __post_init__(self) -> None:
         if self.faults:
             object.__setattr__(self, "faults", check_faults(self.faults, self.sensors.names))
         else:
             object.__setattr__(self, "faults", ())
+        if self.duration is not None:
+            if not is_real(self.duration) or not (math.isfinite(self.duration)
+                                                  and self.duration > 0):
+                raise OptionsError(f"duration = {self.duration!r} s must be a finite number > 0 "
+                                   "or None")
+            object.__setattr__(self, "duration", float(self.duration))
+
+    def max_steps(self, dt: float) -> int | None:
+        """Steps of the episode's duration at control period ``dt``: ``round(duration / dt)``
+        (at least 1), or ``None`` without a duration."""
+        if self.duration is None:
+            return None
+        return max(1, int(round(self.duration / dt)))
 
     def initial_vector(self) -> np.ndarray:
         """Initial true state ``[I, zdot, G]``.
@@ -180,7 +200,7 @@ def config_from_scenario(base: EpisodeConfig, scenario: Any,
     """Episode configuration of a scenario (name, Scenario or dict) over ``base``.
 
     The scenario's parameter and sensor overrides apply on top of the env's
-    own; its track, faults and initial state replace the env's. The scenario
+    own; its track, faults, initial state and duration replace the env's. The scenario
     was validated when it was built; here its faults are checked against the
     env's observed sensors and its initial gap against the env's gap limits.
     """
@@ -206,4 +226,5 @@ def config_from_scenario(base: EpisodeConfig, scenario: Any,
         faults=sc.fault_objects(),
         initial_state=check_initial_state(sc.initial_state, gap_limits),
         scenario=sc.name,
+        duration=sc.duration,
     )

@@ -299,7 +299,7 @@ class BatchEngine:
                 self._apply_faults(np.flatnonzero(faulty))
 
     def step_vector(self, action: np.ndarray, active: np.ndarray, steps: np.ndarray,
-                    limit: int):
+                    limits: np.ndarray):
         """:meth:`step` with the vector env's bookkeeping (see ``functional.vector_step``).
 
         Returns:
@@ -317,7 +317,7 @@ class BatchEngine:
         n_term, n_reset = vector_step(
             self.sat, self.X, action, self.t, active, self.P, self.T, self.RW, self.S, self.CH,
             self.sens_std, self.u_span, self.dt, self.n_substeps, self.Y, self.AUX, self.reward,
-            self.term, steps, limit, self.lo, self.hi, not faults, terminated, truncated,
+            self.term, steps, limits, self.lo, self.hi, not faults, terminated, truncated,
             rewards, autoreset, obs, block)
         if faults:
             faulty = self._faulty & active

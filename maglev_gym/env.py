@@ -137,7 +137,11 @@ class MaglevEMSEnv(gym.Env):
       the state is non-finite. ``info["termination_reason"]`` is
       ``"contact"``, ``"lift_lost"`` or ``"non_finite"``.
     * Truncation: the registered time limit, 5000 steps = 5 s at the default
-      ``dt``.
+      ``dt``; and the episode's scenario duration, if it has one (from
+      ``scenario``, ``scenario_sampler`` or the ``scenario`` reset option):
+      the env itself returns ``truncated=True`` from step
+      ``round(duration / dt)`` on (as :class:`gymnasium.wrappers.TimeLimit`
+      would).
 
     ## Information
     ``info`` holds the ground truth every step: ``time`` (s), ``true_gap`` (m),
@@ -217,6 +221,8 @@ class MaglevEMSEnv(gym.Env):
         self._block = np.empty((len(INFO_BLOCK_FIELDS), 1))
         self._active = np.ones(1, dtype=bool)
         self._done = True
+        self._steps = 0
+        self._max_steps: int | None = None
         self.config: EpisodeConfig = self.base_config
         self._history: list[tuple[float, ...]] = []
         self._rail_z = 0.0
@@ -245,6 +251,8 @@ class MaglevEMSEnv(gym.Env):
         self.config = resolve_options(self.base_config, options, self.gap_limits)
         self._engine.reset_row(0, self.config, self.np_random)
         self._done = False
+        self._steps = 0
+        self._max_steps = self.config.max_steps(self.dt)
         self._rail_z = 0.0
         self._history.clear()
         obs = self._engine.observation()[0]
@@ -271,13 +279,15 @@ class MaglevEMSEnv(gym.Env):
         obs = eng.observation()[0]
         terminated = bool(eng.term[0] != 0)
         self._done = terminated
+        self._steps += 1
+        truncated = self._max_steps is not None and self._steps >= self._max_steps
         info = self._info()
         if terminated:
             info["termination_reason"] = eng.termination_reason(0)
         if self.render_mode is not None:
             self._rail_z += eng.AUX[_ZT, 0] * self.dt
             self._record(obs)
-        return obs, float(eng.reward[0]), terminated, False, info
+        return obs, float(eng.reward[0]), terminated, truncated, info
 
     def _info(self) -> dict[str, Any]:
         eng = self._engine

@@ -291,12 +291,13 @@ def observe_rows(sat, X, P, S, CH, sens_std, rows, Y, AUX):
 
 @njit(cache=True)
 def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
-                reward, term, steps, limit, lo, hi, clip, terminated, truncated, rewards,
+                reward, term, steps, limits, lo, hi, clip, terminated, truncated, rewards,
                 autoreset, obs, block):
     """:func:`batch_step` plus the vector env's bookkeeping, in one compiled call.
 
     After the step: episode step counts, Gymnasium flags with
-    :class:`gymnasium.wrappers.TimeLimit` semantics (``limit < 0``: no limit),
+    :class:`gymnasium.wrappers.TimeLimit` semantics against each row's step
+    limit ``limits`` (n,) (``< 0``: no limit),
     rewards (0 for rows that were reset instead of stepped: NEXT_STEP
     autoreset), the next autoreset mask, the observation clipped to the sensor
     ranges (if ``clip``; with faults the env clips after applying them) and
@@ -314,7 +315,7 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
         if active[i]:
             steps[i] += 1
             terminated[i] = term[i] != 0
-            truncated[i] = limit >= 0 and steps[i] >= limit
+            truncated[i] = limits[i] >= 0 and steps[i] >= limits[i]
             rewards[i] = reward[i]
         else:
             terminated[i] = False

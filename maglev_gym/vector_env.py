@@ -61,7 +61,9 @@ class MaglevEMSVectorEnv(VectorEnv):
     terminates or is truncated resets it (its action is ignored) and returns
     its first observation with reward 0 and both flags False. The time limit
     (``max_episode_steps``, 5000 by default, as registered) is applied here,
-    with :class:`gymnasium.wrappers.TimeLimit` semantics.
+    with :class:`gymnasium.wrappers.TimeLimit` semantics, and so is each
+    episode's scenario duration, as in the single env: a sub-env is truncated
+    at the first of ``max_episode_steps`` and ``round(duration / dt)``.
 
     Per-env configuration: the constructor arguments are those of the single
     env, except that ``scenario`` may be a list with one entry per sub-env.
@@ -161,6 +163,7 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._masks = {"_" + k: mask for k in INFO_KEYS}
         self._rngs: list[np.random.Generator] | None = None
         self._steps = np.zeros(n, dtype=np.int64)
+        self._limits = np.full(n, -1, dtype=np.int64)  # per-env step limit (-1: none)
         self._autoreset = np.zeros(n, dtype=bool)
         self._n_autoreset = 0
         self._n_terminated = 0
@@ -190,6 +193,12 @@ class MaglevEMSVectorEnv(VectorEnv):
         cfgs = [self._episode_config(i, o) for i, o in zip(rows.tolist(), per_env, strict=False)]
         self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in rows.tolist()])
         self._steps[rows] = 0
+        self._limits[rows] = [self._limit(c) for c in cfgs]
+
+    def _limit(self, cfg) -> int:
+        """Step limit of an episode: the first of the time limit and the scenario's end."""
+        limits = [k for k in (self.max_episode_steps, cfg.max_steps(self.dt)) if k is not None]
+        return min(limits) if limits else -1
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None):
@@ -253,9 +262,8 @@ class MaglevEMSVectorEnv(VectorEnv):
             active = ~resetting
         else:
             active = self._true
-        limit = -1 if self.max_episode_steps is None else self.max_episode_steps
         (obs, rewards, terminated, truncated, self._autoreset, block, self._n_terminated,
-         self._n_autoreset) = eng.step_vector(self._action, active, self._steps, limit)
+         self._n_autoreset) = eng.step_vector(self._action, active, self._steps, self._limits)
         return obs, rewards, terminated, truncated, self._info(terminated, block)
 
     def _info(self, terminated: np.ndarray | None, block: np.ndarray | None = None

@@ -317,3 +317,116 @@ def test_physics_docstring_says_the_tuner_runs_on_the_linear_model():
     doc = " ".join(physics.__doc__.split())
     assert "tuner's time simulations" not in doc
     assert "linear model" in doc and "numerical_linearisation" in doc
+
+
+# -------------------------------------- 6. the envs honour Scenario.duration
+_QUIET = {"gap_noise": 0.0, "flux_noise": 0.0, "current_noise": 0.0}
+
+
+def _short(duration, name="short"):
+    return scenarios.Scenario(name, 1, "", {"mode": "none"}, (), sensors=_QUIET,
+                              duration=duration)
+
+
+def _truncation_step(env, options=None, limit=400, seed=0):
+    env.reset(seed=seed, options=options)
+    for k in range(1, limit + 1):
+        _, _, term, trunc, _ = env.step(np.zeros(1))
+        assert not term
+        if trunc:
+            return k
+    return None
+
+
+@pytest.mark.parametrize(("duration", "dt", "steps"), [(0.05, 1e-3, 50), (0.05, 2e-3, 25),
+                                                       (0.0304, 1e-3, 30), (1e-4, 1e-3, 1)])
+def test_single_env_truncates_at_the_scenario_duration(duration, dt, steps):
+    from maglev_gym.env import MaglevEMSEnv
+
+    sc = _short(duration)
+    assert _truncation_step(MaglevEMSEnv(dt=dt, sensors=_QUIET), {"scenario": sc}) == steps
+    assert _truncation_step(MaglevEMSEnv(dt=dt, scenario=sc)) == steps
+    assert _truncation_step(MaglevEMSEnv(dt=dt, scenario=sc.to_dict())) == steps
+    # other options keep the constructor scenario's duration; a scenario without one has none
+    env = MaglevEMSEnv(dt=dt, scenario=sc)
+    assert _truncation_step(env, {"initial_state": {"gap": 0.015}}) == steps
+    assert _truncation_step(env, {"scenario": _short(None)}) is None
+
+
+def test_single_env_truncates_sampled_scenarios():
+    from maglev_gym.env import MaglevEMSEnv
+
+    sampler = scenarios.ScenarioSampler("train", fault_prob=0.0, duration=0.03)
+    env = MaglevEMSEnv(scenario_sampler=sampler, sensors=_QUIET, track="none")
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        assert info["scenario"].startswith("sampled-train-")
+        for k in range(1, 31):
+            _, _, term, trunc, info = env.step(np.array([0.0]))
+            assert trunc == (k == 30)
+            if term:
+                break
+        assert trunc or term
+
+
+def test_time_limit_wrapper_and_env_truncate_at_the_same_step():
+    """What the rollouts rely on: they pass round(duration / dt) as max_episode_steps."""
+    import gymnasium as gym
+
+    import maglev_gym  # noqa: F401
+
+    sc = _short(0.04)
+    env = gym.make("MaglevEMS-v0", max_episode_steps=40, sensors=_QUIET)
+    assert _truncation_step(env, {"scenario": sc}) == 40
+    env = gym.make("MaglevEMS-v0", sensors=_QUIET)  # 5000 steps registered
+    assert _truncation_step(env, {"scenario": sc}) == 40
+
+
+def test_vector_env_truncates_each_env_at_its_scenario_duration():
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    scs = [_short(0.02, "a"), _short(0.05, "b"), _short(None, "c"), _short(0.011, "d")]
+    venv = MaglevEMSVectorEnv(4, scenario=scs, max_episode_steps=40, sensors=_QUIET)
+    venv.reset(seed=0)
+    first = np.full(4, -1)
+    resets = np.zeros(4, dtype=int)
+    for k in range(1, 90):
+        _, r, te, tr, info = venv.step(np.zeros((4, 1)))
+        assert not te.any()
+        first[(first < 0) & tr] = k
+        resets += (info["time"] == 0) & (r == 0)
+    np.testing.assert_array_equal(first, [20, 40, 40, 11])  # min(40, round(duration / dt))
+    assert (resets >= 2).all()  # autoresets keep each env's duration
+    _, info = venv.reset(seed=0, options={"per_env": [{"scenario": _short(0.003)}, None, None,
+                                                      {"scenario": _short(None)}]})
+    steps = [venv.step(np.zeros((4, 1)))[3].copy() for _ in range(3)]
+    assert [s[0] for s in steps] == [False, False, True] and not any(s[3] for s in steps)
+
+
+def test_vector_env_truncates_sampled_scenarios_like_single_envs():
+    from maglev_gym.env import MaglevEMSEnv
+    from maglev_gym.vector_env import MaglevEMSVectorEnv
+
+    def sampler():
+        return scenarios.ScenarioSampler("val", fault_prob=0.5, duration=0.025)
+
+    venv = MaglevEMSVectorEnv(3, scenario_sampler=sampler(), max_episode_steps=None)
+    singles = [MaglevEMSEnv(scenario_sampler=sampler()) for _ in range(3)]
+    vobs, _ = venv.reset(seed=7)
+    sobs = [e.reset(seed=7 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    done = np.zeros(3, dtype=bool)
+    n_trunc = 0
+    for _ in range(80):
+        actions = np.clip(60.0 * (vobs[:, :1] - 0.015), -1, 1)
+        vobs, vr, vte, vtr, _ = venv.step(actions)
+        for i, e in enumerate(singles):
+            if done[i]:
+                o, (r, te, tr) = e.reset()[0], (0.0, False, False)
+            else:
+                o, r, te, tr, _ = e.step(actions[i])
+            np.testing.assert_array_equal(vobs[i], o)
+            assert (vr[i], vte[i], vtr[i]) == (r, te, tr)
+            done[i] = te or tr
+        n_trunc += int(vtr.sum())
+    assert n_trunc >= 3
