@@ -13,10 +13,7 @@ use it and neither imports the other the wrong way round.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from maglev_gym.params import EMSParams
+from typing import Any
 
 __all__ = ["EquilibriumError", "flux_ideal", "flux_saturating", "equilibrium_current"]
 
@@ -49,8 +46,11 @@ def _saturated_flux(current: float, gap: float, k: float, b_sat: float, n_sat: f
     return flux_saturating(k * current * (1.0 / gap), b_sat, n_sat)[0]
 
 
-def equilibrium_current(params: EMSParams, gap: float | None = None) -> float:
+def equilibrium_current(params: Any, gap: float | None = None) -> float:
     """Current [A] whose lift balances the load at ``gap`` (default ``G_o``).
+
+    ``params`` is a :class:`~maglev_gym.params.EMSParams` (not imported here:
+    params imports this module).
 
     Solves ``F_o (B(I, G)/B_o)^2 + f_ext = (M + payload) g`` for ``I > 0`` by
     bisection (closed form for the ideal magnet).
