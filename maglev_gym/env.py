@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from maglev_gym.config import EpisodeConfig, OptionsError, config_from_scenario, resolve_options
 from maglev_gym.engine import BatchEngine
-from maglev_gym.functional import AUX_FIELDS, INFO_BLOCK_FIELDS, STATE_FIELDS, info_block
+from maglev_gym.functional import AUX_FIELDS, STATE_FIELDS
 from maglev_gym.info import build_info
 from maglev_gym.params import EMSParams
 from maglev_gym.reward import RewardSpec
@@ -27,6 +27,7 @@ high-quality track of spec section 5 (A_r = 1e-7 m, V_v = 15 m/s)."""
 
 
 _ZT = AUX_FIELDS.index("zt_dot")
+_T = AUX_FIELDS.index("t_next")
 _GAP = STATE_FIELDS.index("gap")
 
 
@@ -218,7 +219,6 @@ class MaglevEMSEnv(gym.Env):
         self._engine = BatchEngine(1, self.dt, self.n_substeps, self.u_span, self.reward_spec,
                                    s.low, s.high)
         self._action = np.zeros(1)
-        self._block = np.empty((len(INFO_BLOCK_FIELDS), 1))
         self._active = np.ones(1, dtype=bool)
         self._done = True
         self._steps = 0
@@ -291,7 +291,11 @@ class MaglevEMSEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         eng = self._engine
-        block = info_block(eng.t, eng.X, eng.AUX, eng.P, self._block)[:, 0].tolist()
+        x = eng.X[:, 0].tolist()
+        aux = eng.AUX[:, 0].tolist()
+        # The info block's layout (functional.INFO_BLOCK_FIELDS): time, the state, AUX but
+        # its last row (t_next, the time), G - G_o.
+        block = [aux[_T], *x, *aux[:-1], x[_GAP] - self.config.params.G_o]
         if not eng._faulty[0]:
             n = eng.n_sensors
             active = np.zeros(n, dtype=bool)

@@ -34,7 +34,10 @@ BLOCK_KEYS: dict[str, str] = {
 STATE_ROWS = slice(INFO_BLOCK_FIELDS.index("current"), INFO_BLOCK_FIELDS.index("gap") + 1)
 """Rows of the block that hold the true state ``[I, zdot, G]``."""
 
-_ROWS = tuple((key, INFO_BLOCK_FIELDS.index(row)) for key, row in BLOCK_KEYS.items())
+_ROW = {key: INFO_BLOCK_FIELDS.index(row) for key, row in BLOCK_KEYS.items()}
+_TIME, _GAP, _DEV, _ACC, _FLUX, _CUR, _VEL, _U, _UCMD, _ZT = (
+    _ROW[k] for k in ("time", "true_gap", "gap_deviation", "zddot", "flux", "current",
+                      "velocity", "voltage", "voltage_command", "rail_velocity"))
 
 INFO_KEYS: tuple[str, ...] = (*BLOCK_KEYS, "state", "fault_active", "fault_label", "fault_type",
                               "fault_onset", "sensor_names", "scenario")
@@ -56,12 +59,22 @@ def build_info(block: Sequence[Any], state: Any, fault_active: Any, fault_label:
         sensor_names: The observed sensors ((n_sensors,) or (n, n_sensors)).
         scenario: The scenario name ("" if none), or an (n,) array of names.
     """
-    info: dict[str, Any] = {key: block[row] for key, row in _ROWS}
-    info["state"] = state
-    info["fault_active"] = fault_active
-    info["fault_label"] = fault_label
-    info["fault_type"] = fault_type
-    info["fault_onset"] = fault_onset
-    info["sensor_names"] = sensor_names
-    info["scenario"] = scenario
-    return info
+    return {
+        "time": block[_TIME],
+        "true_gap": block[_GAP],
+        "gap_deviation": block[_DEV],
+        "zddot": block[_ACC],
+        "flux": block[_FLUX],
+        "current": block[_CUR],
+        "velocity": block[_VEL],
+        "voltage": block[_U],
+        "voltage_command": block[_UCMD],
+        "rail_velocity": block[_ZT],
+        "state": state,
+        "fault_active": fault_active,
+        "fault_label": fault_label,
+        "fault_type": fault_type,
+        "fault_onset": fault_onset,
+        "sensor_names": sensor_names,
+        "scenario": scenario,
+    }

@@ -193,7 +193,11 @@ class MaglevEMSVectorEnv(VectorEnv):
         cfgs = [self._episode_config(i, o) for i, o in zip(rows.tolist(), per_env, strict=False)]
         self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in rows.tolist()])
         self._steps[rows] = 0
-        self._limits[rows] = [self._limit(c) for c in cfgs]
+        first = cfgs[0]
+        if all(c is first for c in cfgs):  # the common case: one configuration
+            self._limits[rows] = self._limit(first)
+        else:
+            self._limits[rows] = [self._limit(c) for c in cfgs]
 
     def _limit(self, cfg) -> int:
         """Step limit of an episode: the first of the time limit and the scenario's end."""
