@@ -255,3 +255,89 @@ def test_no_import_cycles():
     for n in sorted(graph):
         if n not in state:
             visit(n)
+
+
+# ------------------------------------------------- per-env scenarios, streaming
+def _close(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or a == b or abs(a - b) <= 1e-12 * max(1, abs(a))
+    return a == b
+
+
+@pytest.fixture(scope="module")
+def split_runs():
+    from maglev_gym.evaluation.rollout import rollout_stream, rollout_vector
+    from maglev_gym.scenarios import fixed_split
+
+    pol = make_policy("paper-ftc")
+    scs = fixed_split("test", 6) + [get_scen("nominal-gradient")]
+    seeds = list(range(len(scs)))
+    return pol, scs, seeds, rollout_vector(pol, scs, seeds), rollout_stream(pol, scs, seeds)
+
+
+def get_scen(name):
+    from maglev_gym.scenarios import get_scenario
+
+    return get_scenario(name)
+
+
+def test_vector_run_with_one_scenario_per_env_equals_single(split_runs):
+    pol, scs, seeds, recs, _ = split_runs
+    assert [r.scenario for r in recs] == [s.name for s in scs]
+    for sc, s, rv in zip(scs, seeds, recs, strict=True):
+        r1 = rollout(pol, sc, s)
+        for k in ("t", "gap", "voltage", "alarm", "isolated", "fault_label"):
+            np.testing.assert_array_equal(getattr(rv, k), getattr(r1, k), err_msg=(sc.name, k))
+
+
+def test_stream_gives_the_same_figures_as_the_records(split_runs):
+    from maglev_gym.evaluation.classification import classify_records
+
+    _, _, _, recs, (sums, counts) = split_runs
+    assert any(not math.isnan(r.metrics()["settling_time"]) for r in recs)  # a gradient run
+    for r, e in zip(recs, sums, strict=True):
+        full = r.metrics()
+        assert set(full) == set(e.metrics)
+        for k, v in full.items():
+            assert _close(v, e.metrics[k]), (r.scenario, k, v, e.metrics[k])
+        assert (e.terminated, e.truncated) == (r.terminated, r.truncated)
+    ref = classify_records(recs)
+    got = counts.summary()
+    assert got["overall"] == ref["overall"] and got["per_group"] == ref["per_group"]
+    assert got["sensor_confusion"] == ref["sensor_confusion"]
+    assert got["type_confusion"] == ref["type_confusion"]
+    np.testing.assert_array_equal(got["detection_delay"]["values"],
+                                  ref["detection_delay"]["values"])
+
+
+def test_stream_memory_does_not_grow_with_episode_length():
+    import tracemalloc
+
+    from maglev_gym.evaluation.rollout import rollout_stream
+    from maglev_gym.scenarios import Scenario
+
+    pol = make_policy("paper-ftc")
+    base = get_scen("paper-gap-failure-rough").to_dict()
+    rollout_stream(pol, Scenario.from_dict(dict(base, name="warm", duration=0.2)), [0, 1])
+    peaks = {}
+    for dur in (1.5, 4.5):
+        sc = Scenario.from_dict(dict(base, name=f"d{dur}", duration=dur))
+        tracemalloc.start()
+        sums, _ = rollout_stream(pol, sc, list(range(128)))
+        peaks[dur] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert sums[0].metrics["duration"] == pytest.approx(dur)
+    # three times the steps, (nearly) the same memory; a full record would need ~3x
+    assert peaks[4.5] < 1.3 * peaks[1.5] + 2e5, peaks
+
+
+def test_evaluate_stream_and_vector_split_equal_serial():
+    pol = make_policy("paper-ftc")
+    serial, _ = ev.evaluate_split(pol, "val", 4)
+    vec, _ = ev.evaluate_split(pol, "val", 4, vector=True)
+    stream, recs = ev.evaluate_split(pol, "val", 4, stream=True)
+    assert recs == []
+    assert serial["per_seed"] == vec["per_seed"]
+    for a, b in zip(serial["per_seed"], stream["per_seed"], strict=True):
+        assert all(_close(a[k], b[k]) for k in a), (a, b)
+    assert serial["classification"]["overall"] == stream["classification"]["overall"]

@@ -20,8 +20,11 @@ Usage::
 * ``--split train|val|test --episodes N``: instead, the split's first ``N``
   fixed scenarios (:func:`maglev_gym.scenarios.fixed_split`), episode ``i``
   reset with seed ``i``; scored as one entry named ``split:<split>``.
-* ``--vector``: run the seeds of a scenario together on the native vector env
-  (same results).
+* ``--vector``: run the seeds of a scenario (or the split's episodes, one
+  scenario per sub-env) together on the native vector env (same results).
+* ``--stream``: as ``--vector`` but metrics and classification counts are
+  accumulated step by step, no traces kept (memory independent of the episode
+  length, e.g. for N = 1024 long episodes); same figures.
 * ``--noiseless``, ``--transient T``, ``--json PATH``, ``--plots DIR`` as named.
 
 The table (stdout) shows per scenario and policy the means over episodes, with
@@ -74,7 +77,7 @@ from maglev_gym.evaluation.registry import (
     registered_policies,
     registered_schemes,
 )
-from maglev_gym.evaluation.rollout import EpisodeRecord, rollout, rollout_vector
+from maglev_gym.evaluation.rollout import EpisodeRecord, rollout, rollout_stream, rollout_vector
 from maglev_gym.io import write_json
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
 
@@ -87,16 +90,33 @@ NOISELESS: dict[str, Any] = {"sensors": {"gap_noise": 0.0, "flux_noise": 0.0,
 """``env_kwargs`` of ``--noiseless``."""
 
 
-def _score(records: Sequence[EpisodeRecord], seeds: Sequence[int], transient: float,
-           **meta: Any) -> dict[str, Any]:
-    per_seed = []
-    for s, rec in zip(seeds, records, strict=True):
-        per_seed.append({"seed": s, "scenario": rec.scenario, **rec.metrics(transient=transient),
-                         "termination_reason": rec.termination_reason})
-    rows = [{k: r[k] for k in METRIC_KEYS} for r in per_seed]
+def _result(rows: list[dict[str, Any]], seeds: Sequence[int], transient: float,
+            classification: dict[str, Any] | None, **meta: Any) -> dict[str, Any]:
+    metric_rows = [{k: r[k] for k in METRIC_KEYS} for r in rows]
     return {**meta, "seeds": list(seeds), "transient": transient,
-            "metrics": aggregate(rows), "ci95": confidence_intervals(rows),
-            "classification": classify_records(records), "per_seed": per_seed}
+            "metrics": aggregate(metric_rows), "ci95": confidence_intervals(metric_rows),
+            "classification": classification, "per_seed": rows}
+
+
+def _run(policy: Policy, scenarios: Any, seeds: list[int], *, vector: bool, stream: bool,
+         transient: float, env_kwargs: dict[str, Any] | None
+         ) -> tuple[list[dict[str, Any]], dict[str, Any] | None, list[EpisodeRecord]]:
+    """Per-episode rows, classification summary and (unless streaming) the records."""
+    if stream:
+        sums, counts = rollout_stream(policy, scenarios, seeds, env_kwargs,
+                                      transient=transient)
+        rows = [{"seed": e.seed, "scenario": e.scenario, **e.metrics,
+                 "termination_reason": e.termination_reason} for e in sums]
+        return rows, None if counts is None else counts.summary(), []
+    if vector:
+        records = rollout_vector(policy, scenarios, seeds, env_kwargs)
+    else:
+        scs = scenarios if isinstance(scenarios, list) else [scenarios] * len(seeds)
+        records = [rollout(policy, sc, s, env_kwargs) for sc, s in zip(scs, seeds, strict=True)]
+    rows = [{"seed": s, "scenario": rec.scenario, **rec.metrics(transient=transient),
+             "termination_reason": rec.termination_reason}
+            for s, rec in zip(seeds, records, strict=True)]
+    return rows, classify_records(records), records
 
 
 def evaluate(
@@ -107,6 +127,7 @@ def evaluate(
     label: str = "",
     spec: str = "",
     vector: bool = False,
+    stream: bool = False,
     transient: float = TRANSIENT,
     keep: Sequence[int] = (),
     env_kwargs: dict[str, Any] | None = None,
@@ -120,6 +141,9 @@ def evaluate(
         label: Policy display label for the result.
         spec: The policy spec as given.
         vector: Use :func:`~maglev_gym.evaluation.rollout.rollout_vector`.
+        stream: Use :func:`~maglev_gym.evaluation.rollout.rollout_stream`
+            (vector, no traces kept: memory independent of the episode length;
+            the same figures; ``keep`` is then unavailable).
         transient: RMS transient [s].
         keep: Seeds whose records to return (e.g. ``(0,)`` for the plots).
         env_kwargs: Extra env keyword arguments.
@@ -128,34 +152,36 @@ def evaluate(
         ``(result entry of the module's JSON schema, {seed: record} for keep)``.
     """
     seeds = list(seeds)
-    if vector:
-        records = rollout_vector(policy, scenario, seeds, env_kwargs)
-    else:
-        records = [rollout(policy, scenario, s, env_kwargs) for s in seeds]
+    if stream and keep:
+        raise ValueError("stream=True keeps no records: keep must be empty")
+    rows, cls, records = _run(policy, scenario, seeds, vector=vector, stream=stream,
+                              transient=transient, env_kwargs=env_kwargs)
     name = scenario.name if isinstance(scenario, Scenario) else scenario
-    result = _score(records, seeds, transient, policy=label, policy_spec=spec, scenario=name,
-                    env_kwargs=env_kwargs or {})
-    kept = {s: r for s, r in zip(seeds, records, strict=True) if s in set(keep)}
+    result = _result(rows, seeds, transient, cls, policy=label, policy_spec=spec,
+                     scenario=name, env_kwargs=env_kwargs or {})
+    kept = {s: r for s, r in zip(seeds, records, strict=False) if s in set(keep)}
     return result, kept
 
 
 def evaluate_split(policy: Policy, split: str, episodes: int, *, label: str = "",
-                   spec: str = "", transient: float = TRANSIENT,
-                   env_kwargs: dict[str, Any] | None = None
+                   spec: str = "", vector: bool = False, stream: bool = False,
+                   transient: float = TRANSIENT, env_kwargs: dict[str, Any] | None = None
                    ) -> tuple[dict[str, Any], list[EpisodeRecord]]:
     """Score ``policy`` on the first ``episodes`` fixed scenarios of ``split``.
 
     Episode ``i`` runs :func:`~maglev_gym.scenarios.fixed_split` ``(split, episodes)[i]``
-    reset with seed ``i``.
+    reset with seed ``i`` (with ``vector``/``stream``: all in one vector run, one
+    scenario per sub-env; the same figures).
 
     Returns:
-        ``(one result entry named "split:<split>", the records in episode order)``.
+        ``(one result entry named "split:<split>", the records in episode order; empty
+        when streaming)``.
     """
-    scenarios = fixed_split(split, episodes)
     seeds = list(range(episodes))
-    records = [rollout(policy, sc, s, env_kwargs) for sc, s in zip(scenarios, seeds, strict=True)]
-    return _score(records, seeds, transient, policy=label, policy_spec=spec,
-                  scenario=f"split:{split}", env_kwargs=env_kwargs or {}), records
+    rows, cls, records = _run(policy, fixed_split(split, episodes), seeds, vector=vector,
+                              stream=stream, transient=transient, env_kwargs=env_kwargs)
+    return _result(rows, seeds, transient, cls, policy=label, policy_spec=spec,
+                   scenario=f"split:{split}", env_kwargs=env_kwargs or {}), records
 
 
 # --------------------------------------------------------------------- output
@@ -227,7 +253,11 @@ def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentPar
     p.add_argument("--json", metavar="PATH", help="write results as JSON (atomic)")
     p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
     p.add_argument("--vector", action="store_true",
-                   help="run a scenario's seeds together on the native vector env")
+                   help="run a scenario's seeds (or the split's episodes) together on the "
+                        "native vector env")
+    p.add_argument("--stream", action="store_true",
+                   help="like --vector but keep no traces (memory independent of episode "
+                        "length; same figures; no --plots)")
     p.add_argument("--noiseless", action="store_true",
                    help="set every sensor's noise std to 0")
     p.add_argument("--transient", type=float, default=TRANSIENT, metavar="T",
@@ -301,6 +331,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds {args.seeds}: must be an integer >= 1")
+    if args.stream and args.plots:
+        parser.error("--stream keeps no traces to plot: drop --plots or --stream")
     if args.episodes is not None and (args.split is None or args.episodes < 1):
         parser.error(f"--episodes {args.episodes}: needs --split and must be >= 1")
     if not (math.isfinite(args.transient) and args.transient >= 0):
@@ -319,6 +351,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
         for label, (spec, pol) in policies.items():
             t0 = time.perf_counter()
             results.append(evaluate_split(pol, args.split, n, label=label, spec=spec,
+                                          vector=args.vector, stream=args.stream,
                                           transient=args.transient, env_kwargs=env_kwargs)[0])
             _log(f"split {args.split} / {label}: {n} episodes in "
                  f"{time.perf_counter() - t0:.1f} s")
@@ -335,7 +368,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
                 i += 1
                 t0 = time.perf_counter()
                 res, kept = evaluate(pol, sc, seeds, label=label, spec=spec,
-                                     vector=args.vector, transient=args.transient,
+                                     vector=args.vector, stream=args.stream,
+                                     transient=args.transient,
                                      env_kwargs=env_kwargs,
                                      keep=keep if sc.name in PLOT_SCENARIOS else ())
                 if 0 in kept:

@@ -132,7 +132,7 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
         log(f"{label}: catalogue ({len(list_scenarios())} x {seeds} seeds) in "
             f"{time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
-        res, recs = evaluate_split(pol, "test", episodes, label=label, spec=spec)
+        res, recs = evaluate_split(pol, "test", episodes, label=label, spec=spec, vector=vector)
         test.append(_part(label, [(res, recs)]))
         log(f"{label}: test split ({episodes} episodes) in {time.perf_counter() - t0:.1f} s")
     return {"policies": list(policies), "specs": [s for s, _ in policies.values()],

@@ -1,9 +1,11 @@
 """Episode metrics: the one definition of every figure the project reports.
 
 Pure functions over the arrays of one recorded episode (numpy, SI units). Every
-evaluation in the project (:mod:`baselines.evaluate`, training callbacks, the
-README tables) computes its figures here, through :func:`episode_metrics` on an
-:class:`~maglev_gym.evaluation.rollout.EpisodeRecord` and :func:`aggregate` over seeds.
+evaluation in the project (``python -m maglev_gym.evaluate``, the leaderboard,
+training callbacks, the README tables) computes its figures here, through
+:func:`episode_metrics` on an :class:`~maglev_gym.evaluation.rollout.EpisodeRecord`
+(or, step by step without keeping traces, :class:`StreamingMetrics`) and
+:func:`aggregate` / :func:`confidence_intervals` over episodes.
 
 **Samples.** An episode of ``T`` control steps is recorded at the ``T + 1``
 sample times ``t_k = k dt`` (``k = 0`` is the reset). ``gap`` is the true air
@@ -46,15 +48,18 @@ diagnosis after it has seen the observation at ``t_k``.
   measure the last noise excursion, not the end of the transient.
 * ``survived`` (bool): the episode reached its time limit without
   termination (no contact, no loss of lift, no non-finite state).
-* ``detection_delay`` [s]: ``t_k - onset`` for the first sample ``k`` with
-  ``alarm[k]`` true and ``t_k >= onset``, where ``onset`` is the earliest fault
-  onset of the scenario. ``NaN`` when the alarm never sounds at or after the
+* ``detection_delay`` [s]: ``t_k - onset`` for the first sample ``k`` at which
+  the alarm *rises* (``alarm[k]`` true, ``alarm[k-1]`` false) with
+  ``t_k >= onset``, where ``onset`` is the earliest fault onset of the
+  scenario. An alarm raised before the onset and still on is a false alarm,
+  not a detection (never a zero delay). ``NaN`` when the alarm never sounds at or after the
   onset (missed), when the scenario has no fault, when the fault would start
   after the episode ended, or when the policy has no diagnoser.
 * ``false_alarms`` (int): number of rising edges of ``alarm`` (samples with
   ``alarm[k]`` true and ``alarm[k-1]`` false, ``alarm[-1]`` taken as false) at
   ``t_k < onset``, i.e. before the fault (over the whole episode when there is
-  no fault in it). ``0`` when the policy has no diagnoser.
+  no fault in it). ``None`` when the policy has no diagnoser (the figure does
+  not exist; tables print ``-``).
 * ``isolation_correct`` (bool or ``None``): whether the sensor isolated at
   the end of the episode (``isolated[-1]``, an index into the observation's
   sensors, ``-1`` for none) is right: with a fault in the episode, it is one
@@ -95,6 +100,7 @@ __all__ = [
     "episode_metrics",
     "aggregate",
     "confidence_intervals",
+    "StreamingMetrics",
 ]
 
 TRANSIENT: float = 0.5
@@ -493,3 +499,124 @@ def confidence_intervals(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any
                 lo, hi = float(arr.mean()) - half, float(arr.mean()) + half
         out[k] = {"mean": agg[k], "low": lo, "high": hi, "n": n}
     return out
+
+
+# ------------------------------------------------------------ streaming
+class StreamingMetrics:
+    """:func:`episode_metrics` of ``n`` episodes accumulated sample by sample.
+
+    The same definitions (module docstring) with ``O(n)`` memory, whatever the
+    episode length: running sums of squares after the transient, running peaks,
+    and for the settling time the last sample outside the band of the running
+    peak. That last one is exact: the band ``max(frac * peak, floor)`` only
+    grows when the peak does, and the sample that raises the peak above the
+    floor lies outside its own band, so no earlier exceedance can matter
+    afterwards. RMS values equal :func:`episode_metrics`' up to the order of
+    floating-point summation (relative 1e-12).
+
+    Args:
+        meta: Per episode, the record fields the figures need: ``G_o``,
+            ``I_eq``, ``u_o``, ``gradient_start``, ``fault_onset``,
+            ``fault_sensors``.
+        diagnoser: Whether alarms and isolations are given to :meth:`add`.
+        transient, settle_frac, settle_floor: As :func:`episode_metrics`.
+    """
+
+    def __init__(self, meta: Sequence[Mapping[str, Any]], diagnoser: bool,
+                 transient: float = TRANSIENT, settle_frac: float = SETTLE_FRAC,
+                 settle_floor: float = SETTLE_FLOOR) -> None:
+        _check_transient(transient)
+        if not 0.0 < settle_frac < 1.0:
+            raise MetricsError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
+        n = len(meta)
+        self.diag = diagnoser
+        self.transient = float(transient)
+        self.frac, self.floor = float(settle_frac), float(settle_floor)
+
+        def col(k: str) -> np.ndarray:
+            return np.array([math.nan if m[k] is None else float(m[k]) for m in meta])
+
+        self.G_o, self.I_eq, self.u_o = col("G_o"), col("I_eq"), col("u_o")
+        self.onset, self.start = col("fault_onset"), col("gradient_start")
+        self.fault_sensors = [frozenset(int(s) for s in m["fault_sensors"]) for m in meta]
+        self.sq = {k: np.zeros(n) for k in ("zddot", "current", "gap")}
+        self.count = np.zeros(n, dtype=np.int64)
+        self.samples = np.zeros(n, dtype=np.int64)
+        self.t_last = np.zeros(n)
+        self.gap_peak = np.full(n, -np.inf)  # NaN-propagating, like np.max
+        self.u_peak = np.full(n, -np.inf)
+        self.outside = np.zeros(n, dtype=bool)  # the latest sample is outside its band
+        self.any_out = np.zeros(n, dtype=bool)
+        self.settle_t = np.full(n, np.nan)  # t of the sample after the last one outside
+        self.prev_alarm = np.zeros(n, dtype=bool)
+        self.delay = np.full(n, np.nan)
+        self.false_alarms = np.zeros(n, dtype=np.int64)
+        self.isolated = np.full(n, -1, dtype=np.int64)
+
+    def add(self, valid: np.ndarray, t: np.ndarray, gap: np.ndarray, zddot: np.ndarray,
+            current: np.ndarray, voltage: np.ndarray, alarm: np.ndarray | None = None,
+            isolated: np.ndarray | None = None) -> None:
+        """Add one sample of every episode where ``valid`` (arrays ``(n,)``)."""
+        v = np.asarray(valid, dtype=bool)
+        t = np.asarray(t, dtype=np.float64)
+        dev = np.asarray(gap, dtype=np.float64) - self.G_o
+        win = v & (t >= self.transient)
+        self.sq["zddot"][win] += np.square(np.asarray(zddot, dtype=np.float64)[win])
+        self.sq["current"][win] += np.square(np.asarray(current, dtype=np.float64)[win]
+                                             - self.I_eq[win])
+        self.sq["gap"][win] += np.square(dev[win])
+        self.count[win] += 1
+        a = np.abs(dev)
+        # the previous sample was the last one outside so far: this one ends it
+        ends = v & self.outside
+        self.settle_t[ends] = t[ends]
+        self.gap_peak[v] = np.maximum(self.gap_peak[v], a[v])
+        with np.errstate(invalid="ignore"):
+            out = ~(a <= np.maximum(self.frac * self.gap_peak, self.floor))
+        self.outside[v] = out[v]
+        self.any_out |= v & out
+        u = np.abs(np.asarray(voltage, dtype=np.float64) - self.u_o)
+        self.u_peak[v] = np.maximum(self.u_peak[v], u[v])
+        self.t_last[v] = t[v]
+        self.samples[v] += 1
+        if self.diag:
+            al = np.asarray(alarm, dtype=bool)
+            rising = v & al & ~self.prev_alarm
+            first = rising & (t >= self.onset) & np.isnan(self.delay)
+            self.delay[first] = t[first] - self.onset[first]
+            self.false_alarms[rising & (t < self.onset)] += 1
+            self.prev_alarm[v] = al[v]
+            self.isolated[v] = np.asarray(isolated, dtype=np.int64)[v]
+
+    def result(self, i: int, terminated: bool, truncated: bool) -> dict[str, Any]:
+        """The metrics dict of episode ``i`` (keys :data:`METRIC_KEYS`)."""
+        def wrms(k: str) -> float:
+            return math.sqrt(self.sq[k][i] / self.count[i]) if self.count[i] else math.nan
+
+        n_s = int(self.samples[i])
+        onset = float(self.onset[i])
+        in_ep = n_s > 0 and math.isfinite(onset) and onset <= float(self.t_last[i])
+        peak = float(self.gap_peak[i]) if n_s else math.nan
+        if math.isnan(self.start[i]) or n_s == 0:
+            settle = math.nan
+        elif not math.isfinite(peak) or self.outside[i]:
+            settle = math.inf
+        elif not self.any_out[i]:
+            settle = 0.0
+        else:
+            settle = max(float(self.settle_t[i]) - float(self.start[i]), 0.0)
+        if self.diag:
+            delay = float(self.delay[i]) if in_ep else math.nan
+            n_false = int(self.false_alarms[i])
+            last, fs = int(self.isolated[i]), self.fault_sensors[i]
+            iso: bool | None = (last in fs) if (in_ep and fs) else (last < 0)
+        else:
+            delay, n_false, iso = math.nan, None, None
+        return {
+            "zddot_rms": wrms("zddot"), "i_rms": wrms("current"), "gap_rms": wrms("gap"),
+            "gap_peak": peak, "u_peak": float(self.u_peak[i]) if n_s else math.nan,
+            "settling_time": settle,
+            "survived": bool(truncated and not terminated),
+            "detection_delay": delay, "false_alarms": n_false, "isolation_correct": iso,
+            "duration": float(self.t_last[i]) if n_s else 0.0,
+        }

@@ -43,8 +43,8 @@ from maglev_gym.evaluation.interfaces import Diagnoser, Policy, SignalProvider, 
 from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
 
-__all__ = ["RolloutError", "EpisodeRecord", "StepSample", "rollout", "rollout_vector",
-           "resolve_scenario"]
+__all__ = ["RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rollout",
+           "rollout_vector", "rollout_stream", "resolve_scenario"]
 
 ENV_ID = "MaglevEMS-v0"
 
@@ -423,9 +423,107 @@ def rollout(
         env.close()
 
 
+def _resolve_many(scenario: Any, n: int) -> list[Scenario]:
+    """One Scenario per sub-env from a scenario or a sequence of ``n`` of them."""
+    if isinstance(scenario, (str, Scenario)):
+        return [resolve_scenario(scenario)] * n
+    if isinstance(scenario, Sequence):
+        scs = [resolve_scenario(s) for s in scenario]
+        if len(scs) != n:
+            raise RolloutError(f"{len(scs)} scenarios for {n} seeds: give one per seed")
+        return scs
+    raise RolloutError(f"scenario must be a name, a Scenario or a list of them, got "
+                       f"{type(scenario).__name__}")
+
+
+def _vector_kwargs(scs: list[Scenario], env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    """``gym.make_vec`` kwargs: the time limit covers every scenario's duration (the env
+    truncates each sub-env at its own)."""
+    kw = _env_kwargs(env_kwargs)
+    kw.pop("disable_env_checker", None)
+    dt = float(kw.get("dt", 1e-3))
+    steps = [_max_steps(sc, dt) for sc in scs]
+    if all(s is not None for s in steps):
+        kw["max_episode_steps"] = max(steps)
+    elif any(s is not None and s > 5000 for s in steps):
+        raise RolloutError("scenarios without a duration (5000 steps) cannot share a vector "
+                           "run with ones longer than that; run them separately")
+    return kw
+
+
+class _VectorRun:
+    """The vector loop shared by :func:`rollout_vector` and :func:`rollout_stream`.
+
+    Sub-env ``i`` is reset with ``seeds[i]`` and ``scenarios[i]`` and followed to its
+    first episode end; ``on_sample(k, obs, info, action, state, valid)`` is called at
+    every sample ``k`` (``valid``: sub-envs whose episode the sample belongs to).
+    """
+
+    def __init__(self, policy: Policy, scenario: Any, seeds: Sequence[int],
+                 env_kwargs: dict[str, Any] | None) -> None:
+        self.seeds = [_check_seed(s) for s in seeds]
+        if not self.seeds:
+            raise RolloutError("seeds must be a non-empty sequence of integers >= 0")
+        self.n = len(self.seeds)
+        self.scenarios = _resolve_many(scenario, self.n)
+        self.kw = _vector_kwargs(self.scenarios, env_kwargs)
+        self.policy = policy
+
+    def run(self, on_sample) -> None:
+        n, policy = self.n, self.policy
+        venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                            **self.kw)
+        try:
+            base = self.base = venv.unwrapped
+            first = self.scenarios[0]
+            options = ({"scenario": first} if all(s is first for s in self.scenarios)
+                       else {"per_env": [{"scenario": s} for s in self.scenarios]})
+            obs, info = _reset_vector(venv, self.seeds, options)
+            self.configs = list(base.configs)
+            if hasattr(policy, "reset"):
+                policy.reset()
+            state = None
+            start = np.ones(n, dtype=bool)
+            not_start = np.zeros(n, dtype=bool)
+            alive = np.ones(n, dtype=bool)
+            valid = np.ones(n, dtype=bool)
+            self.ends = np.full(n, -1, dtype=np.int64)
+            self.term = np.zeros(n, dtype=bool)
+            self.trunc = np.zeros(n, dtype=bool)
+            self.reasons = [""] * n
+            k = 0
+            while True:
+                obs2 = np.asarray(obs, dtype=np.float64)
+                action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
+                on_sample(k, obs2, info, action, state, valid)
+                if not alive.any():
+                    break
+                obs, _, te, tr, info = venv.step(action.astype(np.float32))
+                k += 1
+                valid = alive.copy()  # the sample after the last step still belongs
+                ended = alive & (np.asarray(te) | np.asarray(tr))
+                for i in np.flatnonzero(ended):
+                    self.ends[i] = k
+                    self.term[i] = bool(te[i])
+                    self.trunc[i] = bool(tr[i])
+                    if self.term[i]:
+                        self.reasons[i] = str(info["termination_reason"][i])
+                alive &= ~ended
+        finally:
+            venv.close()
+
+    def meta(self, i: int) -> dict[str, Any]:
+        return _meta(self.scenarios[i], self.configs[i], self.seeds[i], self.base.dt,
+                     self.base.sensor_names)
+
+    def outcome(self, i: int) -> dict[str, Any]:
+        return {"terminated": bool(self.term[i]), "truncated": bool(self.trunc[i]),
+                "termination_reason": self.reasons[i]}
+
+
 def rollout_vector(
     policy: Policy,
-    scenario: str | Scenario,
+    scenario: str | Scenario | Sequence[str | Scenario],
     seeds: Sequence[int],
     env_kwargs: dict[str, Any] | None = None,
     record_signals: bool = True,
@@ -441,8 +539,10 @@ def rollout_vector(
 
     Args:
         policy: See :func:`rollout`.
-        scenario: Catalogue name or Scenario (the same for every seed).
-        seeds: Distinct integer seeds >= 0 (one sub-env each).
+        scenario: Catalogue name or Scenario for every seed, or a list with one
+            per seed (e.g. :func:`maglev_gym.scenarios.fixed_split`): sub-env
+            ``i`` then runs ``scenario[i]``, each truncated at its own duration.
+        seeds: Integer seeds >= 0 (one sub-env each).
         env_kwargs: Extra ``gym.make_vec`` keyword arguments.
         record_signals: See :func:`rollout`.
         observers: See :func:`rollout` (arrays there are ``(n_envs, ...)``;
@@ -452,56 +552,98 @@ def rollout_vector(
         One :class:`EpisodeRecord` per seed, in ``seeds`` order.
 
     Raises:
-        RolloutError: no seeds or bad ones, bad env kwargs, wrong action shape.
+        RolloutError: no seeds or bad ones, bad scenarios or env kwargs, wrong
+            action shape.
     """
-    seeds = [_check_seed(s) for s in seeds]
-    if not seeds:
-        raise RolloutError("seeds must be a non-empty sequence of integers >= 0")
-    sc = resolve_scenario(scenario)
-    kw, dt = _make_kwargs(sc, env_kwargs)
-    kw.pop("disable_env_checker", None)
-    n = len(seeds)
-    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
-    try:
-        base = venv.unwrapped
-        limit = base.max_episode_steps or 5000
-        obs, info = _reset_vector(venv, seeds, {"scenario": sc})
-        rec = _Recorder(n, limit + 1, len(base.sensor_names), record_signals,
-                        isinstance(policy, Diagnoser), isinstance(policy, SignalProvider))
-        if hasattr(policy, "reset"):
-            policy.reset()
-        state = None
-        start = np.ones(n, dtype=bool)
-        not_start = np.zeros(n, dtype=bool)
-        alive = np.ones(n, dtype=bool)
-        ends = np.full(n, -1, dtype=np.int64)
-        term = np.zeros(n, dtype=bool)
-        trunc = np.zeros(n, dtype=bool)
-        reasons = [""] * n
-        configs = list(base.configs)
-        k = 0
-        while True:
-            obs2 = np.asarray(obs, dtype=np.float64)
-            action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-            rec.add(k, obs2, info, action, policy, state, observers)
-            if not alive.any():
-                break
-            obs, _, te, tr, info = venv.step(action.astype(np.float32))
-            k += 1
-            ended = alive & (np.asarray(te) | np.asarray(tr))
-            for i in np.flatnonzero(ended):
-                ends[i] = k
-                term[i] = bool(te[i])
-                trunc[i] = bool(tr[i])
-                if term[i]:
-                    reasons[i] = str(info["termination_reason"][i])
-            alive &= ~ended
-        out = []
-        for i, s in enumerate(seeds):
-            meta = _meta(sc, configs[i], s, base.dt, base.sensor_names)
-            out.append(rec.record(i, int(ends[i]) + 1, terminated=bool(term[i]),
-                                  truncated=bool(trunc[i]),
-                                  termination_reason=reasons[i], **meta))
-        return out
-    finally:
-        venv.close()
+    run = _VectorRun(policy, scenario, seeds, env_kwargs)
+    limit = run.kw.get("max_episode_steps") or 5000
+    holder: dict[str, _Recorder] = {}
+
+    def on_sample(k, obs, info, action, state, valid):
+        if "rec" not in holder:
+            holder["rec"] = _Recorder(run.n, limit + 1, obs.shape[1], record_signals,
+                                      isinstance(policy, Diagnoser),
+                                      isinstance(policy, SignalProvider))
+        holder["rec"].add(k, obs, info, action, policy, state, observers)
+
+    run.run(on_sample)
+    rec = holder["rec"]
+    return [rec.record(i, int(run.ends[i]) + 1, **run.outcome(i), **run.meta(i))
+            for i in range(run.n)]
+
+
+@dataclass
+class EpisodeSummary:
+    """One streamed episode: its metrics, without traces (:func:`rollout_stream`).
+
+    Attributes:
+        scenario, seed: As :class:`EpisodeRecord`.
+        metrics: :func:`~maglev_gym.evaluation.metrics.episode_metrics`' dict.
+        terminated, truncated, termination_reason: As :class:`EpisodeRecord`.
+    """
+
+    scenario: str
+    seed: int
+    metrics: dict[str, Any]
+    terminated: bool
+    truncated: bool
+    termination_reason: str
+
+
+def rollout_stream(
+    policy: Policy,
+    scenario: str | Scenario | Sequence[str | Scenario],
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None = None,
+    observers: Sequence[Any] = (),
+    transient: float | None = None,
+) -> tuple[list[EpisodeSummary], Any]:
+    """:func:`rollout_vector` that keeps no traces: memory does not grow with episode length.
+
+    The metrics are accumulated sample by sample
+    (:class:`~maglev_gym.evaluation.metrics.StreamingMetrics`, the same definitions)
+    and, for a diagnoser, the per-step classification counts
+    (:class:`~maglev_gym.evaluation.classification.ClassificationCounts`) over all
+    episodes. Observers still see every sample.
+
+    Returns:
+        ``(one EpisodeSummary per seed, ClassificationCounts or None)``.
+    """
+    from maglev_gym.evaluation.classification import ClassificationCounts
+    from maglev_gym.evaluation.metrics import TRANSIENT, StreamingMetrics
+
+    run = _VectorRun(policy, scenario, seeds, env_kwargs)
+    diag = isinstance(policy, Diagnoser)
+    sig = isinstance(policy, SignalProvider)
+    acc: dict[str, Any] = {}
+
+    def on_sample(k, obs, info, action, state, valid):
+        if "m" not in acc:
+            acc["m"] = StreamingMetrics([run.meta(i) for i in range(run.n)], diag,
+                                        TRANSIENT if transient is None else transient)
+            acc["c"] = ClassificationCounts(run.base.sensor_names) if diag else None
+        d = as_diagnosis(policy.diagnosis(state), run.n) if diag else None
+        acc["m"].add(valid, info["time"], info["true_gap"], info["zddot"], info["current"],
+                     info["voltage"], None if d is None else d.alarm,
+                     None if d is None else d.isolated)
+        if d is not None and valid.any():
+            acc["c"].add_steps(np.asarray(info["fault_active"])[valid],
+                               np.asarray(info["fault_label"])[valid], d.alarm[valid],
+                               d.isolated[valid], d.fault_type[valid])
+        if observers:
+            sample = StepSample(k, obs, info, action, d, policy.signals(state) if sig else {})
+            for fn in observers:
+                fn(sample)
+
+    run.run(on_sample)
+    m, counts = acc["m"], acc["c"]
+    out = []
+    for i in range(run.n):
+        oc = run.outcome(i)
+        res = m.result(i, oc["terminated"], oc["truncated"])
+        out.append(EpisodeSummary(run.scenarios[i].name, run.seeds[i], res, **oc))
+        if counts is not None:
+            onset = float(m.onset[i])
+            if math.isfinite(onset) and onset <= float(m.t_last[i]):
+                counts.add_delay(res["detection_delay"])
+    return out, counts
