@@ -84,10 +84,11 @@ from baselines.controllers import (
     pa_tf,
     pi_tf,
 )
+from maglev_gym.evaluation.metrics import settling_instants
 from maglev_gym.linear import published_matrices
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
-from maglev_gym.track import TrackSpec, gradient_profile
+from maglev_gym.track import TrackSpec, gradient_profile, step_mean_velocities, transition_end
 
 __all__ = [
     "AnalysisError",
@@ -715,42 +716,17 @@ def _simulate_batch(A, Bw, Cu, w, gap, u):  # pragma: no cover - numba
     return gap, u
 
 
-def _step_mean_velocity(t: np.ndarray, dt: float, track: TrackSpec) -> np.ndarray:
-    """Exact mean rail velocity over ``[t, t + dt]`` (Simpson on the quadratic S-curve)."""
-    va = gradient_profile(t, track)[0]
-    vm = gradient_profile(t + 0.5 * dt, track)[0]
-    vb = gradient_profile(t + dt, track)[0]
-    return (va + 4.0 * vm + vb) / 6.0
-
-
-def transition_end(track: TrackSpec) -> float:
-    """Time [s] at which the gradient S-curve ends (rail acceleration back to zero)."""
-    v = abs(track.final_velocity)
-    a, j = track.accel_limit, track.jerk_limit
-    if v == 0:
-        return track.start_time
-    if v >= a * a / j:
-        dur = v / a + a / j
-    else:
-        dur = 2.0 * math.sqrt(v / j)
-    return track.start_time + dur
+_step_mean_velocity = step_mean_velocities
+"""Mean rail velocity held over each step, as the env does (``track.step_mean_velocities``)."""
 
 
 def _response_figures(t: np.ndarray, gap: np.ndarray, u: np.ndarray, track: TrackSpec,
                       settle_frac: float) -> dict[str, np.ndarray]:
-    ag = np.abs(gap)
-    peak = ag.max(axis=1)
-    band = settle_frac * peak
-    outside = ag > band[:, None]
-    last = np.where(outside.any(axis=1), t.size - 1 - outside[:, ::-1].argmax(axis=1), 0)
-    t_last = t[np.minimum(last + 1, t.size - 1)]
-    settle = np.maximum(t_last - track.start_time, 0.0)
-    settle_after = np.maximum(t_last - transition_end(track), 0.0)
-    unsettled = last >= t.size - 1
-    settle = np.where(unsettled | ~np.isfinite(peak), np.inf, settle)
-    settle_after = np.where(unsettled | ~np.isfinite(peak), np.inf, settle_after)
-    return {"gap_peak": peak, "u_peak": np.abs(u).max(axis=1), "settling_time": settle,
-            "settling_time_after_transition": settle_after}
+    # the settling rule of the metrics, with no floor (a noise-free linear response)
+    inst = settling_instants(t, np.abs(gap), settle_frac, 0.0)
+    return {"gap_peak": np.abs(gap).max(axis=1), "u_peak": np.abs(u).max(axis=1),
+            "settling_time": np.maximum(inst - track.start_time, 0.0),
+            "settling_time_after_transition": np.maximum(inst - transition_end(track), 0.0)}
 
 
 def deterministic_batch(

@@ -35,6 +35,8 @@ __all__ = [
     "roughness_std",
     "gradient_profile",
     "step_mean_velocity",
+    "step_mean_velocities",
+    "transition_end",
 ]
 
 TRACK_MODES = ("none", "stochastic", "deterministic", "both")
@@ -188,3 +190,30 @@ def gradient_profile(t, spec: TrackSpec):
     out = _scurve_batch(tau, spec.final_velocity, spec.accel_limit, spec.jerk_limit,
                         np.empty((tau.shape[0], 3)))
     return tuple(out[:, k].reshape(t.shape) for k in range(3))
+
+
+@njit(cache=True)
+def _step_means(t, dt, v_final, a_max, j_max, start, out):
+    for i in range(t.shape[0]):
+        out[i] = step_mean_velocity(t[i], dt, v_final, a_max, j_max, start)
+    return out
+
+
+def step_mean_velocities(t, dt: float, spec: TrackSpec) -> np.ndarray:
+    """:func:`step_mean_velocity` at every step start ``t`` (what the env holds over each
+    step; the linear analysis and the Kalman tuner drive their models with it)."""
+    t = np.asarray(t, dtype=np.float64)
+    flat = np.ascontiguousarray(t.reshape(-1))
+    out = _step_means(flat, float(dt), spec.final_velocity, spec.accel_limit, spec.jerk_limit,
+                      spec.start_time, np.empty(flat.shape[0]))
+    return out.reshape(t.shape)
+
+
+def transition_end(spec: TrackSpec) -> float:
+    """Time [s] at which the gradient S-curve ends (rail acceleration back to zero)."""
+    v = abs(spec.final_velocity)
+    a, j = spec.accel_limit, spec.jerk_limit
+    if v == 0:
+        return spec.start_time
+    dur = v / a + a / j if v >= a * a / j else 2.0 * math.sqrt(v / j)
+    return spec.start_time + dur

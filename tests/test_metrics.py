@@ -190,3 +190,17 @@ def test_aggregate():
     assert m.aggregate([{"isolation_correct": None}])["isolation_correct"] is None
     with pytest.raises(m.MetricsError):
         m.aggregate([])
+
+
+def test_settling_instants_is_the_one_rule():
+    """The batched rule equals the per-episode figure, row by row, and its edge cases."""
+    t = np.arange(6) * 0.1
+    dev = np.array([[0.0, 5e-3, 2e-3, 5e-4, 1e-4, 0.0],    # leaves the 1 mm band last at t=0.2
+                    [0.0, 1e-4, 2e-4, 1e-4, 0.0, 0.0],     # never outside the 1 mm floor
+                    [0.0, 1e-3, 2e-3, 3e-3, 4e-3, 5e-3],   # still outside at the end
+                    [0.0, np.nan, 0.0, 0.0, 0.0, 0.0]])    # non-finite
+    inst = m.settling_instants(t, np.abs(dev))
+    assert inst[0] == pytest.approx(0.3) and inst[1] == -np.inf
+    assert inst[2] == np.inf and inst[3] == np.inf
+    for row, want in zip(dev, (0.3 - 0.05, 0.0, np.inf, np.inf), strict=True):
+        assert m.settling_time(t, row, 0.05) == pytest.approx(want)

@@ -94,6 +94,7 @@ __all__ = [
     "gap_peak",
     "u_peak",
     "settling_time",
+    "settling_instants",
     "detection_delay",
     "false_alarms",
     "isolation_correct",
@@ -274,21 +275,37 @@ def settling_time(
     if not (math.isfinite(settle_floor) and settle_floor >= 0):
         raise MetricsError(f"settle_floor = {settle_floor!r} m must be finite and >= 0")
     t = _vec("t", t)
-    g = np.abs(_vec("gap_dev", gap_dev))
+    g = _vec("gap_dev", gap_dev)
     _same_length(t, gap_dev=g)
     if start_time is None or t.size == 0:
         return math.nan
-    peak = float(np.max(g))
-    if not math.isfinite(peak):
-        return math.inf
-    band = max(settle_frac * peak, settle_floor)
-    outside = np.flatnonzero(~(g <= band))
-    if outside.size == 0:
-        return 0.0
-    last = int(outside[-1])
-    if last >= t.size - 1:
-        return math.inf
-    return max(float(t[last + 1]) - float(start_time), 0.0)
+    inst = float(settling_instants(t, np.abs(g)[None, :], settle_frac, settle_floor)[0])
+    return max(inst - float(start_time), 0.0)
+
+
+def settling_instants(t: np.ndarray, abs_dev: np.ndarray, settle_frac: float = SETTLE_FRAC,
+                      settle_floor: float = SETTLE_FLOOR) -> np.ndarray:
+    """The settling rule, batched: per row, when ``abs_dev`` enters its band for good.
+
+    ``band = max(settle_frac * peak, settle_floor)`` with ``peak`` the row's
+    maximum; the result is ``t[j + 1]`` for ``j`` the last sample with
+    ``abs_dev > band`` (a NaN counts as outside), ``-inf`` if there is none
+    (inside from the start), ``inf`` if ``j`` is the last sample or the peak is
+    not finite (never settled). :func:`settling_time` and the linear analysis
+    (``baselines.analysis``, ``settle_floor = 0``) both measure from it.
+
+    Args:
+        t: Sample times ``(n,)``.
+        abs_dev: ``|G - G_o|`` per row, ``(P, n)``.
+    """
+    ag = np.asarray(abs_dev, dtype=np.float64)
+    peak = ag.max(axis=1)
+    band = np.maximum(settle_frac * peak, settle_floor)
+    outside = ~(ag <= band[:, None])
+    has = outside.any(axis=1)
+    last = t.size - 1 - outside[:, ::-1].argmax(axis=1)
+    inst = np.where(has, t[np.minimum(last + 1, t.size - 1)], -np.inf)
+    return np.where((has & (last >= t.size - 1)) | ~np.isfinite(peak), np.inf, inst)
 
 
 # ------------------------------------------------------------ fault figures
