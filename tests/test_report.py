@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,3 +188,24 @@ def test_helpers():
         report.build_report(seeds=1, scenarios=["no-such-scenario"])
     with pytest.raises(SystemExit):
         report.main(["--seeds", "0"])
+
+
+# ------------------------------------------------ package: one module per job
+REPORT_MODULES = ["runner", "markdown", "reproduction", "agreement", "fault_tolerance",
+                  "false_alarms", "catalogue", "predict", "provenance", "build", "cli"]
+
+
+@pytest.mark.parametrize("module", REPORT_MODULES)
+def test_report_is_a_package_of_one_module_per_job(module):
+    mod = importlib.import_module(f"baselines.report.{module}")
+    for name in getattr(mod, "__all__", ()):
+        assert getattr(report, name) is getattr(mod, name), name
+    assert len(Path(mod.__file__).read_text().splitlines()) <= 400
+
+
+def test_report_public_names_and_module_entry_point():
+    assert all(hasattr(report, name) for name in report.__all__)
+    out = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m",
+                          "baselines.report", "--help"], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.startswith("usage: python -m baselines.report")

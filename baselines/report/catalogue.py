@@ -1,0 +1,55 @@
+"""Table 4: the whole catalogue (package docstring, section 4)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from baselines.report.markdown import _num, _table
+from baselines.report.runner import CONTROLLERS, Runner
+
+_CAT_KEYS: tuple[tuple[str, str, float], ...] = (
+    ("survived", "survived", 1.0), ("zddot_rms", "zddot_rms [m/s^2]", 1.0),
+    ("gap_rms", "gap_rms [mm]", 1e3), ("gap_peak", "gap_peak [mm]", 1e3),
+    ("u_peak", "u_peak [V]", 1.0), ("detection_delay", "detection_delay [ms]", 1e3),
+    ("isolation_correct", "isolation_correct", 1.0),
+)
+
+
+def _catalogue(runner: Runner, scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
+    out = []
+    for i, sc in enumerate(scenarios):
+        runner.log(f"[catalogue {i + 1}/{len(scenarios)}] {sc}")
+        for ctrl in CONTROLLERS:
+            out.append(runner.run(ctrl, sc, seeds)[0])
+    return out
+
+
+def _format_catalogue(results: list[dict[str, Any]]) -> str:
+    head = ["scenario", "controller"] + [h for _, h, _ in _CAT_KEYS]
+    body = []
+    for r in results:
+        m = r["metrics"]
+        cells = [f"`{r['scenario']}`", r["policy"]]
+        for key, _, sc in _CAT_KEYS:
+            v = m.get(key)
+            if key in ("survived", "isolation_correct"):
+                cells.append("-" if v is None else f"{v:.2f}")
+            else:
+                cells.append(_num(None if v is None else v * sc))
+        body.append(cells)
+    n = results[0]["metrics"]["n_seeds"] if results else 0
+    lines = [
+        "### 4. Whole catalogue",
+        "",
+        f"Means over seeds 0..{n - 1} (`baselines.evaluate.evaluate`, definitions in "
+        "`maglev_gym.evaluation.metrics`; RMS after the start-up transient; survived and "
+        "isolation_correct are fractions of seeds; detection_delay is the mean over the "
+        "seeds where the alarm sounded, '-' when it never did or there is no FDI). "
+        "Environment defaults (sensor noise on). Fault-free rows: seeds 0..127 are the FDI's "
+        "calibration seeds, so their false-alarm figures are in-sample (see table 3 for "
+        "fresh seeds).",
+        "",
+        _table(head, body, "ll" + "r" * len(_CAT_KEYS)),
+    ]
+    return "\n".join(lines)
+
