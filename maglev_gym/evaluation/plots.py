@@ -117,31 +117,33 @@ def plot_gap_errors(records: Mapping[str, EpisodeRecord], label: str,
     """
     notes: list[str] = []
     plt = _pyplot()
-    fig, axes = plt.subplots(len(records), 1, sharex=True, figsize=(8, 3 * len(records)),
+    # one panel per error and scenario: overlaid, the noisier error hid the other
+    fig, axes = plt.subplots(len(records), 2, sharex=True, figsize=(11, 3 * len(records)),
                              squeeze=False)
     drawn = False
-    for ax, (scen, rec) in zip(axes[:, 0], records.items(), strict=True):
+    for row, (scen, rec) in zip(axes, records.items(), strict=True):
         meas = rec.measured_gap
         if meas is None:
             notes.append(f"{label}/{scen}: observations not recorded")
             continue
         est = _estimated(rec)
-        if est is not None:
-            ax.plot(rec.t, _mm(meas - est), label="measured - estimated", lw=0.8)
-            drawn = True
-        else:
-            notes.append(f"{label}/{scen}: no 'gap_estimated' signal; measured - estimated "
-                         "not drawn")
         calc, how = _calculated(rec)
-        if calc is not None:
-            ax.plot(rec.t, _mm(meas - calc), label=f"measured - calculated ({how})", lw=0.8)
-            drawn = True
-        ax.set_title(f"{label}: gap errors on {scen}"
-                     + ("" if est is not None else " (policy exposes no estimate)"))
-        ax.set_ylabel("error [mm]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
-    axes[-1, 0].set_xlabel("time [s]")
+        for ax, other, name in ((row[0], est, "estimated"), (row[1], calc, f"calculated ({how})")):
+            if other is None:
+                ax.text(0.5, 0.5, f"policy exposes no {name.split()[0]} gap", ha="center",
+                        va="center", transform=ax.transAxes)
+                notes.append(f"{label}/{scen}: no {name} gap; measured - {name} not drawn")
+            else:
+                err = _mm(meas - other)
+                rms_err = float(np.sqrt(np.nanmean(err * err)))
+                ax.plot(rec.t, err, lw=0.6, label=f"rms {rms_err:.3f} mm")
+                ax.legend(loc="upper right", fontsize="small")
+                drawn = True
+            ax.set_title(f"{label}, {scen}: measured - {name}", fontsize="medium")
+            ax.grid(True, alpha=0.3)
+        row[0].set_ylabel("error [mm]")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
     fig.tight_layout()
     if not drawn:
         plt.close(fig)
@@ -186,18 +188,26 @@ def plot_fault_vs_nominal(pairs: Mapping[str, tuple[EpisodeRecord, EpisodeRecord
                           path: str | Path) -> Path:
     """(d) True gap [mm] with and without the fault; ``pairs[track] = (faulty, nominal)``."""
     plt = _pyplot()
-    fig, axes = plt.subplots(len(pairs), 1, sharex=True, figsize=(8, 3 * len(pairs)),
-                             squeeze=False)
-    for ax, (track, (faulty, nominal)) in zip(axes[:, 0], pairs.items(), strict=True):
-        ax.plot(nominal.t, _mm(nominal.gap), label=f"{nominal.scenario} (no fault)")
+    # the two gaps, and beneath their difference: where the fault is tolerated the two
+    # curves coincide and the difference is the only thing that shows
+    fig, axes = plt.subplots(2 * len(pairs), 1, sharex=True, figsize=(8, 5 * len(pairs)),
+                             squeeze=False, gridspec_kw={"height_ratios": [3, 2] * len(pairs)})
+    for j, (track, (faulty, nominal)) in enumerate(pairs.items()):
+        ax, axd = axes[2 * j, 0], axes[2 * j + 1, 0]
+        ax.plot(nominal.t, _mm(nominal.gap), label=f"{nominal.scenario} (no fault)", lw=1.6)
         end = f", {faulty.termination_reason}" if faulty.terminated else ""
-        ax.plot(faulty.t, _mm(faulty.gap), label=f"{faulty.scenario}{end}")
-        if np.isfinite(faulty.fault_onset):
-            ax.axvline(faulty.fault_onset, color="r", ls=":", label="fault onset")
+        ax.plot(faulty.t, _mm(faulty.gap), label=f"{faulty.scenario}{end}", lw=0.9, ls="--")
+        n = min(faulty.t.size, nominal.t.size)
+        axd.plot(faulty.t[:n], _mm(faulty.gap[:n] - nominal.gap[:n]), color="C3", lw=0.8)
+        axd.axhline(0.0, color="k", lw=0.5)
+        for a in (ax, axd):
+            if np.isfinite(faulty.fault_onset):
+                a.axvline(faulty.fault_onset, color="r", ls=":", label="fault onset")
+            a.grid(True, alpha=0.3)
         ax.set_title(f"{label}: true gap, {track} track")
         ax.set_ylabel("gap G [mm]")
-        ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
+        axd.set_ylabel("faulty - fault-free [mm]")
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     return save_figure(fig, path)
