@@ -6,7 +6,9 @@ Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH --controller C
    ``0 .. N-1``) on each of three tracks: ``nominal-rough`` (roughness),
    ``nominal-gradient`` (5 % gradient) and ``both`` (their sum, the track of
    the single-fault catalogue scenarios), on the nonlinear plant
-   (:class:`~maglev_gym.vector_env.MaglevEMSVectorEnv`, default sensor noise)
+   (the benchmark's own loop, :func:`maglev_gym.evaluation.rollout.rollout_stream`,
+   with a step observer collecting the residuals; default sensor noise; float32
+   actions as in every evaluation)
    with the paper controller (or ``--controller``: ``paper`` or a controller
    JSON file) closed-loop through :class:`~baselines.fdi.FaultTolerantGap`
    with detection disabled (so the loop runs in its healthy mode, the vote of
@@ -55,9 +57,11 @@ from baselines.fdi import (
     FDIThresholds,
     ftc_controller,
 )
+from maglev_gym.evaluation.rollout import StepSample, rollout_stream
 from maglev_gym.io import write_json
+from maglev_gym.scenarios import Scenario, get_scenario
 
-__all__ = ["TRACKS", "track_options", "residual_maxima", "calibrate", "main"]
+__all__ = ["TRACKS", "track_options", "track_scenario", "residual_maxima", "calibrate", "main"]
 
 TRACKS: tuple[str, ...] = ("nominal-rough", "nominal-gradient", "both")
 """Fault-free calibration tracks (catalogue names, and ``both`` = the summed track)."""
@@ -75,6 +79,20 @@ def track_options(track: str) -> dict[str, Any]:
     if track not in TRACKS:
         raise FDIError(f"calibration track {track!r} unknown; allowed: {list(TRACKS)}")
     return {"track": "both"} if track == "both" else {"scenario": track}
+
+
+def track_scenario(track: str, n_steps: int, dt: float = 1e-3) -> Scenario:
+    """The fault-free scenario of a calibration track, ``n_steps`` long.
+
+    Raises:
+        FDIError: unknown track.
+    """
+    opts = track_options(track)
+    data = (get_scenario(opts["scenario"]).to_dict() if "scenario" in opts
+            else {"version": 1, "track": {"mode": "both"}})
+    data.update(name=f"calibration-{track}", duration=n_steps * dt, faults=[],
+                description=f"fault-free FDI calibration run, track {track}")
+    return Scenario.from_dict(data)
 
 
 def _gains(controller: ClassicalGains | str | Path) -> ClassicalGains:
@@ -106,34 +124,50 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
         ``{residual key: (seeds,) max |s|, "alarm": (seeds,) bool,
         "terminated": (seeds,) bool}``.
     """
-    from maglev_gym.vector_env import MaglevEMSVectorEnv
-
     gains = _gains(controller)
+    pol = ftc_controller(gains, thresholds=thresholds)
+    scenario = track_scenario(track, n_steps)
     out: dict[str, list[np.ndarray]] = {k: [] for k in (*_KEYS, "alarm", "terminated")}
     done = 0
     while done < seeds:
         n = min(batch, seeds - done)
-        env = MaglevEMSVectorEnv(n, max_episode_steps=None)
-        pol = ftc_controller(gains, thresholds=thresholds)
-        obs, _ = env.reset(seed=seed0 + done, options=track_options(track))
-        st = pol.initial_state(n)
-        mx = np.zeros((len(_KEYS), n))
-        alive = np.ones(n, dtype=bool)
-        for _ in range(n_steps):
-            a, st = pol.predict(obs, st)
-            obs, _, term, _, _ = env.step(a)
-            alive &= ~term
-            sig = pol.signals(st)
-            for r, k in enumerate(_KEYS):
-                np.maximum(mx[r], np.where(alive, np.abs(sig[k]), 0.0), out=mx[r])
-        alarm = pol.diagnosis(st).alarm
+        obs = _ResidualMaxima(n, n_steps)
+        summaries, _ = rollout_stream(pol, scenario, list(range(seed0 + done, seed0 + done + n)),
+                                      observers=[obs])
         for r, k in enumerate(_KEYS):
-            out[k].append(mx[r])
-        out["alarm"].append(alarm)
-        out["terminated"].append(~alive)
-        env.close()
+            out[k].append(obs.max[r])
+        out["alarm"].append(obs.alarm)
+        out["terminated"].append(np.array([e.terminated for e in summaries]))
         done += n
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+class _ResidualMaxima:
+    """Step observer: per-env maxima of ``|residual|`` and the alarm after ``n_steps`` steps.
+
+    The residuals after control step ``k`` count while the episode survives step
+    ``k + 1``, which the next sample tells, so they are held for one sample.
+    """
+
+    def __init__(self, n: int, n_steps: int) -> None:
+        self.n_steps = n_steps
+        self.max = np.zeros((len(_KEYS), n))
+        self.alarm = np.zeros(n, dtype=bool)
+        self.alive = np.ones(n, dtype=bool)
+        self.held: list[np.ndarray] | None = None
+
+    def __call__(self, sample: StepSample) -> None:
+        if self.held is not None:
+            reason = sample.info.get("termination_reason")
+            if reason is not None:
+                self.alive &= np.asarray(reason) == ""
+            for r, held in enumerate(self.held):
+                np.maximum(self.max[r], np.where(self.alive, held, 0.0), out=self.max[r])
+            self.held = None
+        if sample.k < self.n_steps:
+            self.held = [np.abs(sample.signals[key]) for key in _KEYS]
+        if sample.k == self.n_steps - 1:
+            self.alarm[:] = sample.diagnosis.alarm
 
 
 def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
