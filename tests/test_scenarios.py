@@ -104,6 +104,8 @@ def test_get_scenario_returns_an_independent_copy():
 def test_get_scenario_unknown_name():
     with pytest.raises(ScenarioError, match=r"'bias-gapp'; did you mean.*'bias-gap'"):
         get_scenario("bias-gapp")
+    with pytest.raises(ScenarioError, match=r"did you mean.*available: .*coloured_zero-current"):
+        get_scenario("no-such")  # close names and the whole catalogue, not a lone guess
     with pytest.raises(ScenarioError, match=r"unknown scenario 'zzz'; available: .*nominal-rough"):
         get_scenario("zzz")
 

@@ -81,12 +81,13 @@ def get_scenario(name: str) -> Scenario:
     """Catalogue scenario by name (a deep copy: mutating it leaves the catalogue intact).
 
     Raises:
-        ScenarioError: unknown name (the message lists close names, or all names).
+        ScenarioError: unknown name (the message lists close names and the whole catalogue).
     """
     try:
         return copy.deepcopy(CATALOGUE[name])
     except (KeyError, TypeError):
         pass
     close = difflib.get_close_matches(str(name), list(CATALOGUE), n=5, cutoff=0.5)
-    hint = f"did you mean {close}?" if close else f"available: {list(CATALOGUE)}"
-    raise ScenarioError(f"unknown scenario {name!r}; {hint}")
+    hint = f"did you mean {close}? " if close else ""
+    raise ScenarioError(f"unknown scenario {name!r}; {hint}available: {list(CATALOGUE)} "
+                        "(maglev_gym.scenarios.list_scenarios())")
