@@ -72,7 +72,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 from baselines.controllers import (
@@ -84,6 +83,7 @@ from baselines.controllers import (
     pa_tf,
     pi_tf,
 )
+from baselines.zoh import zoh
 from maglev_gym.evaluation.metrics import settling_instants
 from maglev_gym.linear import published_matrices
 from maglev_gym.params import EMSParams
@@ -171,12 +171,8 @@ def plant_model(params: EMSParams | None = None, dt: float = 1e-3) -> PlantModel
         raise AnalysisError(f"dt = {dt!r} s must be finite and > 0")
     m = published_matrices(p)
     A, B_u, B_zt, C = m.A, m.B_u[:, 0], m.B_zt[:, 0], m.C
-    M = np.zeros((5, 5))
-    M[:3, :3] = A
-    M[:3, 3] = B_u
-    M[:3, 4] = B_zt
-    E = scipy.linalg.expm(M * dt)
-    Ad, Bud, Bztd = E[:3, :3], E[:3, 3], E[:3, 4]
+    Ad, Bd = zoh(A, np.column_stack([B_u, B_zt]), dt)
+    Bud, Bztd = Bd[:, 0], Bd[:, 1]
     poly = {}
     for name, (AA, BB) in {"continuous": (A, B_u), "discrete": (Ad, Bud)}.items():
         nb, den = _ss2tf_siso(AA, BB, C[1])

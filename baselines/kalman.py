@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from baselines.zoh import zoh
 from maglev_gym.linear import published_matrices
 from maglev_gym.params import EMSParams
 
@@ -54,6 +55,7 @@ __all__ = [
     "default_V",
     "default_W",
     "discrete_model",
+    "kalman_step",
     "SteadyStateKalman",
     "FilterPyKalman",
 ]
@@ -103,16 +105,12 @@ def default_W(params: EMSParams | None = None, q: float = DEFAULT_W_Q,
 
 
 def discrete_model(params: EMSParams | None = None, dt: float = 1e-3):
-    """``(A, B_u, C, Ad, Bud)``: continuous and ZOH-discretised estimator model."""
-    import scipy.linalg
-
+    """``(A, B_u, C, Ad, Bud)``: continuous and ZOH-discretised (:func:`baselines.zoh.zoh`)
+    estimator model."""
     m = published_matrices(params or EMSParams())
     A, B_u, C = m.A, m.B_u, m.C[:2]
-    M = np.zeros((4, 4))
-    M[:3, :3] = A
-    M[:3, 3:] = B_u
-    E = scipy.linalg.expm(M * dt)
-    return A, B_u, C, E[:3, :3], E[:3, 3:]
+    Ad, Bud = zoh(A, B_u, dt)
+    return A, B_u, C, Ad, Bud
 
 
 def _check_cov(name: str, X: Any, n: int) -> np.ndarray:
@@ -133,19 +131,37 @@ def _check_cov(name: str, X: Any, n: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def kalman_step(x, j, o, du, y0, y1, use_i, use_b, F, G, H, K, xp):  # pragma: no cover
+    """One steady-state predict + correct of one env's estimate, in place: the one home
+    of the filter step (:class:`SteadyStateKalman` and the FDI kernel of :mod:`baselines.fdi`).
+
+    ``x[j, o:o + 3]`` holds the posterior ``[i, zdot, gap_dev]``: ``x_p = F x +
+    G du``, then ``x = x_p + K (y - H x_p)``. ``du = u_prev - u_o`` [V]; ``y0``,
+    ``y1``: the current and flux deviations [A, T]; ``use_i`` / ``use_b`` False:
+    that channel is not corrected (its innovation is taken as 0, e.g. a
+    non-finite reading). ``xp``: (3,) scratch.
+    """
+    for r in range(3):
+        s = G[r] * du
+        for c in range(3):
+            s += F[r, c] * x[j, o + c]
+        xp[r] = s
+    e0 = 0.0
+    e1 = 0.0
+    if use_i:
+        e0 = y0 - (H[0, 0] * xp[0] + H[0, 1] * xp[1] + H[0, 2] * xp[2])
+    if use_b:
+        e1 = y1 - (H[1, 0] * xp[0] + H[1, 1] * xp[1] + H[1, 2] * xp[2])
+    for r in range(3):
+        x[j, o + r] = xp[r] + K[r, 0] * e0 + K[r, 1] * e1
+
+
+@njit(cache=True)
 def _kf_kernel(x, y, du, F, G, H, K):  # pragma: no cover - numba
     """Batched predict + correct in place on ``x`` (n, 3). y: (n, 2), du: (n,)."""
     xp = np.empty(3)
     for j in range(x.shape[0]):
-        for r in range(3):
-            s = G[r] * du[j]
-            for c in range(3):
-                s += F[r, c] * x[j, c]
-            xp[r] = s
-        e0 = y[j, 0] - (H[0, 0] * xp[0] + H[0, 1] * xp[1] + H[0, 2] * xp[2])
-        e1 = y[j, 1] - (H[1, 0] * xp[0] + H[1, 1] * xp[1] + H[1, 2] * xp[2])
-        for r in range(3):
-            x[j, r] = xp[r] + K[r, 0] * e0 + K[r, 1] * e1
+        kalman_step(x, j, 0, du[j], y[j, 0], y[j, 1], True, True, F, G, H, K, xp)
     return x
 
 
