@@ -22,7 +22,9 @@ stopped run from it with the same result as an uninterrupted one. Outputs in
 loadable by :func:`baselines.controllers.load_controller`), ``hypervolume.json``,
 ``history.json``, ``summary.json``, ``config.json``, ``front.png`` and, with
 ``--validate``, ``validation.json`` (+ ``validation.csv``). See
-:mod:`baselines.tuning.run` for the definitions.
+:mod:`baselines.tuning.algorithm`, :mod:`~baselines.tuning.selection`,
+:mod:`~baselines.tuning.outputs` and :mod:`~baselines.tuning.validation` for the
+definitions.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from typing import Any
 
 from baselines.analysis import INNER_HOLDS, Requirements
 from baselines.controllers import DISCRETISATIONS, PAPER_GAINS, ClassicalGains, load_controller
+from baselines.tuning.algorithm import CHECKPOINT, optimise
 from baselines.tuning.controller_problem import (
     CONTROLLER_OBJECTIVES,
     REQUIREMENT_PRESETS,
@@ -44,14 +47,8 @@ from baselines.tuning.controller_problem import (
     TuningError,
 )
 from baselines.tuning.kalman_problem import KALMAN_OBJECTIVES, KalmanProblem
-from baselines.tuning.run import (
-    CHECKPOINT,
-    log,
-    optimise,
-    validate_controller,
-    validate_kalman,
-    write_outputs,
-)
+from baselines.tuning.outputs import log, write_outputs
+from baselines.tuning.validation import validate_controller, validate_kalman
 
 DEFAULT_BUDGET = {"controller": (70, 300), "kalman": (50, 100)}
 

@@ -13,6 +13,7 @@ import pytest
 from baselines import analysis as an
 from baselines.controllers import PAPER_GAINS, load_controller
 from baselines.kalman import SteadyStateKalman, default_W
+from baselines.tuning.algorithm import optimise
 from baselines.tuning.controller_problem import (
     CONSTRAINT_NAMES,
     ControllerProblem,
@@ -20,7 +21,7 @@ from baselines.tuning.controller_problem import (
     published_row,
 )
 from baselines.tuning.kalman_problem import KalmanProblem, kalman_gains_batch
-from baselines.tuning.run import hypervolume, optimise
+from baselines.tuning.selection import hypervolume
 
 
 @pytest.fixture(scope="module")
@@ -269,8 +270,41 @@ def test_full_budget_controller_feasible_under_spec(tmp_path):
 
 def test_plot_estimate_failure_writes_png(tmp_path):
     from baselines.kalman import SteadyStateKalman
-    from baselines.tuning.run import plot_estimate_failure
+    from baselines.tuning.validation import plot_estimate_failure
 
     path = plot_estimate_failure({"default W": SteadyStateKalman()}, tmp_path / "est.png")
     assert path.exists() and path.stat().st_size > 10_000
     assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left over
+
+
+# --------------------------------------------- modules by job, run.py a re-export
+@pytest.mark.parametrize("module", ["algorithm", "selection", "outputs", "validation"])
+def test_tuning_modules_by_job_and_run_reexports_them(module):
+    import importlib
+    from pathlib import Path
+
+    from baselines.tuning import run
+
+    mod = importlib.import_module(f"baselines.tuning.{module}")
+    for name in mod.__all__:
+        assert getattr(run, name) is getattr(mod, name), name
+    assert len(Path(mod.__file__).read_text().splitlines()) <= 400
+
+
+def test_checkpoint_of_the_former_module_still_loads(tmp_path, cproblem, monkeypatch):
+    """Checkpoints written before the split pickled ``baselines.tuning.run._SeededSampling``:
+    they load and resume to the straight run's front."""
+    from baselines.tuning import algorithm, run
+    from baselines.tuning.algorithm import CHECKPOINT
+
+    assert run._SeededSampling is algorithm._SeededSampling
+    x0 = cproblem.x_from_gains(PAPER_GAINS)
+    ck = tmp_path / CHECKPOINT
+    with monkeypatch.context() as m:  # pickle the class under its former module
+        m.setattr(algorithm._SeededSampling, "__module__", "baselines.tuning.run")
+        optimise(cproblem, 8, 1, seed=0, checkpoint=ck, initial_x=x0)
+    assert b"baselines.tuning.run" in ck.read_bytes()
+    resumed = optimise(cproblem, 8, 2, seed=0, checkpoint=ck, resume=True, initial_x=x0)
+    straight = optimise(cproblem, 8, 2, seed=0, initial_x=x0)
+    assert resumed.resumed_from == 1
+    np.testing.assert_array_equal(resumed.F, straight.F)

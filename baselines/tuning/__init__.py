@@ -6,9 +6,13 @@
 * :mod:`baselines.tuning.kalman_problem`: the Kalman estimator's process noise
   ``W`` against the deterministic and stochastic gap-estimation IAE
   (:class:`KalmanProblem`).
-* :mod:`baselines.tuning.run`: NSGA-II with the published settings, a
-  checkpoint per generation (atomic) with exact resume, and the outputs
-  (Pareto set, selected design, hypervolume, front plot, nonlinear validation).
+* :mod:`baselines.tuning.algorithm`: NSGA-II with the published settings, a
+  checkpoint per generation (atomic) with exact resume (:func:`optimise`).
+* :mod:`baselines.tuning.selection`: the hypervolume and the selection rules.
+* :mod:`baselines.tuning.outputs`: the run folder (Pareto set, selected design,
+  hypervolume, history, config, summary, front plot).
+* :mod:`baselines.tuning.validation`: the tuned designs on the nonlinear env.
+* :mod:`baselines.tuning.run`: the former single module, a re-export of these four.
 
 Command line: ``python -m baselines.tune controller|kalman|validate``.
 """
