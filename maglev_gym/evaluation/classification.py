@@ -107,6 +107,35 @@ class ClassificationCounts:
         """One faulty episode's detection delay [s] (``NaN``: missed)."""
         self.delays.append(float(delay))
 
+    def add_record(self, rec: Any) -> None:
+        """Every step of a recorded episode, and its detection delay if it has a fault.
+
+        ``rec`` needs ``fault_active``, ``fault_label`` (recorded with
+        ``record_signals``) and the diagnosis arrays ``alarm``, ``isolated``,
+        ``fault_type``; the delay is :func:`maglev_gym.evaluation.metrics.detection_delay`.
+        """
+        from maglev_gym.evaluation.metrics import detection_delay
+
+        self.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
+                       rec.fault_type)
+        if math.isfinite(rec.fault_onset) and rec.fault_onset <= rec.t[-1]:
+            self.add_delay(detection_delay(rec.t, rec.alarm, rec.fault_onset))
+
+    def merge(self, other: ClassificationCounts) -> None:
+        """Add ``other``'s counts and delays to these (same sensors)."""
+        if other.sensor_names != self.sensor_names:
+            raise ValueError(f"cannot merge counts over sensors {other.sensor_names} into "
+                             f"{self.sensor_names}")
+        for key, g in other.groups.items():
+            for k, v in g.items():
+                self.groups[key][k] += v
+        for mine, theirs in ((self.sensor_confusion, other.sensor_confusion),
+                             (self.type_confusion, other.type_confusion)):
+            for a, cols in theirs.items():
+                for b, n in cols.items():
+                    mine[a][b] += n
+        self.delays += other.delays
+
     def summary(self) -> dict[str, Any]:
         """Rates per group and overall, confusion matrices, delay distribution."""
         def rates(g: dict[str, int]) -> dict[str, Any]:
@@ -160,16 +189,11 @@ def classify_records(records: Iterable[Any]) -> dict[str, Any] | None:
     ``fault_type``; ``detection_delay`` comes from
     :func:`maglev_gym.evaluation.metrics.detection_delay`.
     """
-    from maglev_gym.evaluation.metrics import detection_delay
-
     counts: ClassificationCounts | None = None
     for rec in records:
         if rec.alarm is None or rec.fault_active is None or rec.fault_label is None:
             return None
         if counts is None:
             counts = ClassificationCounts(rec.sensor_names)
-        counts.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
-                         rec.fault_type)
-        if math.isfinite(rec.fault_onset) and rec.fault_onset <= rec.t[-1]:
-            counts.add_delay(detection_delay(rec.t, rec.alarm, rec.fault_onset))
+        counts.add_record(rec)
     return None if counts is None else counts.summary()

@@ -34,7 +34,7 @@ from typing import Any
 
 from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.evaluate import evaluate, evaluate_split, make_policies
-from maglev_gym.evaluation.metrics import confidence_intervals, detection_delay
+from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.scenarios import get_scenario, list_scenarios
 
@@ -57,51 +57,22 @@ COLUMNS: tuple[tuple[str, str, float], ...] = (
 _STEP_KEYS = ("detection_rate", "false_alarm_rate", "correct_diagnosis_rate")
 
 
-def _episode_rows(records: Sequence[Any], per_seed: Sequence[dict[str, Any]]
-                  ) -> tuple[list[dict[str, Any]], ClassificationCounts | None]:
-    """Per-episode figures (metrics + per-step rates) and the pooled counts."""
-    pooled = None
-    rows = []
-    for rec, ps in zip(records, per_seed, strict=True):
-        row = {k: ps[k] for k, _, _ in COLUMNS if k in ps}
-        if rec.alarm is not None and rec.fault_active is not None:
-            one = ClassificationCounts(rec.sensor_names)
-            one.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
-                          rec.fault_type)
-            if pooled is None:
-                pooled = ClassificationCounts(rec.sensor_names)
-            pooled.add_steps(rec.fault_active, rec.fault_label, rec.alarm, rec.isolated,
-                             rec.fault_type)
-            if math.isfinite(rec.fault_onset) and rec.fault_onset <= rec.t[-1]:
-                pooled.add_delay(detection_delay(rec.t, rec.alarm, rec.fault_onset))
-            ov = one.summary()["overall"]
-            row.update({k: ov[k] for k in _STEP_KEYS})
-        else:
-            row.update({k: None for k in _STEP_KEYS})
-        rows.append(row)
-    return rows, pooled
-
-
 def _part(label: str, runs: list[tuple[dict[str, Any], list[Any]]]) -> dict[str, Any]:
+    """Figures with CIs across the part's episodes, and the pooled classification."""
     rows: list[dict[str, Any]] = []
     pooled: ClassificationCounts | None = None
     for res, records in runs:
-        r, p = _episode_rows(records, res["per_seed"])
-        rows += r
-        if p is not None:
-            if pooled is None:
-                pooled = p
-            else:  # merge counts of the scenario into the part's pool
-                for key, g in p.groups.items():
-                    for k, v in g.items():
-                        pooled.groups[key][k] += v
-                for a, cols in p.sensor_confusion.items():
-                    for b, n in cols.items():
-                        pooled.sensor_confusion[a][b] += n
-                for a, cols in p.type_confusion.items():
-                    for b, n in cols.items():
-                        pooled.type_confusion[a][b] += n
-                pooled.delays += p.delays
+        for rec, ps in zip(records, res["per_seed"], strict=True):
+            row = {k: ps[k] for k, _, _ in COLUMNS if k in ps}
+            row.update({k: None for k in _STEP_KEYS})
+            if rec.alarm is not None and rec.fault_active is not None:
+                one = ClassificationCounts(rec.sensor_names)
+                one.add_record(rec)
+                row.update({k: one.summary()["overall"][k] for k in _STEP_KEYS})
+                if pooled is None:
+                    pooled = ClassificationCounts(rec.sensor_names)
+                pooled.merge(one)
+            rows.append(row)
     # rates where they are undefined (NaN) are left out of their mean, not counted as 0;
     # fractions' intervals stay within [0, 1]
     figs = confidence_intervals(rows)

@@ -113,21 +113,6 @@ SETTLE_FRAC: float = 0.02
 SETTLE_FLOOR: float = 1e-3
 """Default absolute floor of the settling band [m] (1 mm; above the noise-driven gap wander)."""
 
-METRIC_KEYS: tuple[str, ...] = (
-    "zddot_rms",
-    "i_rms",
-    "gap_rms",
-    "gap_peak",
-    "u_peak",
-    "settling_time",
-    "survived",
-    "detection_delay",
-    "false_alarms",
-    "isolation_correct",
-    "duration",
-)
-"""Keys of :func:`episode_metrics`, in table order."""
-
 METRIC_UNITS: dict[str, str] = {
     "zddot_rms": "m/s^2",
     "i_rms": "A",
@@ -141,6 +126,10 @@ METRIC_UNITS: dict[str, str] = {
     "isolation_correct": "-",
     "duration": "s",
 }
+"""SI unit of every metric of :func:`episode_metrics`, in table order."""
+
+METRIC_KEYS: tuple[str, ...] = tuple(METRIC_UNITS)
+"""Keys of :func:`episode_metrics`, in table order."""
 
 
 class MetricsError(ValueError):
