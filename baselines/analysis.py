@@ -103,6 +103,7 @@ __all__ = [
     "lyap_batch",
     "stochastic_rms_batch",
     "noise_rms_batch",
+    "sensor_noise_rms_batch",
     "margins_batch",
     "gain_margins_scan",
     "deterministic_batch",
@@ -349,6 +350,51 @@ def stochastic_rms_batch(
     return {k: np.where(ok, np.sqrt(np.abs(v)), np.inf) for k, v in out.items()}
 
 
+def sensor_noise_rms_batch(
+    gains: Any,
+    params: EMSParams | None = None,
+    dt: float = 1e-3,
+    sensors: SensorSpec | None = None,
+    time: str = "discrete",
+    method: str = "tustin",
+    track: TrackSpec | None = None,
+) -> dict[str, np.ndarray]:
+    """Exact stationary RMS caused by white gap and flux sensor noise (batched).
+
+    The closed loop driven by the noise ``[n_gap, n_flux]`` of per-sample std
+    ``sensors.gap_noise``, ``sensors.flux_noise`` (``S = diag(sigma^2)``; the
+    current sensor is not used by the classical controller): discrete
+    ``X = A X A' + B_n S B_n'``, ``var(u - u_o) = C_u X C_u' + D_n S D_n'``
+    (continuous convention: module docstring). With ``track``, its rail velocity
+    (intensity ``q``, as :func:`stochastic_rms_batch`) drives the loop too, in the
+    same Lyapunov equation (independent inputs): what the env with its sensor
+    noise gives on that track.
+
+    Returns:
+        ``{"zddot_rms" [m/s^2], "i_rms" [A], "gap_rms" [m] (true gap), "u_rms" [V]}``
+        (``u_rms`` of ``u - u_o``: without ``track`` it is ``u_noise_rms``), arrays
+        ``(P,)``; ``inf`` for unstable designs.
+    """
+    s = sensors or SensorSpec()
+    cl = closed_loop(gains, params, dt, time, method)
+    S = np.diag([s.gap_noise**2, s.flux_noise**2])
+    discrete = time == "discrete"
+    Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S if discrete else S * dt, cl.B_n)
+    if track is not None:
+        w = track.intensity / dt if discrete else track.intensity
+        Q = w * cl.B_w[:, :, None] * cl.B_w[:, None, :] + Q
+    X = lyap_batch(cl.A, Q, discrete)
+    var = {
+        "zddot_rms": (cl.c_acc @ X) @ cl.c_acc,
+        "i_rms": X[:, 0, 0],
+        "gap_rms": X[:, 2, 2],
+        "u_rms": (np.einsum("pi,pij,pj->p", cl.C_u, X, cl.C_u)
+                  + np.einsum("pa,ab,pb->p", cl.D_n, S, cl.D_n)),
+    }
+    ok = _stable(cl)
+    return {k: np.where(ok, np.sqrt(np.abs(v)), np.inf) for k, v in var.items()}
+
+
 def noise_rms_batch(
     gains: Any,
     params: EMSParams | None = None,
@@ -359,16 +405,10 @@ def noise_rms_batch(
 ) -> np.ndarray:
     """RMS control voltage ``u - u_o`` [V] due to gap and flux sensor noise alone, ``(P,)``.
 
-    ``inf`` for unstable designs. See the module docstring for the continuous convention.
+    The ``u_rms`` of :func:`sensor_noise_rms_batch` without a track; ``inf`` for
+    unstable designs. See the module docstring for the continuous convention.
     """
-    s = sensors or SensorSpec()
-    cl = closed_loop(gains, params, dt, time, method)
-    S = np.diag([s.gap_noise**2, s.flux_noise**2])
-    discrete = time == "discrete"
-    Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S if discrete else S * dt, cl.B_n)
-    X = lyap_batch(cl.A, Q, discrete)
-    var = np.einsum("pi,pij,pj->p", cl.C_u, X, cl.C_u) + np.einsum("pa,ab,pb->p", cl.D_n, S, cl.D_n)
-    return np.where(_stable(cl), np.sqrt(np.abs(var)), np.inf)
+    return sensor_noise_rms_batch(gains, params, dt, sensors, time, method)["u_rms"]
 
 
 # ------------------------------------------------------------------ frequency domain

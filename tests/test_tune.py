@@ -308,3 +308,22 @@ def test_checkpoint_of_the_former_module_still_loads(tmp_path, cproblem, monkeyp
     straight = optimise(cproblem, 8, 2, seed=0, initial_x=x0)
     assert resumed.resumed_from == 1
     np.testing.assert_array_equal(resumed.F, straight.F)
+
+
+def test_linear_with_noise_is_the_analysis_figure_with_the_track(cproblem):
+    """One home for the linear sensor-noise RMS (analysis.sensor_noise_rms_batch): with the
+    rough track it adds the rail-only figures in variance; its u is noise_rms_batch."""
+    from baselines.tuning.validation import linear_with_noise
+
+    c = cproblem.config
+    g = np.stack([PAPER_GAINS.as_array(), PAPER_GAINS.as_array() * [1.2, 1.0, 0.9, 1.0, 1.1]])
+    both = linear_with_noise(g, cproblem)
+    rail = an.stochastic_rms_batch(g, cproblem.params, c.dt, cproblem.stochastic_track,
+                                   "discrete", c.method)
+    noise = an.sensor_noise_rms_batch(g, cproblem.params, c.dt, cproblem.sensors, "discrete",
+                                      c.method)
+    assert set(both) == {"zddot_rms", "i_rms", "gap_rms"}
+    for k, v in both.items():
+        np.testing.assert_allclose(v, np.hypot(rail[k], noise[k]), rtol=1e-9, err_msg=k)
+    np.testing.assert_array_equal(noise["u_rms"], an.noise_rms_batch(
+        g, cproblem.params, c.dt, cproblem.sensors, "discrete", c.method))

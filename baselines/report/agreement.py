@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analysis import closed_loop, lyap_batch
+from baselines.analysis import sensor_noise_rms_batch
 from baselines.controllers import PAPER_GAINS, ClassicalGains
 from baselines.report.markdown import _SCALE, _UNITS, _num, _pct, _pm, _table
 from baselines.report.runner import DT, NO_TRACK, STOCHASTIC_KEYS, Runner, mean_se, rel_diff
@@ -25,24 +25,17 @@ def linear_sensor_noise_rms(gains: ClassicalGains = PAPER_GAINS,
                             sensors: SensorSpec | None = None) -> dict[str, float]:
     """Stationary RMS caused by white gap and flux sensor noise alone (discrete, linear).
 
-    The closed loop of :func:`baselines.analysis.closed_loop` driven by the
-    noise ``[n_gap, n_flux]`` of per-sample std ``sensors.gap_noise``,
-    ``sensors.flux_noise``: ``X = A X A' + B_n S B_n'``. The current sensor is
-    not used by the classical controller.
+    One design's :func:`baselines.analysis.sensor_noise_rms_batch` (the closed
+    loop driven by the noise ``[n_gap, n_flux]`` of per-sample std
+    ``sensors.gap_noise``, ``sensors.flux_noise``: ``X = A X A' + B_n S B_n'``).
 
     Returns:
         ``zddot_rms`` [m/s^2], ``i_rms`` [A], ``gap_rms`` [m] (true gap) and
         ``u_noise_rms`` [V] (equals :func:`baselines.analysis.noise_rms_batch`).
     """
-    s = sensors or SensorSpec()
-    cl = closed_loop(gains, params, dt, "discrete")
-    S = np.diag([s.gap_noise**2, s.flux_noise**2])
-    Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S, cl.B_n)
-    X = lyap_batch(cl.A, Q, True)[0]
-    var_u = cl.C_u[0] @ X @ cl.C_u[0] + cl.D_n[0] @ S @ cl.D_n[0]
-    return {"zddot_rms": float(math.sqrt(cl.c_acc @ X @ cl.c_acc)),
-            "i_rms": float(math.sqrt(X[0, 0])), "gap_rms": float(math.sqrt(X[2, 2])),
-            "u_noise_rms": float(math.sqrt(var_u))}
+    f = sensor_noise_rms_batch(gains, params, dt, sensors, "discrete")
+    return {"zddot_rms": float(f["zddot_rms"][0]), "i_rms": float(f["i_rms"][0]),
+            "gap_rms": float(f["gap_rms"][0]), "u_noise_rms": float(f["u_rms"][0])}
 
 
 def _agreement(runner: Runner, seeds: list[int], linear: dict[str, Any],

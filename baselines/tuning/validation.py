@@ -64,19 +64,14 @@ def _noise_free_sensors():
 
 def linear_with_noise(gains: np.ndarray, problem: ControllerProblem) -> dict[str, np.ndarray]:
     """Linear discrete stationary RMS of ``zddot``, ``i``, ``gap`` under the rough track
-    **plus** the sensors' noise (what the env with its default sensors gives), batched."""
-    from baselines import analysis as an
+    **plus** the sensors' noise (what the env with its default sensors gives), batched:
+    :func:`baselines.analysis.sensor_noise_rms_batch` with the problem's track."""
+    from baselines.analysis import sensor_noise_rms_batch
 
     c = problem.config
-    cl = an.closed_loop(gains, problem.params, c.dt, "discrete", c.method)
-    s = problem.sensors
-    S = np.diag([s.gap_noise**2, s.flux_noise**2])
-    q = problem.stochastic_track.intensity
-    Q = ((q / c.dt) * cl.B_w[:, :, None] * cl.B_w[:, None, :]
-         + np.einsum("pia,ab,pjb->pij", cl.B_n, S, cl.B_n))
-    X = an.lyap_batch(cl.A, Q, True)
-    return {"zddot_rms": np.sqrt(np.einsum("i,pij,j->p", cl.c_acc, X, cl.c_acc)),
-            "i_rms": np.sqrt(X[:, 0, 0]), "gap_rms": np.sqrt(X[:, 2, 2])}
+    f = sensor_noise_rms_batch(gains, problem.params, c.dt, problem.sensors, "discrete",
+                               c.method, track=problem.stochastic_track)
+    return {k: f[k] for k in ("zddot_rms", "i_rms", "gap_rms")}
 
 
 _ROUGH = ("zddot_rms", "i_rms", "gap_rms")
