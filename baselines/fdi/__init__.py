@@ -1,0 +1,151 @@
+"""Fault detection, isolation and voting for the gap sensor (spec sections 9-10).
+
+The fault-tolerant controller of the source: three gap signals, residuals
+between them, and a vote that drops the gap sensor once it is isolated.
+
+**Signals** (absolute gaps [m], per env, every control step):
+
+* ``gap_measured`` ``g_m``: the gap sensor, ``obs[:, 0]``;
+* ``gap_estimated`` ``g_e``: :class:`~baselines.kalman.SteadyStateKalman` on
+  current and flux (``G_o + x_hat[2]``);
+* ``gap_calculated`` ``g_c``: the magnet law ``G_calc = G_o B_o I / (I_o B)``
+  (spec section 9). For ``B <= b_min`` (default 0.05 T, i.e. a flux reading
+  that no suspended magnet can have) or a non-finite reading it is set to
+  ``gap_clip`` (0.1 m), so that the residuals become large but stay finite;
+  every gap signal is clipped to ``[-gap_clip, gap_clip]``, so no NaN or inf
+  leaks into the controller.
+
+**Residuals.** ``r_me = g_m - g_e``, ``r_mc = g_m - g_c``, ``r_ec = g_e - g_c``
+[m] and the coil-circuit residual [V]::
+
+    r_u = u_prev - R (I_k + I_{k-1})/2 - (L (I_k - I_{k-1}) + N A (B_k - B_{k-1}))/dt
+
+(the circuit law ``u = R I + L dI/dt + N A dB/dt`` of spec section 3 over one
+control period, with the measured current and flux and the voltage the
+controller applied, which it knows exactly). Each residual is smoothed by a
+first-order filter (exponentially weighted mean) ``s += a (r - s)`` with
+``a = 1 - exp(-dt/T)``: ``T = tau_gap`` (5 ms) for the three gap residuals,
+``T = tau_u`` for ``r_u``.
+
+**Tests and persistence.** A test fires when ``|s| > h`` for ``persistence``
+consecutive samples (``persistence_u`` for the circuit test). Smoothing plus
+run length reject a single-sample outlier of size ``A`` as long as it keeps
+``|s|`` above ``h`` for fewer than ``persistence`` samples, i.e.
+``A < h exp(persistence dt/T) / a`` (about 15 ``h``, 10 mm on ``r_mc``, with
+the defaults); a larger one-sample jump raises an alarm (and, while not
+confirmed, is excluded from the vote by the suspect rule below).
+The thresholds ``h`` come from fault-free
+closed-loop runs (:mod:`baselines.calibrate_fdi`, stored in
+``baselines/data/fdi_thresholds.json``): threshold = safety factor x the
+largest ``|s|`` seen over all calibration episode-steps; the false-alarm
+figure achieved on separate seeds is stored beside them.
+
+**Residual signatures** (why each sensor is or is not isolable). In steady
+state, with ``k_G = dG_calc/dI = G_o/I_o`` = 1.5 mm/A:
+
+=============  =========  =========  ==============================  =================
+fault on       ``r_me``   ``r_mc``   ``r_ec``                        ``r_u``
+=============  =========  =========  ==============================  =================
+gap            fires      fires      0 (neither uses the gap sensor) 0
+current        fires      fires      ~0 (Kalman 1.503 mm/A ~ calc)   ``-R dI`` persists
+flux           fires      fires      grows (Kalman -24.5 vs calc     transient only
+                                     -15 mm/T; time constant ~1 s)   (``-N A dB/dt``)
+=============  =========  =========  ==============================  =================
+
+So with the three gap signals alone, a **current** fault has the signature of
+a gap fault (the steady Kalman filter's gap sensitivity to a current offset
+equals the magnet law's to 0.2 %): est and calc move together and the gap
+sensor looks like the odd one out. The coil-circuit residual ``r_u`` breaks
+the tie: it does not use the gap sensor and only a current fault leaves it
+biased (``-R dI``, 10 V per A against about 1 V of noise). A **flux** fault
+changes est and calc differently (the Kalman filter also uses the force
+balance ``M zddot ~ K_b b``, which a flux offset violates), so ``r_ec``
+grows, but slowly; a step in the flux reading also kicks ``r_u`` (by
+``N A dB / T``), which decays with ``tau_u``.
+
+Two more circuit residuals, of the same form, tell flux from current once
+``r_u`` fires: ``r_ub`` uses the *virtual flux* ``B_o (I/I_o)(G_o/g_m)``
+instead of the flux reading (flux-free) and ``r_ui`` the *virtual current*
+``I_o (B/B_o)(g_m/G_o)`` instead of the current reading (current-free); both
+are smoothed like ``r_u``. Under a flux fault ``r_ub`` stays quiet and
+``r_ui`` fires; under a current fault the reverse.
+
+**Isolation rule** (evaluated every step; the result is latched until the
+env's ``episode_start``):
+
+1. circuit test confirmed -> flux sensor (1) if ``|s_ub| < |s_ui|``, else
+   current sensor (2);
+2. otherwise ``r_me`` or ``r_mc`` test confirmed -> gap sensor (0);
+3. ``r_ec`` test confirmed alone -> alarm without isolation.
+
+Because the circuit test (time constant ``tau_u``, persistence 20) confirms
+later than the gap tests, a gap isolation (0) may later be *re-isolated* as
+flux or current (never back to healthy, never between flux and current).
+``isolate_flux_current=False`` disables rule 1 (every detection then isolates
+the gap sensor, the source's scheme).
+
+**Not isolable** (catalogue magnitudes, checked in ``tests/test_fdi.py``): a
+slow flux *drift* (0.1 T/s) leaves ``r_u`` at ``N A dB/dt`` ~ 2 V, below the
+threshold, while the gap tests fire: it is isolated as a gap fault and the
+suspension is lost (as without FTC). Extra white *noise* on the flux reading
+is isolated as a gap fault (``r_u`` averages it out); the loop survives.
+Extra white noise on the current (0.5 A, scenario ``noise-current``, track
+``both``) is detected only now and then and then *misisolated as a gap
+fault*: it reaches the calculated gap as ``k_G x 0.5 A`` = 0.75 mm per
+sample, about 0.24 mm RMS after the 5 ms smoothing against ``h_mc`` = 0.69 mm,
+so the ``r_mc`` test is confirmed on the odd run of large samples, while
+``r_me`` (Kalman, about 0.4-0.7 ``h_me``) and the circuit test (``r_u``
+averages the noise out, about 0.1 ``h_u``) stay quiet. Measured with the
+paper gains, seeds 0-19: an alarm in 8 of 20 episodes (delay after the 1 s
+onset 0.2-3.2 s, mean 1.7 s), each isolating the gap sensor (isolation
+correct in 0 of 20); the other 12 pass without alarm. The loop survives in
+all 20 either way (after the wrong isolation it runs on the mean of est and
+calc, which both carry the current noise), with gap figures as without FTC.
+
+**Voting and reconfiguration** (``gap_used``, the gap fed to the outer loop,
+and ``flux_used``, the flux fed to the inner loop):
+
+* healthy (nothing isolated): mean of the three (spec eq. 12); while the
+  circuit test is above its threshold (not yet confirmed: current or flux
+  suspect) the measured gap alone; while a gap
+  test is above its threshold but not yet confirmed (a *suspect* gap
+  reading, ``suspect_exclusion=True``, default) the mean of est and calc is
+  used for that step instead, so that the few samples of persistence do not
+  feed a failed reading to the controller; a one-sample outlier then only
+  costs one step of eq. 13, and no alarm;
+* gap sensor isolated: mean of est and calc (spec eq. 13), or the measured
+  gap while the circuit test is above its threshold (a current or flux fault
+  that the gap tests caught first);
+* current sensor isolated: est and calc both use the current, so the
+  measured gap alone; the inner loop keeps the measured flux;
+* flux sensor isolated: the measured gap alone, and the inner loop is fed the
+  *virtual flux* ``B_o (I/I_o) (G_o/g_m)`` from current and measured gap
+  (the magnet law again) in place of the failed flux reading.
+
+``diagnosis(state)`` returns ``alarm`` (a test has been confirmed since the
+last reset; latched) and ``isolated`` (0 gap, 1 flux, 2 current, -1 none).
+
+**Modules** (the package re-exports the names of its ``__all__``):
+:mod:`baselines.fdi.thresholds` (:class:`FDIThresholds`, the calibrated file,
+:func:`calculated_gap`), :mod:`baselines.fdi.kernel` (the compiled step and its
+named layouts :data:`STATE_FIELDS`, :data:`~baselines.fdi.kernel.COEF_FIELDS`),
+:mod:`baselines.fdi.ftc` (:class:`FaultTolerantGap`, :class:`FTCController`,
+:func:`ftc_controller`, :func:`paper_ftc`).
+"""
+
+from baselines.fdi.ftc import FaultTolerantGap, FTCController, ftc_controller, paper_ftc
+from baselines.fdi.kernel import SENSORS, STATE_FIELDS
+from baselines.fdi.thresholds import THRESHOLDS_PATH, FDIError, FDIThresholds, calculated_gap
+
+__all__ = [
+    "FDIError",
+    "FDIThresholds",
+    "THRESHOLDS_PATH",
+    "SENSORS",
+    "STATE_FIELDS",
+    "calculated_gap",
+    "FaultTolerantGap",
+    "FTCController",
+    "ftc_controller",
+    "paper_ftc",
+]

@@ -1,0 +1,311 @@
+"""The FDI's compiled step and its named layouts (:mod:`baselines.fdi`).
+
+:func:`fdi_step` runs, per env and control step, the Kalman filter
+(:func:`baselines.kalman.kalman_step`, skipping a non-finite reading's
+correction), the three gap signals, the smoothed residuals, the persistence
+counters, the latched isolation and the vote (package docstring). Its per-env
+state row has the columns :data:`STATE_FIELDS` and its coefficient vector the
+entries :data:`COEF_FIELDS` (:func:`coefficient_vector` builds it by name); the
+kernel reads both through named column constants only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from baselines.kalman import kalman_step
+from maglev_gym.params import EMSParams
+
+__all__ = [
+    "SENSORS",
+    "STATE_FIELDS",
+    "STATE_INDEX",
+    "COEF_FIELDS",
+    "COEF_INDEX",
+    "coefficient_vector",
+    "initial_row",
+    "fdi_step",
+]
+
+SENSORS: tuple[str, ...] = ("gap", "flux", "current")
+"""Sensor indices of ``isolated`` (observation order)."""
+
+STATE_FIELDS: tuple[str, ...] = (
+    "x_i", "x_zdot", "x_gap",            # 0-2 Kalman posterior (deviations)
+    "gap_measured", "gap_estimated", "gap_calculated", "gap_used", "flux_used",  # 3-7
+    "s_me", "s_mc", "s_ec", "s_u",       # 8-11 smoothed residuals
+    "I_prev", "B_prev",                  # 12-13 previous current/flux readings
+    "c_me", "c_mc", "c_ec", "c_u",       # 14-17 run lengths above threshold
+    "alarm", "isolated", "alarm_step", "step",  # 18-21
+    "s_ub", "s_ui", "bv_prev", "iv_prev",  # 22-25 flux-free / current-free circuit residuals
+)
+"""Columns of :class:`~baselines.fdi.FaultTolerantGap`'s per-env state."""
+
+STATE_INDEX: dict[str, int] = {n: i for i, n in enumerate(STATE_FIELDS)}
+"""Column of each :data:`STATE_FIELDS` entry."""
+
+COEF_FIELDS: tuple[str, ...] = (
+    "G_o", "B_o", "I_o", "k_mag", "b_min", "gap_clip",   # operating point, magnet law, guards
+    "R", "L", "NA", "dt", "u_o",                          # coil circuit, control period
+    "a_gap", "a_u",                                       # smoothing factors 1 - exp(-dt/T)
+    "h_me", "h_mc", "h_ec", "h_u",                        # thresholds
+    "persistence", "persistence_u",                       # run lengths that confirm a test
+    "isolate_flux_current", "suspect_exclusion",          # switches (1.0 on, 0.0 off)
+)
+"""Entries of :func:`fdi_step`'s coefficient vector (``k_mag = G_o B_o / I_o``, ``NA = N A``)."""
+
+COEF_INDEX: dict[str, int] = {n: i for i, n in enumerate(COEF_FIELDS)}
+"""Position of each :data:`COEF_FIELDS` entry."""
+
+# state columns
+_ST_X = STATE_INDEX["x_i"]  # first of the three Kalman columns [i, zdot, gap_dev]
+_ST_X_GAP = STATE_INDEX["x_gap"]
+_ST_GM = STATE_INDEX["gap_measured"]
+_ST_GE = STATE_INDEX["gap_estimated"]
+_ST_GC = STATE_INDEX["gap_calculated"]
+_ST_GUSED = STATE_INDEX["gap_used"]
+_ST_FUSED = STATE_INDEX["flux_used"]
+_ST_S_ME = STATE_INDEX["s_me"]
+_ST_S_MC = STATE_INDEX["s_mc"]
+_ST_S_EC = STATE_INDEX["s_ec"]
+_ST_S_U = STATE_INDEX["s_u"]
+_ST_I_PREV = STATE_INDEX["I_prev"]
+_ST_B_PREV = STATE_INDEX["B_prev"]
+_ST_C_ME = STATE_INDEX["c_me"]
+_ST_C_MC = STATE_INDEX["c_mc"]
+_ST_C_EC = STATE_INDEX["c_ec"]
+_ST_C_U = STATE_INDEX["c_u"]
+_ST_ALARM = STATE_INDEX["alarm"]
+_ST_ISOLATED = STATE_INDEX["isolated"]
+_ST_ALARM_STEP = STATE_INDEX["alarm_step"]
+_ST_STEP = STATE_INDEX["step"]
+_ST_S_UB = STATE_INDEX["s_ub"]
+_ST_S_UI = STATE_INDEX["s_ui"]
+_ST_BV_PREV = STATE_INDEX["bv_prev"]
+_ST_IV_PREV = STATE_INDEX["iv_prev"]
+
+# coefficients
+_C_GO = COEF_INDEX["G_o"]
+_C_BO = COEF_INDEX["B_o"]
+_C_IO = COEF_INDEX["I_o"]
+_C_KMAG = COEF_INDEX["k_mag"]
+_C_BMIN = COEF_INDEX["b_min"]
+_C_CLIP = COEF_INDEX["gap_clip"]
+_C_R = COEF_INDEX["R"]
+_C_L = COEF_INDEX["L"]
+_C_NA = COEF_INDEX["NA"]
+_C_DT = COEF_INDEX["dt"]
+_C_UO = COEF_INDEX["u_o"]
+_C_AGAP = COEF_INDEX["a_gap"]
+_C_AU = COEF_INDEX["a_u"]
+_C_HME = COEF_INDEX["h_me"]
+_C_HMC = COEF_INDEX["h_mc"]
+_C_HEC = COEF_INDEX["h_ec"]
+_C_HU = COEF_INDEX["h_u"]
+_C_PERS = COEF_INDEX["persistence"]
+_C_PERS_U = COEF_INDEX["persistence_u"]
+_C_ISO_FC = COEF_INDEX["isolate_flux_current"]
+_C_SUSPECT = COEF_INDEX["suspect_exclusion"]
+
+# codes of the ``isolated`` column, consecutive and ascending (the vote tests midpoints)
+_ISO_NONE = -1.0
+_ISO_GAP = float(SENSORS.index("gap"))
+_ISO_FLUX = float(SENSORS.index("flux"))
+_ISO_CURRENT = float(SENSORS.index("current"))
+_ISO_NONE_MAX = _ISO_NONE + 0.5  # isolated < this: nothing isolated
+_ISO_GAP_MAX = _ISO_GAP + 0.5  # else isolated < this: the gap sensor
+_ISO_FLUX_MAX = _ISO_FLUX + 0.5  # else isolated < this: the flux sensor (else the current)
+
+
+def coefficient_vector(values: dict[str, Any]) -> np.ndarray:
+    """The coefficient vector of :func:`fdi_step` from ``{name: value}`` (exactly
+    the names of :data:`COEF_FIELDS`).
+
+    Raises:
+        KeyError: a name missing or unknown.
+    """
+    if set(values) != set(COEF_FIELDS):
+        raise KeyError(f"FDI coefficients: missing {sorted(set(COEF_FIELDS) - set(values))}, "
+                       f"unknown {sorted(set(values) - set(COEF_FIELDS))}")
+    return np.array([values[n] for n in COEF_FIELDS])
+
+
+def initial_row(params: EMSParams) -> np.ndarray:
+    """Healthy state row at the operating point: every gap ``G_o``, flux ``B_o``,
+    current ``I_o``, residuals, counters and the Kalman deviations 0, nothing
+    isolated (-1), no alarm step (-1); shape ``(len(STATE_FIELDS),)``."""
+    p = params
+    row = np.zeros(len(STATE_FIELDS))
+    for n in ("gap_measured", "gap_estimated", "gap_calculated", "gap_used"):
+        row[STATE_INDEX[n]] = p.G_o
+    row[STATE_INDEX["flux_used"]] = p.B_o
+    row[STATE_INDEX["I_prev"]] = p.I_o
+    row[STATE_INDEX["B_prev"]] = p.B_o
+    row[STATE_INDEX["bv_prev"]] = p.B_o
+    row[STATE_INDEX["iv_prev"]] = p.I_o
+    row[STATE_INDEX["isolated"]] = _ISO_NONE
+    row[STATE_INDEX["alarm_step"]] = -1.0
+    return row
+
+
+@njit(cache=True)
+def _clipg(g, lim):  # pragma: no cover - numba
+    if g != g:
+        return lim
+    if g > lim:
+        return lim
+    if g < -lim:
+        return -lim
+    return g
+
+
+@njit(cache=True)
+def _clipr(r):  # pragma: no cover - numba
+    if r != r:
+        return 0.0
+    if r > 1e6:
+        return 1e6
+    if r < -1e6:
+        return -1e6
+    return r
+
+
+@njit(cache=True)
+def fdi_step(obs, u_prev, st, F, Gv, H, K, c, gap_out, flux_out):  # pragma: no cover
+    """Batched FDI update in place on the state rows ``st`` (n, :data:`STATE_FIELDS`).
+
+    ``obs`` (n, >= 3) absolute ``[gap, flux, current, ...]``; ``u_prev`` (n,) the
+    voltage applied over the last period [V]; ``F, Gv, H, K`` the Kalman model
+    and filter-form gain; ``c`` the :data:`COEF_FIELDS` vector. Writes the voted
+    gap into ``gap_out`` (n,) and the inner loop's flux into ``flux_out`` (n,).
+    """
+    G_o = c[_C_GO]
+    B_o = c[_C_BO]
+    I_o = c[_C_IO]
+    kmag = c[_C_KMAG]
+    b_min = c[_C_BMIN]
+    lim = c[_C_CLIP]
+    R = c[_C_R]
+    L = c[_C_L]
+    NA = c[_C_NA]
+    dt = c[_C_DT]
+    u_o = c[_C_UO]
+    a_g = c[_C_AGAP]
+    a_u = c[_C_AU]
+    h_me = c[_C_HME]
+    h_mc = c[_C_HMC]
+    h_ec = c[_C_HEC]
+    h_u = c[_C_HU]
+    kp = c[_C_PERS]
+    kpu = c[_C_PERS_U]
+    iso_fc = c[_C_ISO_FC] > 0.5
+    suspect = c[_C_SUSPECT] > 0.5
+    xp = np.empty(3)
+    for j in range(obs.shape[0]):
+        gm_raw = obs[j, 0]
+        b = obs[j, 1]
+        i = obs[j, 2]
+        # ---- Kalman filter (skip a channel's correction if its reading is not finite)
+        i_ok = i == i and abs(i) < 1e300
+        b_ok = b == b and abs(b) < 1e300
+        kalman_step(st, j, _ST_X, u_prev[j] - u_o, i - I_o, b - B_o, i_ok, b_ok,
+                    F, Gv, H, K, xp)
+        for r in range(3):
+            if not abs(st[j, _ST_X + r]) < 1e6:
+                st[j, _ST_X + r] = 0.0
+        # ---- three gap signals
+        g_m = _clipg(gm_raw, lim)
+        g_e = _clipg(G_o + st[j, _ST_X_GAP], lim)
+        if i_ok and b_ok and b > b_min:
+            g_c = _clipg(kmag * i / b, lim)
+        else:
+            g_c = lim
+        # ---- residuals, smoothed
+        s_me = st[j, _ST_S_ME] + a_g * ((g_m - g_e) - st[j, _ST_S_ME])
+        s_mc = st[j, _ST_S_MC] + a_g * ((g_m - g_c) - st[j, _ST_S_MC])
+        s_ec = st[j, _ST_S_EC] + a_g * ((g_e - g_c) - st[j, _ST_S_EC])
+        i_prev = st[j, _ST_I_PREV]
+        b_prev = st[j, _ST_B_PREV]
+        ii = i if i_ok else i_prev
+        bb = b if b_ok else b_prev
+        r_u = u_prev[j] - R * 0.5 * (ii + i_prev) - (L * (ii - i_prev) + NA * (bb - b_prev)) / dt
+        r_u = _clipr(r_u)
+        s_u = st[j, _ST_S_U] + a_u * (r_u - st[j, _ST_S_U])
+        # flux-free (virtual flux from current and measured gap) and current-free
+        # (virtual current from flux and measured gap) circuit residuals
+        gq = g_m if g_m > 1e-4 else 1e-4
+        bv = kmag * ii / gq
+        iv = bb * gq / kmag
+        r_ub = u_prev[j] - R * ii - (L * (ii - i_prev) + NA * (bv - st[j, _ST_BV_PREV])) / dt
+        r_ui = u_prev[j] - R * iv - (L * (iv - st[j, _ST_IV_PREV]) + NA * (bb - b_prev)) / dt
+        st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
+        st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
+        st[j, _ST_BV_PREV] = bv
+        st[j, _ST_IV_PREV] = iv
+        st[j, _ST_S_ME] = s_me
+        st[j, _ST_S_MC] = s_mc
+        st[j, _ST_S_EC] = s_ec
+        st[j, _ST_S_U] = s_u
+        st[j, _ST_I_PREV] = ii
+        st[j, _ST_B_PREV] = bb
+        # ---- persistence counters
+        over_me = abs(s_me) > h_me
+        over_mc = abs(s_mc) > h_mc
+        over_ec = abs(s_ec) > h_ec
+        over_u = abs(s_u) > h_u
+        st[j, _ST_C_ME] = st[j, _ST_C_ME] + 1.0 if over_me else 0.0
+        st[j, _ST_C_MC] = st[j, _ST_C_MC] + 1.0 if over_mc else 0.0
+        st[j, _ST_C_EC] = st[j, _ST_C_EC] + 1.0 if over_ec else 0.0
+        st[j, _ST_C_U] = st[j, _ST_C_U] + 1.0 if over_u else 0.0
+        conf_me = st[j, _ST_C_ME] >= kp
+        conf_mc = st[j, _ST_C_MC] >= kp
+        conf_ec = st[j, _ST_C_EC] >= kp
+        conf_u = st[j, _ST_C_U] >= kpu
+        # ---- isolation (latched; gap may be re-isolated as flux/current)
+        iso = st[j, _ST_ISOLATED]
+        if iso < _ISO_NONE_MAX or (iso > _ISO_NONE_MAX and iso < _ISO_GAP_MAX):
+            new = iso
+            if iso_fc and conf_u:
+                new = _ISO_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _ISO_CURRENT
+            elif iso < _ISO_NONE_MAX and (conf_me or conf_mc):
+                new = _ISO_GAP
+            if new != iso:
+                st[j, _ST_ISOLATED] = new
+                iso = new
+                if st[j, _ST_ALARM] < 0.5:
+                    st[j, _ST_ALARM] = 1.0
+                    st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+        if conf_ec and st[j, _ST_ALARM] < 0.5:  # detected, not isolated
+            st[j, _ST_ALARM] = 1.0
+            st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+        st[j, _ST_STEP] += 1.0
+        # ---- voting / reconfiguration
+        flux_used = bb  # last finite flux reading if this one is not finite
+        if iso < _ISO_NONE_MAX:
+            if suspect and over_u:
+                g_used = g_m
+            elif suspect and (over_me or over_mc) and not over_ec:
+                g_used = 0.5 * (g_e + g_c)
+            else:
+                g_used = (g_m + g_e + g_c) / 3.0
+        elif iso < _ISO_GAP_MAX:
+            g_used = g_m if (suspect and over_u) else 0.5 * (g_e + g_c)
+        elif iso < _ISO_FLUX_MAX:
+            g_used = g_m
+            if i_ok and g_m > 1e-4:
+                flux_used = kmag * i / g_m
+            else:
+                flux_used = B_o
+        else:
+            g_used = g_m
+        st[j, _ST_GM] = g_m
+        st[j, _ST_GE] = g_e
+        st[j, _ST_GC] = g_c
+        st[j, _ST_GUSED] = g_used
+        st[j, _ST_FUSED] = flux_used
+        gap_out[j] = g_used
+        flux_out[j] = flux_used
+    return gap_out
