@@ -346,14 +346,12 @@ class ClassicalController:
         if self._default_gap:
             gap = self._empty
             use_gap = False
-        elif self.source_flux:
-            gap = np.empty(n)
-            flux = np.empty(n)
-            self.gap_source.step_into(obs2, new[:, _U_PREV], new[:, _N_OWN:], gap, flux)
-            obs2 = np.empty((n, 2))
-            obs2[:, 0] = gap
-            obs2[:, 1] = flux
-            use_gap = True
+        elif self.source_flux:  # the source writes the step's input [gap, flux]
+            ctrl_obs = np.empty((n, 2))
+            self.gap_source.step_into(obs2, new[:, _U_PREV], new[:, _N_OWN:], ctrl_obs)
+            obs2 = ctrl_obs
+            gap = self._empty
+            use_gap = False
         else:
             gap, gs = self.gap_source(obs2, new[:, _U_PREV], new[:, _N_OWN:])
             new[:, _N_OWN:] = gs

@@ -58,9 +58,9 @@ class FluxGapSource(GapSource, Protocol):
     """A :class:`GapSource` that also feeds the inner loop's flux, stepping in place.
 
     ``ClassicalController(..., source_flux=True)`` calls :meth:`step_into` in
-    place of ``__call__``: the outer loop gets its gap and the inner loop its
-    flux (e.g. a virtual flux once the flux sensor is found failed) in place of
-    the flux reading ``obs[:, 1]``.
+    place of ``__call__``: it writes the controller's input ``[gap, flux]``, the
+    outer loop's gap and the inner loop's flux (e.g. a virtual flux once the
+    flux sensor is found failed, in place of the flux reading ``obs[:, 1]``).
 
     Attributes:
         n_states: Number of state entries per env.
@@ -71,7 +71,7 @@ class FluxGapSource(GapSource, Protocol):
     obs_columns: tuple[str, ...]
 
     def step_into(self, obs: np.ndarray, u_prev: np.ndarray, state: np.ndarray,
-                  gap_out: np.ndarray, flux_out: np.ndarray) -> None:
+                  out: np.ndarray) -> None:
         """One step for each env, in place.
 
         Args:
@@ -80,8 +80,8 @@ class FluxGapSource(GapSource, Protocol):
                 (may be a strided view).
             state: This source's rows of the controller state, ``(n_envs, n_states)``
                 (a view into it): advanced in place.
-            gap_out: ``(n_envs,)`` float64: receives the absolute gap [m] for the outer loop.
-            flux_out: ``(n_envs,)`` float64: receives the flux [T] for the inner loop.
+            out: ``(n_envs, 2)`` float64: receives, per env, the absolute gap [m]
+                for the outer loop and the flux [T] for the inner loop.
         """
         ...
 

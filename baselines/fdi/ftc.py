@@ -135,22 +135,20 @@ class FaultTolerantGap:
         if st.shape != (n, self.n_states):
             raise FDIError(f"state must have shape ({n}, {self.n_states}), got {st.shape}")
         u = np.ascontiguousarray(np.broadcast_to(np.asarray(u_prev, dtype=np.float64), (n,)))
-        gap = np.empty(n)
-        flux = np.empty(n)
-        fdi_step(obs, u, st, self._F, self._G, self._H, self._K, self._coef, gap, flux)
-        return gap, flux, st
+        out = np.empty((n, 2))
+        fdi_step(obs, u, st, self._F, self._G, self._H, self._K, self._coef, out)
+        return out[:, 0].copy(), out[:, 1].copy(), st
 
     def step_into(self, obs: np.ndarray, u_prev: np.ndarray, state: np.ndarray,
-                  gap_out: np.ndarray, flux_out: np.ndarray) -> None:
+                  out: np.ndarray) -> None:
         """FluxGapSource: one FDI step in place on ``state`` (the controller's rows, unchecked).
 
-        Writes ``gap_used`` into ``gap_out`` and ``flux_used`` into ``flux_out``
-        (each ``(n,)``); ``obs`` ``(n, >= 3)`` float64 ``[gap, flux, current, ...]``.
+        Writes ``[gap_used, flux_used]`` into ``out`` ``(n, 2)``; ``obs`` ``(n, >= 3)``
+        float64 ``[gap, flux, current, ...]``.
         """
         if not obs.flags.c_contiguous:
             obs = np.ascontiguousarray(obs)
-        fdi_step(obs, u_prev, state, self._F, self._G, self._H, self._K, self._coef,
-                 gap_out, flux_out)
+        fdi_step(obs, u_prev, state, self._F, self._G, self._H, self._K, self._coef, out)
 
     def __call__(self, obs: np.ndarray, u_prev: np.ndarray, state: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:

@@ -174,13 +174,13 @@ def _clipr(r):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def fdi_step(obs, u_prev, st, F, Gv, H, K, c, gap_out, flux_out):  # pragma: no cover
+def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     """Batched FDI update in place on the state rows ``st`` (n, :data:`STATE_FIELDS`).
 
     ``obs`` (n, >= 3) absolute ``[gap, flux, current, ...]``; ``u_prev`` (n,) the
     voltage applied over the last period [V]; ``F, Gv, H, K`` the Kalman model
     and filter-form gain; ``c`` the :data:`COEF_FIELDS` vector. Writes the voted
-    gap into ``gap_out`` (n,) and the inner loop's flux into ``flux_out`` (n,).
+    gap and the inner loop's flux into ``out`` (n, 2) (the controller's ``[gap, flux]``).
     """
     G_o = c[_C_GO]
     B_o = c[_C_BO]
@@ -306,6 +306,6 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, gap_out, flux_out):  # pragma: no 
         st[j, _ST_GC] = g_c
         st[j, _ST_GUSED] = g_used
         st[j, _ST_FUSED] = flux_used
-        gap_out[j] = g_used
-        flux_out[j] = flux_used
-    return gap_out
+        out[j, 0] = g_used
+        out[j, 1] = flux_used
+    return out
