@@ -101,6 +101,9 @@ discrete section coefficients (:func:`~baselines.gains.discrete_coefficients`)."
 
 _SECTION_COEFS = COEF_FIELDS[COEF_FIELDS.index("a_A"):]
 
+_OBS_GAP = 0  # observation columns [gap, flux, ...] (and the step input [gap, flux])
+_OBS_FLUX = 1
+
 _N_OWN = len(STATE_FIELDS)
 _X_A = STATE_FIELDS.index("x_a")
 _X_I = STATE_FIELDS.index("x_i")
@@ -160,8 +163,8 @@ def _step_kernel(obs, gap, use_gap, state, coef, out):  # pragma: no cover - num
     v_hi = coef[_C_VHI]
     clamp = coef[_C_CLAMP] > 0.5
     for j in range(obs.shape[0]):
-        g = (gap[j] if use_gap else obs[j, 0]) - G_o
-        b = obs[j, 1] - B_o
+        g = (gap[j] if use_gap else obs[j, _OBS_GAP]) - G_o
+        b = obs[j, _OBS_FLUX] - B_o
         x_a = state[j, _X_A]
         x_i = state[j, _X_I]
         b_ref = coef[_C_AC] * x_a + coef[_C_AD] * g

@@ -110,6 +110,11 @@ _C_PERS_U = COEF_INDEX["persistence_u"]
 _C_ISO_FC = COEF_INDEX["isolate_flux_current"]
 _C_SUSPECT = COEF_INDEX["suspect_exclusion"]
 
+# observation columns (sensor order)
+_OBS_GAP = SENSORS.index("gap")
+_OBS_FLUX = SENSORS.index("flux")
+_OBS_CURRENT = SENSORS.index("current")
+
 # codes of the ``isolated`` column, consecutive and ascending (the vote tests midpoints)
 _ISO_NONE = -1.0
 _ISO_GAP = float(SENSORS.index("gap"))
@@ -205,9 +210,9 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     suspect = c[_C_SUSPECT] > 0.5
     xp = np.empty(3)
     for j in range(obs.shape[0]):
-        gm_raw = obs[j, 0]
-        b = obs[j, 1]
-        i = obs[j, 2]
+        gm_raw = obs[j, _OBS_GAP]
+        b = obs[j, _OBS_FLUX]
+        i = obs[j, _OBS_CURRENT]
         # ---- Kalman filter (skip a channel's correction if its reading is not finite)
         i_ok = i == i and abs(i) < 1e300
         b_ok = b == b and abs(b) < 1e300
@@ -306,6 +311,6 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         st[j, _ST_GC] = g_c
         st[j, _ST_GUSED] = g_used
         st[j, _ST_FUSED] = flux_used
-        out[j, 0] = g_used
-        out[j, 1] = flux_used
+        out[j, _OBS_GAP] = g_used  # the controller's input [gap, flux]
+        out[j, _OBS_FLUX] = flux_used
     return out
