@@ -167,7 +167,7 @@ class BatchEngine:
         self.fault_rngs: list[np.random.Generator | None] = [None] * n
         self.faultsets: list[FaultSet | None] = [None] * n
         self.configs: list[EpisodeConfig | None] = [None] * n
-        self._faulty = np.zeros(n, dtype=bool)
+        self.faulty = np.zeros(n, dtype=bool)  # per env: its episode has faults
         self._py_faulty = np.zeros(n, dtype=bool)
         self.any_faulty = False
         # Compiled fault slots (fault_kernel): env i owns slots i*K .. i*K + count[i] - 1.
@@ -210,7 +210,7 @@ class BatchEngine:
             if rng is not self.rngs[i]:  # a new generator (reset with a seed): new stream
                 self.rngs[i] = rng
                 self.S[:, i] = seed_state(rng)
-            if cfg.faults or self._faulty[i]:
+            if cfg.faults or self.faulty[i]:
                 self._set_faults(i, cfg, rng)
         first = cfgs[0]
         if all(c is first for c in cfgs):  # the common case: one configuration
@@ -228,7 +228,7 @@ class BatchEngine:
         observe_rows(self.sat, self.X, self.P, self.S, self.CH, self.sens_std, rows, self.Y,
                      self.AUX)
         if self.any_faulty:
-            faulty = [i for i in rows.tolist() if self._faulty[i]]
+            faulty = [i for i in rows.tolist() if self.faulty[i]]
             if faulty:
                 self._apply_faults(faulty)
 
@@ -239,13 +239,13 @@ class BatchEngine:
         self.fault_active[i] = False
         self.fault_label[i] = 0
         if not cfg.faults:
-            self._faulty[i] = False
+            self.faulty[i] = False
             self._py_faulty[i] = False
-            self.any_faulty = bool(self._faulty.any())
+            self.any_faulty = bool(self.faulty.any())
             self.fault_onset[i] = np.inf
             return
         arr = self._arrays(cfg)
-        self._faulty[i] = True
+        self.faulty[i] = True
         self.any_faulty = True
         self.fault_onset[i] = arr.fault_onsets
         if arr.faults_compiled:
@@ -294,7 +294,7 @@ class BatchEngine:
                    self.CH, self.sens_std, self.u_span, self.dt, self.n_substeps, self.Y,
                    self.AUX, self.reward, self.term)
         if self.any_faulty:
-            faulty = self._faulty & active
+            faulty = self.faulty & active
             if faulty.any():
                 self._apply_faults(np.flatnonzero(faulty))
 
@@ -320,7 +320,7 @@ class BatchEngine:
             self.term, steps, limits, self.lo, self.hi, not faults, terminated, truncated,
             rewards, autoreset, obs, block)
         if faults:
-            faulty = self._faulty & active
+            faulty = self.faulty & active
             if faulty.any():
                 self._apply_faults(np.flatnonzero(faulty))
             obs = self.observation()

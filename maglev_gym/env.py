@@ -296,7 +296,7 @@ class MaglevEMSEnv(gym.Env):
         # The info block's layout (functional.INFO_BLOCK_FIELDS): time, the state, AUX but
         # its last row (t_next, the time), G - G_o.
         block = [aux[_T], *x, *aux[:-1], x[_GAP] - self.config.params.G_o]
-        if not eng._faulty[0]:
+        if not eng.faulty[0]:
             n = eng.n_sensors
             active = np.zeros(n, dtype=bool)
             label = np.zeros(n, dtype=np.int64)

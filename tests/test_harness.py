@@ -341,3 +341,26 @@ def test_evaluate_stream_and_vector_split_equal_serial():
     for a, b in zip(serial["per_seed"], stream["per_seed"], strict=True):
         assert all(_close(a[k], b[k]) for k in a), (a, b)
     assert serial["classification"]["overall"] == stream["classification"]["overall"]
+
+
+def test_modules_stay_small():
+    """A module does one job: none of the project's modules is over 800 lines."""
+    big = {n: len(p.read_text().splitlines()) for n, p in _modules().items()}
+    assert not {n: k for n, k in big.items() if k > 800}, big
+
+
+def test_no_reaching_into_privates():
+    """No module reads another object's ``_private`` attribute (``self``/``cls``/``super()``
+    aside): classes talk through their public protocols."""
+    bad = []
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                    and not node.attr.startswith("__")):
+                v = node.value
+                if isinstance(v, ast.Name) and v.id in ("self", "cls"):
+                    continue
+                if isinstance(v, ast.Call) and getattr(v.func, "id", "") == "super":
+                    continue
+                bad.append(f"{name}:{node.lineno} {ast.unparse(node)}")
+    assert not bad, bad

@@ -63,7 +63,7 @@ from baselines.kalman import default_V, default_W, discrete_model
 from baselines.tuning.controller_problem import BIG, CAP, TuningError, check_bounds
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
-from maglev_gym.track import TrackSpec
+from maglev_gym.track import TrackSpec, step_mean_velocities
 
 __all__ = [
     "KALMAN_BOUNDS",
@@ -262,7 +262,7 @@ class KalmanProblem(Problem):
         self.t = det["t"]
         self.gap_det = det["gap"][0]
         self.w_det = np.ascontiguousarray(
-            an._step_mean_velocity(self.t, dt, self.deterministic_track))
+            step_mean_velocities(self.t, dt, self.deterministic_track))
         self.det_denominator = float(np.abs(self.gap_det).sum())
         cl = an.closed_loop(self.gains, p, dt, "discrete", self.method)
         q = self.stochastic_track.intensity
