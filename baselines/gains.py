@@ -47,6 +47,8 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.io import read_json_object
+
 __all__ = [
     "GAIN_FIELDS",
     "GAIN_UNITS",
@@ -299,17 +301,8 @@ def load_gains(name_or_path: str | Path) -> ClassicalGains:
             f"controller {str(name_or_path)!r} is neither a known name ('paper') "
             "nor an existing JSON file"
         )
+    gains = read_json_object(path, "controller file", ControllerError, key="gains")
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ControllerError(f"cannot read controller file {str(path)!r}: {exc}") from exc
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ControllerError(f"controller file {str(path)!r} is not valid JSON: {exc}") from exc
-    if not isinstance(data, dict) or "gains" not in data:
-        raise ControllerError(f"controller file {str(path)!r} must hold an object with 'gains'")
-    try:
-        return ClassicalGains.from_dict(data["gains"])
+        return ClassicalGains.from_dict(gains)
     except ControllerError as exc:
         raise ControllerError(f"controller file {str(path)!r}: {exc}") from exc

@@ -32,6 +32,7 @@ __all__ = [
     "to_jsonable",
     "dumps_json",
     "write_json",
+    "read_json_object",
 ]
 
 
@@ -105,3 +106,30 @@ def dumps_json(data: Any, indent: int | None = 2) -> str:
 def write_json(data: Any, path: str | Path) -> Path:
     """Write ``data`` as strict JSON to ``path`` atomically; returns the path."""
     return atomic_write_text(path, dumps_json(data) + "\n")
+
+
+def read_json_object(path: str | Path, what: str, error: type[Exception] = ValueError,
+                     key: str | None = None) -> Any:
+    """The JSON object in ``path`` (or its entry ``key``), with typed, named errors.
+
+    Args:
+        path: The file.
+        what: What the file is, for the messages (e.g. ``"controller file"``).
+        error: The exception type to raise (the caller's typed error).
+        key: An entry the object must hold; it is returned instead of the object.
+
+    Raises:
+        error: unreadable file (including one that is not UTF-8 text, e.g. a zip),
+            not valid JSON, not an object, or without ``key``.
+    """
+    name = str(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read {what} {name!r}: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise error(f"{what} {name!r} is not valid JSON: {exc}") from exc
+    if not isinstance(data, dict) or (key is not None and key not in data):
+        need = "an object" + ("" if key is None else f" with {key!r}")
+        raise error(f"{what} {name!r} must hold {need}")
+    return data if key is None else data[key]

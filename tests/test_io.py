@@ -52,3 +52,25 @@ def test_encoder_arrays_scalars_nonfinite_paths_dataclasses(tmp_path):
     text = path.read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert json.loads(text)["arr"] == [[1.0, None], [None, -2.5]]
+
+
+def test_read_json_object_typed_errors(tmp_path):
+    from maglev_gym.io import read_json_object
+
+    class MyError(ValueError):
+        pass
+
+    good = tmp_path / "g.json"
+    write_json({"gains": {"a": 1}}, good)
+    assert read_json_object(good, "thing", MyError, key="gains") == {"a": 1}
+    z = tmp_path / "m.zip"
+    z.write_bytes(b"PK\x03\x04\xaa\xff\xfe")
+    cases = [(z, "cannot read thing"), (tmp_path / "none.json", "cannot read thing"),
+             (tmp_path / "bad.json", "not valid JSON"), (tmp_path / "list.json", "an object"),
+             (tmp_path / "nokey.json", "with 'gains'")]
+    (tmp_path / "bad.json").write_text("{nope")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    (tmp_path / "nokey.json").write_text("{}")
+    for path, what in cases:
+        with pytest.raises(MyError, match=what):
+            read_json_object(path, "thing", MyError, key="gains")

@@ -11,7 +11,6 @@ per env and step).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.io import read_json_object
 from maglev_gym.params import EMSParams
 
 __all__ = [
@@ -111,16 +111,9 @@ class FDIThresholds:
             FDIError: missing or unreadable file, or bad content.
         """
         path = Path(path)
+        th = read_json_object(path, "FDI thresholds file", FDIError, key="thresholds")
         try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise FDIError(f"cannot read FDI thresholds file {str(path)!r}: {exc}") from exc
-        except json.JSONDecodeError as exc:
-            raise FDIError(f"FDI thresholds file {str(path)!r} is not valid JSON: {exc}") from exc
-        if not isinstance(data, dict) or "thresholds" not in data:
-            raise FDIError(f"FDI thresholds file {str(path)!r} must hold an object 'thresholds'")
-        try:
-            return cls.from_dict(data["thresholds"])
+            return cls.from_dict(th)
         except FDIError as exc:
             raise FDIError(f"FDI thresholds file {str(path)!r}: {exc}") from exc
 

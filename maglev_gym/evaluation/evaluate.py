@@ -53,7 +53,6 @@ written as ``null``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -78,7 +77,7 @@ from maglev_gym.evaluation.registry import (
     registered_schemes,
 )
 from maglev_gym.evaluation.rollout import EpisodeRecord, rollout, rollout_stream, rollout_vector
-from maglev_gym.io import write_json
+from maglev_gym.io import read_json_object, write_json
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
 
 __all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS"]
@@ -278,13 +277,7 @@ def resolve_scenarios(names: Sequence[str]) -> list[Scenario]:
                 path.suffix.lower() == ".json" or path.is_file()):
             if not path.is_file():
                 raise ScenarioError(f"scenario file {name!r} does not exist")
-            try:
-                data = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise ScenarioError(f"scenario file {name!r} is not valid JSON: {exc}") from exc
-            if not isinstance(data, dict):
-                raise ScenarioError(f"scenario file {name!r} must hold one Scenario dict")
-            found = [Scenario.from_dict(data)]
+            found = [Scenario.from_dict(read_json_object(path, "scenario file", ScenarioError))]
         elif name == "all":
             found = [get_scenario(s) for s in list_scenarios()]
         elif name in list_scenarios():
