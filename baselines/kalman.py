@@ -130,38 +130,34 @@ def _check_cov(name: str, X: Any, n: int) -> np.ndarray:
     return X
 
 
-@njit(cache=True)
-def kalman_step(x, j, o, du, y0, y1, use_i, use_b, F, G, H, K, xp):  # pragma: no cover
-    """One steady-state predict + correct of one env's estimate, in place: the one home
-    of the filter step (:class:`SteadyStateKalman` and the FDI kernel of :mod:`baselines.fdi`).
+@njit(cache=True, inline="always")
+def kalman_step(x0, x1, x2, du, y0, y1, use_i, use_b, F, G, H, K):  # pragma: no cover
+    """One steady-state predict + correct of one env's estimate: the one home of the
+    filter step (:class:`SteadyStateKalman` and the FDI kernel of :mod:`baselines.fdi`).
 
-    ``x[j, o:o + 3]`` holds the posterior ``[i, zdot, gap_dev]``: ``x_p = F x +
-    G du``, then ``x = x_p + K (y - H x_p)``. ``du = u_prev - u_o`` [V]; ``y0``,
-    ``y1``: the current and flux deviations [A, T]; ``use_i`` / ``use_b`` False:
-    that channel is not corrected (its innovation is taken as 0, e.g. a
-    non-finite reading). ``xp``: (3,) scratch.
+    ``x = [x0, x1, x2]`` is the posterior ``[i, zdot, gap_dev]``: ``x_p = F x + G du``,
+    then ``x = x_p + K (y - H x_p)``; returns the new ``(x0, x1, x2)``. ``du =
+    u_prev - u_o`` [V]; ``y0``, ``y1``: the current and flux deviations [A, T];
+    ``use_i`` / ``use_b`` False: that channel is not corrected (its innovation is
+    taken as 0, e.g. a non-finite reading). Scalars in and out, so that the batched
+    loops keep the estimate in registers (an in-place version on the state array
+    made the FDI step 2.5x slower at 1024 envs).
     """
-    for r in range(3):
-        s = G[r] * du
-        for c in range(3):
-            s += F[r, c] * x[j, o + c]
-        xp[r] = s
-    e0 = 0.0
-    e1 = 0.0
-    if use_i:
-        e0 = y0 - (H[0, 0] * xp[0] + H[0, 1] * xp[1] + H[0, 2] * xp[2])
-    if use_b:
-        e1 = y1 - (H[1, 0] * xp[0] + H[1, 1] * xp[1] + H[1, 2] * xp[2])
-    for r in range(3):
-        x[j, o + r] = xp[r] + K[r, 0] * e0 + K[r, 1] * e1
+    p0 = G[0] * du + F[0, 0] * x0 + F[0, 1] * x1 + F[0, 2] * x2
+    p1 = G[1] * du + F[1, 0] * x0 + F[1, 1] * x1 + F[1, 2] * x2
+    p2 = G[2] * du + F[2, 0] * x0 + F[2, 1] * x1 + F[2, 2] * x2
+    e0 = y0 - (H[0, 0] * p0 + H[0, 1] * p1 + H[0, 2] * p2) if use_i else 0.0
+    e1 = y1 - (H[1, 0] * p0 + H[1, 1] * p1 + H[1, 2] * p2) if use_b else 0.0
+    return (p0 + K[0, 0] * e0 + K[0, 1] * e1, p1 + K[1, 0] * e0 + K[1, 1] * e1,
+            p2 + K[2, 0] * e0 + K[2, 1] * e1)
 
 
 @njit(cache=True)
 def _kf_kernel(x, y, du, F, G, H, K):  # pragma: no cover - numba
     """Batched predict + correct in place on ``x`` (n, 3). y: (n, 2), du: (n,)."""
-    xp = np.empty(3)
     for j in range(x.shape[0]):
-        kalman_step(x, j, 0, du[j], y[j, 0], y[j, 1], True, True, F, G, H, K, xp)
+        x[j, 0], x[j, 1], x[j, 2] = kalman_step(x[j, 0], x[j, 1], x[j, 2], du[j], y[j, 0],
+                                                y[j, 1], True, True, F, G, H, K)
     return x
 
 

@@ -208,7 +208,6 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     kpu = c[_C_PERS_U]
     iso_fc = c[_C_ISO_FC] > 0.5
     suspect = c[_C_SUSPECT] > 0.5
-    xp = np.empty(3)
     for j in range(obs.shape[0]):
         gm_raw = obs[j, _OBS_GAP]
         b = obs[j, _OBS_FLUX]
@@ -216,11 +215,12 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         # ---- Kalman filter (skip a channel's correction if its reading is not finite)
         i_ok = i == i and abs(i) < 1e300
         b_ok = b == b and abs(b) < 1e300
-        kalman_step(st, j, _ST_X, u_prev[j] - u_o, i - I_o, b - B_o, i_ok, b_ok,
-                    F, Gv, H, K, xp)
-        for r in range(3):
-            if not abs(st[j, _ST_X + r]) < 1e6:
-                st[j, _ST_X + r] = 0.0
+        x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
+                                 u_prev[j] - u_o, i - I_o, b - B_o, i_ok, b_ok, F, Gv, H, K)
+        # a diverged estimate restarts from the operating point
+        st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
+        st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
+        st[j, _ST_X + 2] = x2 if abs(x2) < 1e6 else 0.0
         # ---- three gap signals
         g_m = _clipg(gm_raw, lim)
         g_e = _clipg(G_o + st[j, _ST_X_GAP], lim)
