@@ -241,7 +241,8 @@ def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float =
     ``paper-ftc`` keeps the suspension on ``paper-gap-failure-gradient``; each
     filter of ``filters`` runs offline on the recorded current, flux and
     applied voltage (it never uses the failing gap sensor). Top: true,
-    measured and estimated gaps; bottom: estimation errors. Written atomically.
+    measured and estimated gaps; below: each filter's estimation error in a panel of
+    its own. Written atomically.
     """
     import matplotlib
 
@@ -255,23 +256,32 @@ def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float =
                   env_kwargs={"dt": dt})
     t = np.asarray(rec.t)
     g = (np.asarray(rec.gap) - rec.G_o) * 1e3
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    # one error panel per filter: overlaid, the noisier error hid the other
+    n_f = len(filters)
+    fig, axes = plt.subplots(1 + n_f, 1, figsize=(8, 3.5 + 2.2 * n_f), sharex=True,
+                             gridspec_kw={"height_ratios": [3] + [2] * n_f})
+    ax1 = axes[0]
     ax1.plot(t, (np.asarray(rec.measured_gap) - rec.G_o) * 1e3, lw=0.6, color="0.6",
              label="measured (sensor fails at 1 s)")
     ax1.plot(t, g, color="k", lw=1.5, label="true")
-    for name, kf in filters.items():
+    for k, (name, kf) in enumerate(filters.items()):
         est = _offline_estimate(rec, kf) * 1e3
-        ax1.plot(t, est, lw=1.0, label=f"Kalman estimate, {name}")
-        ax2.plot(t, est - g, lw=0.8, label=f"{name}: rms {np.sqrt(np.mean((est - g) ** 2)):.3f} mm")
+        ax1.plot(t, est, lw=1.0, ls=("-", "--", ":")[k % 3], color=f"C{k}",
+                 label=f"Kalman estimate, {name}")
+        ax = axes[1 + k]
+        ax.plot(t, est - g, lw=0.6, color=f"C{k}",
+                label=f"{name}: rms {np.sqrt(np.mean((est - g) ** 2)):.3f} mm")
+        ax.set_ylabel("estimate - true [mm]")
+        ax.legend(fontsize=8, loc="upper right")
     ax1.axvline(1.0, color="r", ls=":", lw=1)
     ax1.set_ylabel("gap deviation G - G_o [mm]")
     ax1.set_ylim(-20, 12)
     ax1.legend(fontsize=8, loc="lower left")
     ax1.set_title("paper-gap-failure-gradient (paper-ftc in the loop, seed 0)")
-    ax2.set_ylabel("estimate - true [mm]")
-    ax2.set_xlabel("time [s]")
-    ax2.legend(fontsize=8)
-    for ax in (ax1, ax2):
+    axes[-1].set_xlabel("time [s]")
+    for ax in axes[1:]:
+        ax.sharey(axes[1])
+    for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     path = Path(path)

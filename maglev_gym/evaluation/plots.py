@@ -153,32 +153,46 @@ def plot_gap_errors(records: Mapping[str, EpisodeRecord], label: str,
 
 def plot_gap_signals(rec: EpisodeRecord, label: str,
                      path: str | Path) -> tuple[Path | None, list[str]]:
-    """(c) Measured, estimated, calculated and true gap [mm] on the gap-failure scenario."""
+    """(c) Measured, estimated, calculated, used and true gap [mm] on the gap-failure
+    scenario; beneath, each gap signal's error against the true gap in a panel of its
+    own (on top of each other they hide one another)."""
     notes: list[str] = []
     meas = rec.measured_gap
     if meas is None:
         return None, [f"{label}/{rec.scenario}: observations not recorded"]
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(rec.t, _mm(meas), label="measured", lw=0.8)
     est = _estimated(rec)
-    if est is not None:
-        ax.plot(rec.t, _mm(est), label="estimated (Kalman)", lw=1.0)
-    else:
+    if est is None:
         notes.append(f"{label}/{rec.scenario}: no 'gap_estimated' signal; estimate not drawn")
     calc, how = _calculated(rec)
-    if calc is not None:
-        ax.plot(rec.t, _mm(calc), label=f"calculated ({how})", lw=1.0)
-    if "gap_used" in rec.signals:
-        ax.plot(rec.t, _mm(rec.signals["gap_used"]), label="used by controller", lw=1.0, ls="--")
+    signals = [(name, sig) for name, sig in (
+        ("estimated (Kalman)", est), (f"calculated ({how})", calc),
+        ("used by controller", rec.signals.get("gap_used"))) if sig is not None]
+    plt = _pyplot()
+    fig, axes = plt.subplots(1 + len(signals), 1, sharex=True,
+                             figsize=(8, 4 + 1.8 * len(signals)), squeeze=False,
+                             gridspec_kw={"height_ratios": [3] + [1.6] * len(signals)})
+    ax = axes[0, 0]
+    ax.plot(rec.t, _mm(meas), label="measured", lw=0.8, color="0.55")
+    for k, (name, sig) in enumerate(signals):
+        ax.plot(rec.t, _mm(sig), label=name, lw=1.0, color=f"C{k}", ls=("-", "--", ":")[k % 3])
     ax.plot(rec.t, _mm(rec.gap), label="true", color="k", lw=1.2)
-    if np.isfinite(rec.fault_onset):
-        ax.axvline(rec.fault_onset, color="r", ls=":", label="fault onset")
+    for k, (name, sig) in enumerate(signals):
+        axe = axes[1 + k, 0]
+        err = _mm(np.asarray(sig) - rec.gap)
+        rms_err = float(np.sqrt(np.nanmean(err * err)))
+        axe.plot(rec.t, err, lw=0.6, color=f"C{k}", label=f"{name} - true: rms {rms_err:.3f} mm")
+        axe.axhline(0.0, color="k", lw=0.5)
+        axe.set_ylabel("error [mm]")
+        axe.legend(loc="upper right", fontsize="small")
+        axe.sharey(axes[1, 0])
+    for a in axes[:, 0]:
+        if np.isfinite(rec.fault_onset):
+            a.axvline(rec.fault_onset, color="r", ls=":", label="fault onset" if a is ax else None)
+        a.grid(True, alpha=0.3)
     end = f"; {rec.termination_reason} at {rec.t[-1]:.3f} s" if rec.terminated else ""
     ax.set_title(f"{label}: gap signals on {rec.scenario}{end}")
-    ax.set_xlabel("time [s]")
+    axes[-1, 0].set_xlabel("time [s]")
     ax.set_ylabel("gap [mm]")
-    ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     fig.tight_layout()
     return save_figure(fig, path), notes
