@@ -52,6 +52,7 @@ from maglev_gym.io import read_json_object
 __all__ = [
     "GAIN_FIELDS",
     "GAIN_UNITS",
+    "GAIN_RANGES",
     "DISCRETISATIONS",
     "ControllerError",
     "ClassicalGains",
@@ -73,6 +74,19 @@ GAIN_UNITS: dict[str, str] = {"G_i": "V/T", "t_i": "s", "G_p": "T/m", "k": "-", 
 
 DISCRETISATIONS: tuple[str, ...] = ("tustin", "zoh")
 
+GAIN_RANGES: dict[str, tuple[float, float]] = {
+    "G_i": (1.0, 1e7),
+    "t_i": (1e-6, 100.0),
+    "G_p": (1e-3, 1e4),
+    "k": (1e-2, 1e4),
+    "tau": (1e-5, 100.0),
+}
+"""Physically plausible range ``[low, high]`` of each gain (natural units): two
+decades beyond each side of the tuner's search bounds
+(:data:`baselines.tuning.controller_problem.CONTROLLER_BOUNDS`: G_i 1e2..1e5 V/T,
+t_i 1e-4..1 s, G_p 0.1..100 T/m, k 1..100, tau 1e-3..1 s). The published gains
+(:data:`PAPER_GAINS`) lie well inside; a value outside (e.g. 1e300) is rejected."""
+
 class ControllerError(ValueError):
     """Invalid controller gains, configuration or controller file."""
 
@@ -88,6 +102,13 @@ class ClassicalGains:
         G_p: Phase-advance gain [T/m] (> 0).
         k: Advance ratio [-] (> 0; lead for k > 1).
         tau: Phase-advance pole time constant [s] (> 0).
+
+    Each gain must be a finite number within its plausible range
+    :data:`GAIN_RANGES`.
+
+    Raises:
+        ControllerError: a non-number, or a value outside its range (the
+            message names the gain, the value and the range).
     """
 
     G_i: float
@@ -105,6 +126,12 @@ class ClassicalGains:
             if not (math.isfinite(v) and v > 0):
                 raise ControllerError(
                     f"ClassicalGains.{name} = {v!r} [{GAIN_UNITS[name]}] must be finite and > 0"
+                )
+            lo, hi = GAIN_RANGES[name]
+            if not lo <= v <= hi:
+                raise ControllerError(
+                    f"ClassicalGains.{name} = {v!r} [{GAIN_UNITS[name]}] is not physically "
+                    f"plausible: allowed [{lo:g}, {hi:g}] {GAIN_UNITS[name]} (GAIN_RANGES)"
                 )
             object.__setattr__(self, name, v)
 

@@ -89,16 +89,17 @@ NOISELESS: dict[str, Any] = {"sensors": {"gap_noise": 0.0, "flux_noise": 0.0,
 """``env_kwargs`` of ``--noiseless``."""
 
 
-def _result(rows: list[dict[str, Any]], seeds: Sequence[int], transient: float,
+def _result(rows: list[dict[str, Any]], seeds: Sequence[int], transient: float | None,
             classification: dict[str, Any] | None, **meta: Any) -> dict[str, Any]:
     metric_rows = [{k: r[k] for k in METRIC_KEYS} for r in rows]
-    return {**meta, "seeds": list(seeds), "transient": transient,
+    return {**meta, "seeds": list(seeds),
+            "transient": TRANSIENT if transient is None else transient,
             "metrics": aggregate(metric_rows), "ci95": confidence_intervals(metric_rows),
             "classification": classification, "per_seed": rows}
 
 
 def _run(policy: Policy, scenarios: Any, seeds: list[int], *, vector: bool, stream: bool,
-         transient: float, env_kwargs: dict[str, Any] | None
+         transient: float | None, env_kwargs: dict[str, Any] | None
          ) -> tuple[list[dict[str, Any]], dict[str, Any] | None, list[EpisodeRecord]]:
     """Per-episode rows, classification summary and (unless streaming) the records."""
     if stream:
@@ -127,7 +128,7 @@ def evaluate(
     spec: str = "",
     vector: bool = False,
     stream: bool = False,
-    transient: float = TRANSIENT,
+    transient: float | None = None,
     keep: Sequence[int] = (),
     env_kwargs: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[int, EpisodeRecord]]:
@@ -143,7 +144,8 @@ def evaluate(
         stream: Use :func:`~maglev_gym.evaluation.rollout.rollout_stream`
             (vector, no traces kept: memory independent of the episode length;
             the same figures; ``keep`` is then unavailable).
-        transient: RMS transient [s].
+        transient: RMS transient [s] (``None``: the default; a given one longer
+            than a full-length episode raises ``MetricsError``).
         keep: Seeds whose records to return (e.g. ``(0,)`` for the plots).
         env_kwargs: Extra env keyword arguments.
 
@@ -164,7 +166,7 @@ def evaluate(
 
 def evaluate_split(policy: Policy, split: str, episodes: int, *, label: str = "",
                    spec: str = "", vector: bool = False, stream: bool = False,
-                   transient: float = TRANSIENT, env_kwargs: dict[str, Any] | None = None
+                   transient: float | None = None, env_kwargs: dict[str, Any] | None = None
                    ) -> tuple[dict[str, Any], list[EpisodeRecord]]:
     """Score ``policy`` on the first ``episodes`` fixed scenarios of ``split``.
 
@@ -259,9 +261,19 @@ def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentPar
                         "length; same figures; no --plots)")
     p.add_argument("--noiseless", action="store_true",
                    help="set every sensor's noise std to 0")
-    p.add_argument("--transient", type=float, default=TRANSIENT, metavar="T",
+    p.add_argument("--transient", type=float, default=None, metavar="T",
                    help=f"start-up transient [s] excluded from RMS figures (default {TRANSIENT})")
     return p
+
+
+def _episode_lengths(args: Any, scenarios: Sequence[Scenario]) -> list[tuple[str, float]]:
+    """``(name, full episode length [s])`` of what the command line runs: a
+    scenario's duration, else the registered time limit (5000 steps of 1 ms)."""
+    from maglev_gym.scenarios import EPISODE_DURATION
+
+    if args.split:
+        return [(f"the {args.split} split", EPISODE_DURATION)]
+    return [(sc.name, sc.duration if sc.duration is not None else 5.0) for sc in scenarios]
 
 
 def resolve_scenarios(names: Sequence[str]) -> list[Scenario]:
@@ -328,12 +340,17 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
         parser.error("--stream keeps no traces to plot: drop --plots or --stream")
     if args.episodes is not None and (args.split is None or args.episodes < 1):
         parser.error(f"--episodes {args.episodes}: needs --split and must be >= 1")
-    if not (math.isfinite(args.transient) and args.transient >= 0):
+    if args.transient is not None and not (math.isfinite(args.transient)
+                                           and args.transient >= 0):
         parser.error(f"--transient {args.transient}: must be a finite number >= 0")
     try:
         scenarios = resolve_scenarios(args.scenario) if args.scenario else []
     except ScenarioError as exc:
         parser.error(f"--scenario: {exc}")
+    for name, length in _episode_lengths(args, scenarios):
+        if args.transient is not None and args.transient > length:
+            parser.error(f"--transient {args.transient:g}: longer than the episode of {name} "
+                         f"({length:g} s); must lie in [0, {length:g}] s")
     policies = make_policies(args.policy, parser)
     env_kwargs = NOISELESS if args.noiseless else None
     results: list[dict[str, Any]] = []
@@ -371,7 +388,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
                 _log(f"[{i}/{n_total}] {sc.name} / {label}: {len(seeds)} seeds in "
                      f"{time.perf_counter() - t0:.1f} s")
         where = f"seeds 0..{args.seeds - 1}"
-    print(f"Means over {where} (RMS after {args.transient:g} s"
+    print(f"Means over {where} (RMS after "
+          f"{TRANSIENT if args.transient is None else args.transient:g} s"
           f"{'; noiseless sensors' if args.noiseless else ''}; '-': does not exist):")
     print(format_table(results))
     _log(f"total {time.perf_counter() - t_start:.1f} s")

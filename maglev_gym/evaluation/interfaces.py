@@ -56,11 +56,18 @@ class Policy(Protocol):
 
 
 class Diagnosis(NamedTuple):
-    """Per-env diagnosis (module docstring)."""
+    """Per-env diagnosis (module docstring).
+
+    ``isolated_mask`` (optional, default ``None``): ``(n_envs, n_sensors)`` bool,
+    the set of isolated sensors of a diagnoser that can isolate several at once;
+    when given, the metrics score it instead of ``isolated``
+    (:func:`maglev_gym.evaluation.metrics.isolation_correct`).
+    """
 
     alarm: np.ndarray
     isolated: np.ndarray
     fault_type: np.ndarray
+    isolated_mask: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -84,21 +91,32 @@ class SignalProvider(Protocol):
 def as_diagnosis(value: Any, n: int) -> Diagnosis:
     """A :class:`Diagnosis` of ``n`` envs from what ``diagnosis()`` returned.
 
-    Accepts a 3-tuple (or :class:`Diagnosis`) or a 2-tuple ``(alarm, isolated)``
-    (fault type then unknown wherever it alarms).
+    Accepts a 4-tuple ``(alarm, isolated, fault_type, isolated_mask)`` (or
+    :class:`Diagnosis`; ``isolated_mask`` may be ``None``), a 3-tuple or a 2-tuple
+    ``(alarm, isolated)`` (fault type then unknown wherever it alarms).
 
     Raises:
-        TypeError: anything else, or arrays of the wrong size.
+        TypeError: anything else, or arrays of the wrong size (``isolated_mask``
+            must have ``n`` rows).
     """
-    if not isinstance(value, tuple) or len(value) not in (2, 3):
-        raise TypeError(f"diagnosis() must return (alarm, isolated[, fault_type]), got {value!r}")
+    if not isinstance(value, tuple) or len(value) not in (2, 3, 4):
+        raise TypeError(f"diagnosis() must return (alarm, isolated[, fault_type"
+                        f"[, isolated_mask]]), got {value!r}")
     alarm = np.asarray(value[0], dtype=bool).reshape(-1)
     isolated = np.asarray(value[1], dtype=np.int64).reshape(-1)
-    if len(value) == 3:
+    if len(value) >= 3:
         ftype = np.asarray(value[2], dtype=np.int64).reshape(-1)
     else:
         ftype = np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64)
     for name, a in (("alarm", alarm), ("isolated", isolated), ("fault_type", ftype)):
         if a.size != n:
             raise TypeError(f"diagnosis() {name} has {a.size} entries for {n} env(s)")
-    return Diagnosis(alarm, isolated, ftype)
+    mask = value[3] if len(value) == 4 else None
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.ndim == 1 and n == 1:
+            mask = mask[None, :]
+        if mask.ndim != 2 or mask.shape[0] != n:
+            raise TypeError(f"diagnosis() isolated_mask has shape {mask.shape}; expected "
+                            f"({n}, n_sensors)")
+    return Diagnosis(alarm, isolated, ftype, mask)

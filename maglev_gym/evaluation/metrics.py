@@ -60,11 +60,23 @@ diagnosis after it has seen the observation at ``t_k``.
   ``t_k < onset``, i.e. before the fault (over the whole episode when there is
   no fault in it). ``None`` when the policy has no diagnoser (the figure does
   not exist; tables print ``-``).
-* ``isolation_correct`` (bool or ``None``): whether the sensor isolated at
-  the end of the episode (``isolated[-1]``, an index into the observation's
-  sensors, ``-1`` for none) is right: with a fault in the episode, it is one
-  of the faulty sensors; without one, nothing is isolated. ``None`` when the
-  policy has no diagnoser.
+* ``isolation_correct`` (bool or ``None``): whether the set of sensors
+  isolated at the end of the episode equals the set of faulty sensors. The
+  isolated set is read from ``isolated_mask[-1]`` (per-sensor flags, for a
+  diagnoser that isolates several sensors) when the record has one, else from
+  ``isolated[-1]`` (an index into the observation's sensors, ``-1`` for none:
+  the empty set). The faulty set holds the sensors of the faults whose onset
+  lies within the episode (``fault_sensor_onsets``; without it, every sensor of
+  ``fault_sensors`` once the earliest onset is in the episode). So with a
+  fault in the episode, isolating one of two faulty sensors is *not* correct
+  (a single-sensor diagnoser can never be right on a two-sensor fault); without
+  one, nothing may be isolated. ``None`` when the policy has no diagnoser.
+
+The RMS window must exist: a ``transient`` given explicitly that is longer
+than an episode that ran its full length (truncated, not terminated) raises
+:class:`MetricsError` naming both. An episode ended early by termination may
+end before the window, and so may a short episode under the default transient
+(``transient=None``, :data:`TRANSIENT`): their RMS figures are ``NaN``.
 * ``duration`` [s]: time of the last sample (the episode's length).
 
 :func:`aggregate` averages these over seeds (see there).
@@ -98,6 +110,9 @@ __all__ = [
     "detection_delay",
     "false_alarms",
     "isolation_correct",
+    "isolated_set",
+    "faulty_set",
+    "check_window",
     "episode_metrics",
     "aggregate",
     "confidence_intervals",
@@ -152,6 +167,8 @@ class RecordLike(Protocol):
     voltage: np.ndarray
     alarm: np.ndarray | None
     isolated: np.ndarray | None
+    # optional: ``isolated_mask`` (n, n_sensors) bool, ``fault_sensor_onsets``
+    # (earliest onset per entry of ``fault_sensors``), read with getattr
     G_o: float
     I_eq: float
     u_o: float
@@ -340,29 +357,86 @@ def false_alarms(t: Any, alarm: Any, onset: float = math.inf) -> int:
     return int(np.count_nonzero(rising & (t < onset)))
 
 
-def isolation_correct(
-    isolated: Any, fault_sensors: Sequence[int], fault_in_episode: bool
-) -> bool:
-    """Whether the final isolation is right (module docstring).
+def isolated_set(isolated: Any = None, isolated_mask: Any = None) -> frozenset[int]:
+    """The set of sensors isolated at the last sample.
 
-    Args:
-        isolated: Per-sample isolated sensor index (``-1`` for none).
-        fault_sensors: Indices of the faulty sensors.
-        fault_in_episode: Whether a fault started within the episode.
+    ``isolated_mask`` (``(n, n_sensors)`` bool, or one row ``(n_sensors,)``) wins
+    when given; else ``isolated`` (``(n,)`` int, ``-1`` none, or one int).
+
+    Raises:
+        MetricsError: both ``None``, or an empty array.
     """
+    if isolated_mask is not None:
+        m = np.asarray(isolated_mask, dtype=bool)
+        if m.size == 0:
+            raise MetricsError("isolated_mask is empty")
+        last_row = m.reshape(-1) if m.ndim <= 1 else m.reshape(-1, m.shape[-1])[-1]
+        return frozenset(int(j) for j in np.flatnonzero(last_row))
+    if isolated is None:
+        raise MetricsError("isolated_set() needs isolated or isolated_mask")
     iso = np.asarray(isolated).reshape(-1)
     if iso.size == 0:
         raise MetricsError("isolated is empty")
     last = int(iso[-1])
-    if fault_in_episode and fault_sensors:
-        return last in {int(s) for s in fault_sensors}
-    return last < 0
+    return frozenset() if last < 0 else frozenset((last,))
+
+
+def faulty_set(fault_sensors: Sequence[int], t_end: float, onset: float,
+               sensor_onsets: Sequence[float] | None = None) -> frozenset[int]:
+    """The sensors whose fault starts within an episode ending at ``t_end``.
+
+    Args:
+        fault_sensors: Indices of the scenario's faulty sensors.
+        t_end: Time of the episode's last sample [s].
+        onset: Earliest fault onset [s] (``inf``: none).
+        sensor_onsets: Earliest onset per entry of ``fault_sensors``; ``None``:
+            all of them once ``onset`` is within the episode.
+    """
+    if not (math.isfinite(onset) and onset <= t_end):
+        return frozenset()
+    if sensor_onsets is None:
+        return frozenset(int(s) for s in fault_sensors)
+    return frozenset(int(s) for s, o in zip(fault_sensors, sensor_onsets, strict=True)
+                     if float(o) <= t_end)
+
+
+def isolation_correct(
+    isolated: Any, fault_sensors: Sequence[int], fault_in_episode: bool,
+    isolated_mask: Any = None,
+) -> bool:
+    """Whether the final isolation is right (module docstring): the isolated set
+    equals the faulty set.
+
+    Args:
+        isolated: Per-sample isolated sensor index (``-1`` for none), or ``None``
+            with ``isolated_mask``.
+        fault_sensors: Indices of the faulty sensors (of the faults in the episode).
+        fault_in_episode: Whether a fault started within the episode.
+        isolated_mask: Per-sample per-sensor isolation flags ``(n, n_sensors)``
+            (wins over ``isolated``), or ``None``.
+    """
+    got = isolated_set(isolated, isolated_mask)
+    want = frozenset(int(s) for s in fault_sensors) if fault_in_episode else frozenset()
+    return got == want
+
+
+def check_window(transient: float, t_end: float, ran_full_length: bool) -> None:
+    """Reject a transient that leaves no RMS window in a full-length episode.
+
+    Raises:
+        MetricsError: ``ran_full_length`` and ``transient > t_end`` (the message
+            names the transient and the episode length).
+    """
+    if ran_full_length and transient > t_end:
+        raise MetricsError(f"transient = {transient!r} s is longer than the episode "
+                           f"({t_end!r} s): no sample is left for the RMS figures; "
+                           f"allowed: 0 <= transient <= {t_end!r} s")
 
 
 # ------------------------------------------------------------------ episode
 def episode_metrics(
     record: RecordLike,
-    transient: float = TRANSIENT,
+    transient: float | None = None,
     settle_frac: float = SETTLE_FRAC,
     settle_floor: float = SETTLE_FLOOR,
 ) -> dict[str, Any]:
@@ -370,9 +444,16 @@ def episode_metrics(
 
     Args:
         record: A :class:`~maglev_gym.evaluation.rollout.EpisodeRecord` (see :class:`RecordLike`).
-        transient: Start-up transient [s] excluded from the RMS figures.
+        transient: Start-up transient [s] excluded from the RMS figures;
+            ``None``: :data:`TRANSIENT`. A given transient longer than an
+            episode that ran its full length raises; the default does not (a
+            short episode then has ``NaN`` RMS figures).
         settle_frac: Settling band fraction of the peak.
         settle_floor: Settling band floor [m].
+
+    Raises:
+        MetricsError: bad shapes or arguments, or a given ``transient`` beyond
+            the end of a full-length episode (the message names both).
 
     Returns:
         Dict with exactly the keys :data:`METRIC_KEYS`: floats, ``survived``
@@ -384,15 +465,26 @@ def episode_metrics(
     cur = _vec("current", record.current)
     volt = _vec("voltage", record.voltage)
     _same_length(t, gap=gap, zddot=zdd, current=cur, voltage=volt)
+    strict = transient is not None
+    transient = TRANSIENT if transient is None else transient
+    _check_transient(transient)
     onset = float(record.fault_onset)
     in_ep = _fault_in_episode(t, onset)
+    if strict and t.size:
+        check_window(float(transient), float(t[-1]),
+                     bool(record.truncated and not record.terminated))
     if record.alarm is None:  # no detector: neither figure exists ("-", never 0)
         delay, n_false = math.nan, None
     else:
         delay = detection_delay(t, record.alarm, onset)
         n_false = false_alarms(t, record.alarm, onset if in_ep else math.inf)
-    iso = (None if record.isolated is None
-           else isolation_correct(record.isolated, record.fault_sensors, in_ep))
+    mask = getattr(record, "isolated_mask", None)
+    if record.isolated is None and mask is None:
+        iso = None
+    else:
+        want = faulty_set(record.fault_sensors, float(t[-1]) if t.size else -math.inf, onset,
+                          getattr(record, "fault_sensor_onsets", None))
+        iso = isolated_set(record.isolated, mask) == want
     return {
         "zddot_rms": zddot_rms(t, zdd, transient),
         "i_rms": i_rms(t, cur, record.I_eq, transient),
@@ -529,8 +621,10 @@ class StreamingMetrics:
     """
 
     def __init__(self, meta: Sequence[Mapping[str, Any]], diagnoser: bool,
-                 transient: float = TRANSIENT, settle_frac: float = SETTLE_FRAC,
+                 transient: float | None = None, settle_frac: float = SETTLE_FRAC,
                  settle_floor: float = SETTLE_FLOOR) -> None:
+        self.strict = transient is not None
+        transient = TRANSIENT if transient is None else transient
         _check_transient(transient)
         if not 0.0 < settle_frac < 1.0:
             raise MetricsError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
@@ -544,7 +638,8 @@ class StreamingMetrics:
 
         self.G_o, self.I_eq, self.u_o = col("G_o"), col("I_eq"), col("u_o")
         self.onset, self.start = col("fault_onset"), col("gradient_start")
-        self.fault_sensors = [frozenset(int(s) for s in m["fault_sensors"]) for m in meta]
+        self.fault_sensors = [tuple(int(s) for s in m["fault_sensors"]) for m in meta]
+        self.sensor_onsets = [m.get("fault_sensor_onsets") for m in meta]
         self.sq = {k: np.zeros(n) for k in ("zddot", "current", "gap")}
         self.count = np.zeros(n, dtype=np.int64)
         self.samples = np.zeros(n, dtype=np.int64)
@@ -558,11 +653,14 @@ class StreamingMetrics:
         self.delay = np.full(n, np.nan)
         self.false_alarms = np.zeros(n, dtype=np.int64)
         self.isolated = np.full(n, -1, dtype=np.int64)
+        self.isolated_mask: np.ndarray | None = None  # (n, n_sensors) once a mask is given
 
     def add(self, valid: np.ndarray, t: np.ndarray, gap: np.ndarray, zddot: np.ndarray,
             current: np.ndarray, voltage: np.ndarray, alarm: np.ndarray | None = None,
-            isolated: np.ndarray | None = None) -> None:
-        """Add one sample of every episode where ``valid`` (arrays ``(n,)``)."""
+            isolated: np.ndarray | None = None,
+            isolated_mask: np.ndarray | None = None) -> None:
+        """Add one sample of every episode where ``valid`` (arrays ``(n,)``;
+        ``isolated_mask`` ``(n, n_sensors)`` bool, optional)."""
         v = np.asarray(valid, dtype=bool)
         t = np.asarray(t, dtype=np.float64)
         dev = np.asarray(gap, dtype=np.float64) - self.G_o
@@ -592,7 +690,13 @@ class StreamingMetrics:
             self.delay[first] = t[first] - self.onset[first]
             self.false_alarms[rising & (t < self.onset)] += 1
             self.prev_alarm[v] = al[v]
-            self.isolated[v] = np.asarray(isolated, dtype=np.int64)[v]
+            if isolated is not None:
+                self.isolated[v] = np.asarray(isolated, dtype=np.int64)[v]
+            if isolated_mask is not None:
+                m = np.asarray(isolated_mask, dtype=bool).reshape(len(v), -1)
+                if self.isolated_mask is None:
+                    self.isolated_mask = np.zeros(m.shape, dtype=bool)
+                self.isolated_mask[v] = m[v]
 
     def result(self, i: int, terminated: bool, truncated: bool) -> dict[str, Any]:
         """The metrics dict of episode ``i`` (keys :data:`METRIC_KEYS`)."""
@@ -600,6 +704,8 @@ class StreamingMetrics:
             return math.sqrt(self.sq[k][i] / self.count[i]) if self.count[i] else math.nan
 
         n_s = int(self.samples[i])
+        if self.strict and n_s:
+            check_window(self.transient, float(self.t_last[i]), bool(truncated and not terminated))
         onset = float(self.onset[i])
         in_ep = n_s > 0 and math.isfinite(onset) and onset <= float(self.t_last[i])
         peak = float(self.gap_peak[i]) if n_s else math.nan
@@ -614,8 +720,11 @@ class StreamingMetrics:
         if self.diag:
             delay = float(self.delay[i]) if in_ep else math.nan
             n_false = int(self.false_alarms[i])
-            last, fs = int(self.isolated[i]), self.fault_sensors[i]
-            iso: bool | None = (last in fs) if (in_ep and fs) else (last < 0)
+            want = faulty_set(self.fault_sensors[i], float(self.t_last[i]) if n_s else -math.inf,
+                              onset, self.sensor_onsets[i])
+            got = (isolated_set(isolated_mask=self.isolated_mask[i])
+                   if self.isolated_mask is not None else isolated_set(self.isolated[i]))
+            iso: bool | None = got == want
         else:
             delay, n_false, iso = math.nan, None, None
         return {

@@ -73,6 +73,8 @@ class EpisodeRecord:
         action: Policy action ``(n,)`` (the last one is not applied; or ``None``).
         alarm: Diagnoser alarm ``(n,)`` bool, ``None`` without a diagnoser.
         isolated: Diagnoser's isolated sensor ``(n,)`` int (-1 none), or ``None``.
+        isolated_mask: Diagnoser's isolated sensors ``(n, n_sensors)`` bool, when its
+            :class:`~maglev_gym.evaluation.interfaces.Diagnosis` gives one; else ``None``.
         fault_type: Diagnoser's diagnosed fault type code ``(n,)`` (-1 unknown), or ``None``.
         signals: The policy's exposed signals, name -> ``(n,)``.
         terminated: The episode ended by termination.
@@ -89,6 +91,7 @@ class EpisodeRecord:
             gradient, or roughness too: no settling time then).
         fault_onset: Earliest fault onset of the scenario [s] (``inf``: no fault).
         fault_sensors: Indices of the sensors the scenario's faults act on.
+        fault_sensor_onsets: Earliest fault onset [s] of each entry of ``fault_sensors``.
         sensor_names: Observation's sensor names.
     """
 
@@ -121,6 +124,8 @@ class EpisodeRecord:
     isolated: np.ndarray | None = None
     fault_type: np.ndarray | None = None
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    isolated_mask: np.ndarray | None = None
+    fault_sensor_onsets: tuple[float, ...] | None = None
 
     @property
     def gap_deviation(self) -> np.ndarray:
@@ -201,17 +206,25 @@ def _env_kwargs(env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
     return kw
 
 
-def _fault_info(scenario: Scenario, sensor_names: Sequence[str]) -> tuple[float, tuple[int, ...]]:
+def _fault_info(scenario: Scenario, sensor_names: Sequence[str]
+                ) -> tuple[float, tuple[int, ...], tuple[float, ...]]:
+    """Earliest onset, faulty sensor indices and the earliest onset of each."""
     onset = math.inf
     sensors: list[int] = []
+    onsets: list[float] = []
     for f in scenario.faults:
-        onset = min(onset, float(f.get("onset", 0.0)))
+        on = float(f.get("onset", 0.0))
+        onset = min(onset, on)
         name = f.get("sensor")
         if name in sensor_names:
             idx = list(sensor_names).index(name)
             if idx not in sensors:
                 sensors.append(idx)
-    return onset, tuple(sensors)
+                onsets.append(on)
+            else:
+                j = sensors.index(idx)
+                onsets[j] = min(onsets[j], on)
+    return onset, tuple(sensors), tuple(onsets)
 
 
 def _check_seed(seed: Any) -> int:
@@ -274,6 +287,11 @@ class _Recorder:
             b["alarm"][:, k] = diag.alarm
             b["isolated"][:, k] = diag.isolated
             b["fault_type"][:, k] = diag.fault_type
+            if diag.isolated_mask is not None:
+                m = diag.isolated_mask
+                if "isolated_mask" not in b:
+                    b["isolated_mask"] = np.zeros((self.n, self.cap, m.shape[1]), dtype=bool)
+                b["isolated_mask"][:, k] = m
         if self.sig or (observers and isinstance(policy, SignalProvider)):
             sig = policy.signals(state)
         if self.sig:
@@ -293,6 +311,7 @@ class _Recorder:
             fault_active=get.get("fault_active"), action=get.get("action"),
             alarm=get.get("alarm"), isolated=get.get("isolated"),
             fault_label=get.get("fault_label"), fault_type=get.get("fault_type"),
+            isolated_mask=get.get("isolated_mask"),
             signals={k: v[i, :length].copy() for k, v in self.signals.items()},
             **meta,
         )
@@ -302,7 +321,7 @@ def _meta(scenario: Scenario, cfg: EpisodeConfig, seed: int, dt: float,
           sensor_names: Sequence[str]) -> dict[str, Any]:
     p = cfg.params
     tr = cfg.track
-    onset, sensors = _fault_info(scenario, sensor_names)
+    onset, sensors, sensor_onsets = _fault_info(scenario, sensor_names)
     # settling is only defined for the gradient alone (a rough response never settles)
     has_gradient = tr.deterministic and not tr.stochastic and tr.final_velocity != 0.0
     return {
@@ -310,6 +329,7 @@ def _meta(scenario: Scenario, cfg: EpisodeConfig, seed: int, dt: float,
         "u_o": p.u_o, "I_o": p.I_o, "B_o": p.B_o, "dt": dt,
         "gradient_start": float(tr.start_time) if has_gradient else None,
         "fault_onset": onset, "fault_sensors": sensors, "sensor_names": tuple(sensor_names),
+        "fault_sensor_onsets": sensor_onsets,
     }
 
 
@@ -610,7 +630,7 @@ def rollout_stream(
         ``(one EpisodeSummary per seed, ClassificationCounts or None)``.
     """
     from maglev_gym.evaluation.classification import ClassificationCounts
-    from maglev_gym.evaluation.metrics import TRANSIENT, StreamingMetrics
+    from maglev_gym.evaluation.metrics import StreamingMetrics
 
     run = _VectorRun(policy, scenario, seeds, env_kwargs)
     diag = isinstance(policy, Diagnoser)
@@ -620,12 +640,13 @@ def rollout_stream(
     def on_sample(k, obs, info, action, state, valid):
         if "m" not in acc:
             acc["m"] = StreamingMetrics([run.meta(i) for i in range(run.n)], diag,
-                                        TRANSIENT if transient is None else transient)
+                                        transient)
             acc["c"] = ClassificationCounts(run.base.sensor_names) if diag else None
         d = as_diagnosis(policy.diagnosis(state), run.n) if diag else None
         acc["m"].add(valid, info["time"], info["true_gap"], info["zddot"], info["current"],
                      info["voltage"], None if d is None else d.alarm,
-                     None if d is None else d.isolated)
+                     None if d is None else d.isolated,
+                     None if d is None else d.isolated_mask)
         if d is not None and valid.any():
             acc["c"].add_steps(np.asarray(info["fault_active"])[valid],
                                np.asarray(info["fault_label"])[valid], d.alarm[valid],
