@@ -133,7 +133,7 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
         n = min(batch, seeds - done)
         obs = _ResidualMaxima(n, n_steps)
         summaries, _ = rollout_stream(pol, scenario, list(range(seed0 + done, seed0 + done + n)),
-                                      observers=[obs])
+                                      observers=[obs], transient=0.0)  # no RMS used
         for r, k in enumerate(_KEYS):
             out[k].append(obs.max[r])
         out["alarm"].append(obs.alarm)

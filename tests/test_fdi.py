@@ -40,7 +40,7 @@ def _episode(policy, scenario: str, seed: int = 0):
         obs, _, term, trunc, info = env.step(a)
         gaps.append(info["true_gap"])
         if isinstance(policy, FTCController):
-            al, isv, _ = policy.diagnosis(st)
+            al, isv = policy.diagnosis(st)[:2]
             if al[0] and alarm_t is None:
                 alarm_t = info["time"]
             iso = int(isv[0])
@@ -80,7 +80,7 @@ def test_registry_and_protocols():
     assert isinstance(plain, ClassicalController) and not isinstance(plain, FTCController)
     a, st = pol.predict(np.array([0.015, 1.0, 10.0]))
     assert a.shape == (1,) and st.shape == (1, pol.n_states)
-    alarm, iso, _ = pol.diagnosis(st)
+    alarm, iso = pol.diagnosis(st)[:2]
     assert alarm.dtype == bool and not alarm[0] and iso[0] == -1
     sig = pol.signals(st)
     for k in ("gap_measured", "gap_estimated", "gap_calculated", "gap_used"):
@@ -101,11 +101,11 @@ def test_batched_equals_single_and_episode_start_resets():
         for j in range(n):
             aj, singles[j] = pol.predict(obs[k, j], singles[j])
             np.testing.assert_allclose(aj, a[j], rtol=1e-12, atol=1e-15)
-    alarm, iso, _ = pol.diagnosis(st)
+    alarm, iso = pol.diagnosis(st)[:2]
     assert alarm.tolist() == [False, False, True, False]
     assert iso.tolist() == [-1, -1, 0, -1]
     _, st2 = pol.predict(obs[-1], st, episode_start=np.array([False, False, True, False]))
-    alarm, iso, _ = pol.diagnosis(st2)
+    alarm, iso = pol.diagnosis(st2)[:2]
     assert not alarm[2] and iso[2] == -1  # latch cleared by the reset
 
 
@@ -179,7 +179,7 @@ def test_no_false_alarm_fault_free(scenario):
         a, st = pol.predict(obs, st)
         obs, _, term, _, _ = env.step(a)
         assert not term.any()
-    alarm, iso, _ = pol.diagnosis(st)
+    alarm, iso = pol.diagnosis(st)[:2]
     assert not alarm.any() and (iso == -1).all()
 
 
@@ -208,7 +208,7 @@ def test_isolation_catalogue():
         a, st = pol.predict(obs, st)
         obs, _, term, _, _ = env.step(a)
         alive &= ~term
-    _, iso, _ = pol.diagnosis(st)
+    _, iso = pol.diagnosis(st)[:2]
     got = dict(zip(names, iso.tolist(), strict=True))
     assert got == EXPECTED
     assert alive.all(), [nm for nm, ok in zip(names, alive, strict=True) if not ok]

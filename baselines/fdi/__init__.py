@@ -73,6 +73,12 @@ are smoothed like ``r_u``. Under a flux fault ``r_ub`` stays quiet and
 **Isolation rule** (evaluated every step; the result is latched until the
 env's ``episode_start``):
 
+0. an *invalid reading*, i.e. one that is not finite or not strictly inside
+   its sensor's range (``sensors``, a :class:`~maglev_gym.sensors.SensorSpec`;
+   the env clips to the range, so a saturated reading sits on an end), is a
+   fault of that sensor: it is isolated at that sample (flux before current
+   before gap), the Kalman filter skips that channel's correction, and the
+   signals derived from the reading hold their last value and do not vote;
 1. circuit test confirmed -> flux sensor (1) if ``|s_ub| < |s_ui|``, else
    current sensor (2);
 2. otherwise ``r_me`` or ``r_mc`` test confirmed -> gap sensor (0);
@@ -130,7 +136,8 @@ last reset; latched) and ``isolated`` (0 gap, 1 flux, 2 current, -1 none).
 :func:`calculated_gap`), :mod:`baselines.fdi.kernel` (the compiled step and its
 named layouts :data:`STATE_FIELDS`, :data:`~baselines.fdi.kernel.COEF_FIELDS`),
 :mod:`baselines.fdi.ftc` (:class:`FaultTolerantGap`, :class:`FTCController`,
-:func:`ftc_controller`, :func:`paper_ftc`).
+:func:`ftc_controller`, :func:`paper_ftc`), :mod:`baselines.fdi.robustness`
+(the issue-8 robustness cases and ``python -m baselines.fdi.robustness``).
 """
 
 from baselines.fdi.ftc import FaultTolerantGap, FTCController, ftc_controller, paper_ftc

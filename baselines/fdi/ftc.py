@@ -30,6 +30,7 @@ from baselines.gains import PAPER_GAINS, ClassicalGains, ControllerError, load_g
 from baselines.kalman import SteadyStateKalman
 from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
+from maglev_gym.sensors import SensorSpec
 
 __all__ = ["FaultTolerantGap", "FTCController", "ftc_controller", "paper_ftc"]
 
@@ -57,6 +58,10 @@ class FaultTolerantGap:
             but not yet confirmed (default True).
         b_min: Flux [T] at or below which the calculated gap is invalid.
         gap_clip: Every gap signal is clipped to ``[-gap_clip, gap_clip]`` [m].
+        sensors: The sensors' measuring ranges (:class:`~maglev_gym.sensors.SensorSpec`
+            or its dict; default the env's): a reading that is not finite or not
+            strictly inside its range (the env clips to the range, so a saturated
+            reading sits on an end) isolates that sensor at once.
     """
 
     n_states = len(STATE_FIELDS)
@@ -66,7 +71,7 @@ class FaultTolerantGap:
                  thresholds: FDIThresholds | dict | str | Path | None = None,
                  kalman: SteadyStateKalman | None = None, isolate_flux_current: bool = True,
                  suspect_exclusion: bool = True, b_min: float = 0.05,
-                 gap_clip: float = 0.1) -> None:
+                 gap_clip: float = 0.1, sensors: SensorSpec | dict | None = None) -> None:
         self.params = params or EMSParams()
         self.dt = check_positive("dt", dt, "s")
         if thresholds is None:
@@ -90,6 +95,11 @@ class FaultTolerantGap:
         self.suspect_exclusion = bool(suspect_exclusion)
         self.b_min = check_positive("b_min", b_min, "T")
         self.gap_clip = check_positive("gap_clip", gap_clip, "m")
+        if sensors is None:
+            sensors = SensorSpec()
+        elif not isinstance(sensors, SensorSpec):
+            sensors = SensorSpec.from_dict(sensors)
+        self.sensors: SensorSpec = sensors
         p = self.params
         kf = self.kalman
         self._F = np.ascontiguousarray(kf.Ad, dtype=np.float64)
@@ -106,6 +116,10 @@ class FaultTolerantGap:
             "persistence": float(th.persistence), "persistence_u": float(th.persistence_u),
             "isolate_flux_current": 1.0 if self.isolate_flux_current else 0.0,
             "suspect_exclusion": 1.0 if self.suspect_exclusion else 0.0,
+            "gap_lo": self.sensors.gap_range[0], "gap_hi": self.sensors.gap_range[1],
+            "flux_lo": self.sensors.flux_range[0], "flux_hi": self.sensors.flux_range[1],
+            "current_lo": self.sensors.current_range[0],
+            "current_hi": self.sensors.current_range[1],
         })
         self._row0 = initial_row(p)
 
@@ -235,7 +249,7 @@ class FTCController(ClassicalController):
 
 
 _GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
-                             "kalman")
+                             "kalman", "sensors")
 """Keyword arguments of :func:`ftc_controller` that go to :class:`FaultTolerantGap`."""
 
 
@@ -263,7 +277,7 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
         thresholds: See :class:`FaultTolerantGap` (``None``: the calibrated
             default file).
         **kwargs: ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``,
-            ``gap_clip``, ``kalman`` go to :class:`FaultTolerantGap`; the rest
+            ``gap_clip``, ``kalman``, ``sensors`` go to :class:`FaultTolerantGap`; the rest
             (``u_span``, ``method``, ``anti_windup``) to :class:`FTCController`.
 
     Raises:

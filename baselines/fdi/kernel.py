@@ -54,6 +54,7 @@ COEF_FIELDS: tuple[str, ...] = (
     "h_me", "h_mc", "h_ec", "h_u",                        # thresholds
     "persistence", "persistence_u",                       # run lengths that confirm a test
     "isolate_flux_current", "suspect_exclusion",          # switches (1.0 on, 0.0 off)
+    "gap_lo", "gap_hi", "flux_lo", "flux_hi", "current_lo", "current_hi",  # sensor ranges
 )
 """Entries of :func:`fdi_step`'s coefficient vector (``k_mag = G_o B_o / I_o``, ``NA = N A``)."""
 
@@ -109,6 +110,12 @@ _C_PERS = COEF_INDEX["persistence"]
 _C_PERS_U = COEF_INDEX["persistence_u"]
 _C_ISO_FC = COEF_INDEX["isolate_flux_current"]
 _C_SUSPECT = COEF_INDEX["suspect_exclusion"]
+_C_GAP_LO = COEF_INDEX["gap_lo"]
+_C_GAP_HI = COEF_INDEX["gap_hi"]
+_C_FLUX_LO = COEF_INDEX["flux_lo"]
+_C_FLUX_HI = COEF_INDEX["flux_hi"]
+_C_CUR_LO = COEF_INDEX["current_lo"]
+_C_CUR_HI = COEF_INDEX["current_hi"]
 
 # observation columns (sensor order)
 _OBS_GAP = SENSORS.index("gap")
@@ -168,6 +175,13 @@ def _clipg(g, lim):  # pragma: no cover - numba
 
 
 @njit(cache=True)
+def _valid(y, lo, hi):  # pragma: no cover - numba
+    """A reading strictly inside its sensor's range (NaN, inf, and a reading clipped
+    to a range end are not)."""
+    return y > lo and y < hi
+
+
+@njit(cache=True)
 def _clipr(r):  # pragma: no cover - numba
     if r != r:
         return 0.0
@@ -212,9 +226,12 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         gm_raw = obs[j, _OBS_GAP]
         b = obs[j, _OBS_FLUX]
         i = obs[j, _OBS_CURRENT]
-        # ---- Kalman filter (skip a channel's correction if its reading is not finite)
-        i_ok = i == i and abs(i) < 1e300
-        b_ok = b == b and abs(b) < 1e300
+        # ---- reading validity: a non-finite or out-of-range reading (outside, or
+        # clipped to an end of, its sensor's range) is a fault of that sensor
+        g_ok = _valid(gm_raw, c[_C_GAP_LO], c[_C_GAP_HI])
+        b_ok = _valid(b, c[_C_FLUX_LO], c[_C_FLUX_HI])
+        i_ok = _valid(i, c[_C_CUR_LO], c[_C_CUR_HI])
+        # ---- Kalman filter (skip a channel's correction if its reading is invalid)
         x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
                                  u_prev[j] - u_o, i - I_o, b - B_o, i_ok, b_ok, F, Gv, H, K)
         # a diverged estimate restarts from the operating point
@@ -222,12 +239,16 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
         st[j, _ST_X + 2] = x2 if abs(x2) < 1e6 else 0.0
         # ---- three gap signals
-        g_m = _clipg(gm_raw, lim)
+        # an invalid reading's signals hold their last value (none of them votes:
+        # its sensor is isolated below)
+        g_m = _clipg(gm_raw, lim) if g_ok else st[j, _ST_GM]
         g_e = _clipg(G_o + st[j, _ST_X_GAP], lim)
         if i_ok and b_ok and b > b_min:
             g_c = _clipg(kmag * i / b, lim)
-        else:
+        elif i_ok and b_ok:
             g_c = lim
+        else:
+            g_c = st[j, _ST_GC]
         # ---- residuals, smoothed
         s_me = st[j, _ST_S_ME] + a_g * ((g_m - g_e) - st[j, _ST_S_ME])
         s_mc = st[j, _ST_S_MC] + a_g * ((g_m - g_c) - st[j, _ST_S_MC])
@@ -273,7 +294,13 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         iso = st[j, _ST_ISOLATED]
         if iso < _ISO_NONE_MAX or (iso > _ISO_NONE_MAX and iso < _ISO_GAP_MAX):
             new = iso
-            if iso_fc and conf_u:
+            if not b_ok:  # an invalid reading isolates its sensor at once
+                new = _ISO_FLUX
+            elif not i_ok:
+                new = _ISO_CURRENT
+            elif not g_ok and iso < _ISO_NONE_MAX:
+                new = _ISO_GAP
+            elif iso_fc and conf_u:
                 new = _ISO_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _ISO_CURRENT
             elif iso < _ISO_NONE_MAX and (conf_me or conf_mc):
                 new = _ISO_GAP
@@ -297,7 +324,7 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
             else:
                 g_used = (g_m + g_e + g_c) / 3.0
         elif iso < _ISO_GAP_MAX:
-            g_used = g_m if (suspect and over_u) else 0.5 * (g_e + g_c)
+            g_used = g_m if (suspect and over_u and g_ok) else 0.5 * (g_e + g_c)
         elif iso < _ISO_FLUX_MAX:
             g_used = g_m
             if i_ok and g_m > 1e-4:

@@ -1,0 +1,73 @@
+"""Issue 8, section 1: robustness of ``paper-ftc`` (regression tests).
+
+* invalid readings: a non-finite or out-of-range reading isolates its sensor at
+  once, and no signal derived from it votes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.fdi import paper_ftc
+from baselines.fdi.kernel import SENSORS
+from baselines.fdi.robustness import case, fault
+from maglev_gym.evaluation.registry import make_policy
+from maglev_gym.evaluation.rollout import rollout_stream, rollout_vector
+from maglev_gym.scenarios.scenario import Scenario
+
+SEEDS = list(range(10))
+
+
+def scenario(name: str, faults, track=None, params=None) -> Scenario:
+    return case(name, faults, track, params)
+
+
+def survived(policy, sc: Scenario, seeds=SEEDS) -> int:
+    sums, _ = rollout_stream(policy, sc, seeds)
+    return sum(bool(e.metrics["survived"]) for e in sums)
+
+
+# ------------------------------------------------------------ invalid readings
+INVALID = {
+    "nan-gap": ("gap", fault("dropout", "gap", value="nan")),
+    "nan-flux": ("flux", fault("dropout", "flux", value="nan")),
+    "nan-current": ("current", fault("dropout", "current", value="nan")),
+    "nan-flux-50ms": ("flux", fault("dropout", "flux", value="nan") | {"duration": 0.05}),
+    "range-gap-high": ("gap", fault("dropout", "gap", value=0.06)),
+    "range-flux-high": ("flux", fault("dropout", "flux", value=3.0)),
+    "range-current-low": ("current", fault("dropout", "current", value=-100.0)),
+    "range-current-bias": ("current", fault("bias", "current", magnitude=500.0)),
+}
+
+
+@pytest.mark.parametrize("name", list(INVALID))
+def test_invalid_reading_isolated_at_once_and_survived(name):
+    sensor, spec = INVALID[name]
+    sc = scenario(name, [spec])
+    pol = paper_ftc()
+    recs = rollout_vector(pol, sc, SEEDS[:4])
+    for rec in recs:
+        m = rec.metrics()
+        assert m["survived"]
+        assert m["detection_delay"] <= 1.5e-3  # the first invalid reading
+        assert int(rec.isolated[-1]) == SENSORS.index(sensor)
+        assert np.all(np.isfinite(rec.signals["gap_used"]))
+    assert survived(pol, sc) == len(SEEDS)
+
+
+def test_nan_current_feeds_the_measured_gap():
+    """The issue's case: NaN current no longer drives the calculated gap to its clip,
+    isolates the gap sensor and feeds the loop ~57 mm; the voted gap follows the true one."""
+    sc = scenario("nan-current", [INVALID["nan-current"][1]])
+    rec = rollout_vector(paper_ftc(), sc, [0])[0]
+    k = int(1.0 / 1e-3) + 5
+    used = rec.signals["gap_used"][k:]
+    assert rec.truncated and not rec.terminated
+    assert np.max(np.abs(used - rec.gap[k:])) < 2e-3
+
+
+def test_nan_never_worse_than_paper():
+    for name in ("nan-gap", "nan-flux", "nan-current"):
+        sc = scenario(name, [INVALID[name][1]])
+        assert survived(paper_ftc(), sc) >= survived(make_policy("paper"), sc)
