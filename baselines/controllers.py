@@ -276,8 +276,15 @@ class ClassicalController:
         the ``episode_start`` rows reset; the initial state if there is none for ``n`` envs.
 
         Raises:
-            ControllerError: ``state`` has the wrong shape.
+            ControllerError: ``state`` has the wrong shape, or ``episode_start``
+                is not ``None`` or one flag (bool or number) per env.
         """
+        if episode_start is not None:
+            es = np.asarray(episode_start)
+            if es.size != n or es.dtype.kind not in "biuf":
+                raise ControllerError(
+                    f"episode_start must be None or {n} bool(s), one per env, got "
+                    f"{es.size} of dtype {es.dtype}")
         if state is None:
             state = self._state
         if state is None or state.shape[0] != n:

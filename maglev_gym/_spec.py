@@ -35,9 +35,10 @@ def spec_from_dict(cls: type[T], data: Any, error: type[Exception], what: str) -
         return cls()
     if isinstance(data, cls):
         return data
-    if not isinstance(data, dict):
-        raise error(f"{what} spec must be a dict, got {type(data).__name__}")
     allowed = [f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")]
+    if not isinstance(data, dict):
+        raise error(f"{what} spec must be a dict of {allowed} (or None), got "
+                    f"{type(data).__name__} {data!r:.80}")
     unknown = sorted(set(data) - set(allowed))
     if unknown:
         raise error(f"unknown {what} key(s) {unknown}; allowed: {allowed}")

@@ -29,6 +29,24 @@ the piece: ``ParameterError``, ``TrackError``, ``SensorError``, ``FaultError``,
 ``ScenarioError``, and :class:`~maglev_gym.options.InitialStateError`, an
 ``OptionsError``), all subclasses of ``ValueError``.
 
+**Labels.** ``info["scenario"]`` (:attr:`EpisodeConfig.scenario`) always
+describes what runs: a scenario's name when the episode is that scenario; when
+an option (``track``, ``faults``, ``params``, ``sensors`` or ``initial_state``,
+given at reset or to the constructor beside ``scenario``) overrides a
+scenario's piece, ``"<name>+options"`` (e.g. ``{"scenario": "bias-gap",
+"faults": []}`` runs as ``bias-gap+options``); reset options on an env built
+without a scenario give ``"custom"``; ``""`` is the constructor's own
+configuration without a scenario.
+
+**Physical plausibility** (:func:`check_plausible`, run by both envs on every
+plant they are given): the nominal gap ``G_o`` must lie inside the env's gap
+limits and the gap sensor's range, the load ``(M + payload) g - f_ext`` within
+:data:`LOAD_RATIO_RANGE` times ``F_o``, an equilibrium must exist (``B_sat``
+above the flux the load needs) with its current and flux inside the current
+and flux sensors' ranges and its voltage ``R_eff I_eq`` inside what the
+amplifier can apply (``u_o +- u_span`` within ``[u_min, u_max]``); else a
+:class:`~maglev_gym.params.ParameterError` names the value and the range.
+
 Each piece is validated once on its way to the engine: a scenario when it is
 built (:class:`~maglev_gym.scenarios.Scenario`), its faults included; fault
 specs given as an option when they are built
@@ -40,6 +58,8 @@ fault objects without building them again.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -52,13 +72,88 @@ from maglev_gym.options import INITIAL_STATE_KEYS, OptionsError, check_initial_s
 from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.physics import equilibrium_current
 from maglev_gym.scenarios import Scenario, get_scenario
-from maglev_gym.sensors import SensorSpec
+from maglev_gym.sensors import SensorError, SensorSpec
 from maglev_gym.track import TrackSpec
 
 __all__ = ["EpisodeConfig", "OptionsError", "OPTION_KEYS", "INITIAL_STATE_KEYS",
-           "resolve_options", "config_from_scenario"]
+           "OVERRIDE_KEYS", "LOAD_RATIO_RANGE", "resolve_options", "config_from_scenario",
+           "check_plausible", "relabel"]
 
 OPTION_KEYS = ("scenario", "track", "faults", "params", "sensors", "initial_state")
+OVERRIDE_KEYS = ("track", "faults", "params", "sensors", "initial_state")
+"""Option keys that override a piece of the episode (they change its label)."""
+
+LOAD_RATIO_RANGE: tuple[float, float] = (0.01, 100.0)
+"""Plausible range of the load ``(M + payload) g - f_ext`` as a multiple of
+``F_o``, the magnet's force at ``(I_o, G_o)`` (the equilibrium current is then
+within 0.1 .. 10 ``I_o`` for the ideal magnet). A carriage of 1e-9 kg, or a
+payload that cancels the mass, is not a suspension the model describes."""
+
+
+def relabel(label: str) -> str:
+    """The label of an episode whose pieces options override (module docstring)."""
+    if not label:
+        return "custom"
+    if label == "custom" or label.endswith("+options"):
+        return label
+    return f"{label}+options"
+
+
+def _plausible(params: EMSParams, gap_lo: float, gap_hi: float, flux_range: tuple,
+               current_range: tuple, u_span: float) -> None:
+    p = params
+    if not gap_lo < p.G_o < gap_hi:
+        raise ParameterError(
+            f"EMSParams.G_o = {p.G_o!r} m must lie in ({gap_lo:g}, {gap_hi:g}) m: inside the "
+            "env's gap limits (gap_min, gap_max) and the gap sensor's range")
+    load = p.total_mass * p.g - p.f_ext
+    lo, hi = LOAD_RATIO_RANGE
+    if not lo * p.F_o <= load <= hi * p.F_o:
+        raise ParameterError(
+            f"the load (mass + payload) g - f_ext = {load:.6g} N (mass = {p.mass!r} kg, "
+            f"payload = {p.payload!r} kg, f_ext = {p.f_ext!r} N) must lie in "
+            f"[{lo * p.F_o:.6g}, {hi * p.F_o:.6g}] N, {lo:g} .. {hi:g} x F_o = {p.F_o:.6g} N")
+    b_eq = p.B_o * math.sqrt(load / p.F_o)
+    if not b_eq < p.B_sat:
+        raise ParameterError(
+            f"EMSParams.B_sat = {p.B_sat!r} T must be > {b_eq:.6g} T, the flux the load needs "
+            "at G_o (saturation would cap the lift below the load: no equilibrium)")
+    f_lo, f_hi = flux_range
+    if not f_lo < b_eq < f_hi:
+        raise ParameterError(
+            f"the equilibrium flux {b_eq:.6g} T (B_o = {p.B_o!r} T) must lie inside the flux "
+            f"sensor's range ({f_lo:g}, {f_hi:g}) T")
+    i_eq = equilibrium_current(p)
+    c_lo, c_hi = current_range
+    if not c_lo < i_eq < c_hi:
+        raise ParameterError(
+            f"the equilibrium current {i_eq:.6g} A (I_o = {p.I_o!r} A) must lie inside the "
+            f"current sensor's range ({c_lo:g}, {c_hi:g}) A")
+    u_eq = p.R_eff * i_eq
+    u_lo, u_hi = max(p.u_min, p.u_o - u_span), min(p.u_max, p.u_o + u_span)
+    if not u_lo <= u_eq <= u_hi:
+        raise ParameterError(
+            f"the equilibrium voltage R_eff I_eq = {u_eq:.6g} V (R = {p.R!r} ohm, R_factor = "
+            f"{p.R_factor!r}) must lie in [{u_lo:.6g}, {u_hi:.6g}] V, what the amplifier can "
+            "apply (u_o +- u_span within [u_min, u_max])")
+
+
+@functools.lru_cache(maxsize=256)
+def _plausible_cached(*args: Any) -> None:
+    _plausible(*args)
+
+
+def check_plausible(params: EMSParams, sensors: SensorSpec, gap_limits: tuple[float, float],
+                    u_span: float) -> None:
+    """Check that ``params`` describe a suspension the env can hold (module docstring).
+
+    Raises:
+        ParameterError: the value at fault and its allowed range.
+    """
+    gap_lo = max(float(gap_limits[0]), sensors.gap_range[0])
+    gap_hi = min(float(gap_limits[1]), sensors.gap_range[1])
+    _plausible_cached(params, gap_lo, gap_hi, sensors.flux_range, sensors.current_range,
+                      float(u_span))
 
 
 @dataclass(frozen=True)
@@ -138,6 +233,7 @@ def resolve_options(
     base: EpisodeConfig,
     options: dict[str, Any] | None,
     gap_limits: tuple[float, float],
+    label: bool = True,
 ) -> EpisodeConfig:
     """Apply reset ``options`` on top of ``base`` and validate the result.
 
@@ -145,6 +241,8 @@ def resolve_options(
         base: The env's default configuration.
         options: Reset options (see the module docstring) or ``None``.
         gap_limits: ``(gap_min, gap_max)`` of the env, to validate an initial gap.
+        label: Relabel the result when an option overrides a piece (module
+            docstring; :func:`relabel`).
 
     Raises:
         OptionsError: unknown key or bad value (or a subclass-specific error).
@@ -169,6 +267,10 @@ def resolve_options(
             raise ParameterError(f"params must be a dict or EMSParams, got {type(p).__name__}")
     if "sensors" in options:
         s = options["sensors"]
+        if not (s is None or isinstance(s, (dict, SensorSpec))):
+            allowed = [f.name for f in dataclasses.fields(SensorSpec)]
+            raise SensorError(f"sensors must be a dict of SensorSpec fields {allowed}, a "
+                              f"SensorSpec or None, got {type(s).__name__} {s!r}")
         spec = (
             s if isinstance(s, SensorSpec)
             else SensorSpec.from_dict({**cfg.sensors.to_dict(), **(s or {})})
@@ -192,6 +294,8 @@ def resolve_options(
     if "initial_state" in options:
         cfg = replace(cfg, initial_state=check_initial_state(options["initial_state"],
                                                              gap_limits))
+    if label and any(k in options for k in OVERRIDE_KEYS):
+        cfg = replace(cfg, scenario=relabel(cfg.scenario))
     return cfg
 
 

@@ -10,16 +10,23 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from maglev_gym.config import EpisodeConfig, OptionsError, config_from_scenario, resolve_options
+from maglev_gym.config import (
+    EpisodeConfig,
+    OptionsError,
+    check_plausible,
+    config_from_scenario,
+    resolve_options,
+)
 from maglev_gym.engine import BatchEngine
 from maglev_gym.functional import AUX_FIELDS, STATE_FIELDS
 from maglev_gym.info import build_info
-from maglev_gym.params import EMSParams
+from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.reward import RewardSpec
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec
 
-__all__ = ["MaglevEMSEnv", "ActionError", "build_base_config", "DEFAULT_TRACK"]
+__all__ = ["MaglevEMSEnv", "ActionError", "build_base_config", "DEFAULT_TRACK", "as_action",
+           "check_seed"]
 
 DEFAULT_TRACK = TrackSpec(mode="stochastic")
 """The env's track when neither ``track`` nor ``scenario`` is given: the rough
@@ -32,7 +39,55 @@ _GAP = STATE_FIELDS.index("gap")
 
 
 class ActionError(ValueError):
-    """An action has the wrong shape or a non-finite value."""
+    """An action has the wrong shape, a non-real type or a non-finite value."""
+
+
+_REAL_KINDS = frozenset("iuf")  # signed/unsigned integers and floats (float16 .. longdouble)
+
+
+def as_action(action: Any) -> np.ndarray:
+    """``action`` as a float64 array, if it holds real numbers.
+
+    Accepted: Python ints and floats, and arrays / sequences / NumPy scalars of
+    any integer or floating dtype (int8 .. uint64, float16 .. longdouble),
+    converted to float64. Rejected with :class:`ActionError`: anything whose
+    values are not real numbers: strings (``'0.5'``), complex numbers,
+    booleans (a flag is not a voltage command), dicts, ``None`` and other
+    objects.
+    """
+    if isinstance(action, np.ndarray):
+        a = action
+    elif isinstance(action, (str, bytes, dict)) or action is None:
+        raise ActionError(f"action must be real numbers, got {type(action).__name__} "
+                          f"{action!r:.80}")
+    else:
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError) as err:
+            raise ActionError(f"action must be real numbers, got {type(action).__name__} "
+                              f"{action!r:.80}: {err}") from err
+    if a.dtype.kind not in _REAL_KINDS:
+        what = (f"an array of shape {a.shape}" if isinstance(action, np.ndarray)
+                else f"{type(action).__name__} {action!r:.80}")
+        raise ActionError(f"action must be real numbers (an integer or float dtype), got "
+                          f"dtype {a.dtype} ({what}); bool, complex, string and object "
+                          "actions are rejected")
+    return a if a.dtype == np.float64 else a.astype(np.float64)
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as an ``int`` (``None`` stays ``None``).
+
+    Integers of any type (Python ``int``, every NumPy integer) >= 0 are
+    accepted; bools, floats, strings and negative values raise :class:`OptionsError`.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
+            or seed < 0:
+        raise OptionsError(f"seed = {seed!r} ({type(seed).__name__}) must be None or an "
+                           "integer >= 0 (any integer type; not a bool)")
+    return int(seed)
 
 
 def build_base_config(
@@ -43,8 +98,18 @@ def build_base_config(
     initial_state: dict | None,
     scenario: Any,
     gap_limits: tuple[float, float],
+    u_span: float = 300.0,
 ) -> EpisodeConfig:
-    """The env's default episode configuration from its constructor arguments."""
+    """The env's default episode configuration from its constructor arguments.
+
+    Raises:
+        ParameterError: ``params`` not a dict / EMSParams, or an implausible
+            plant (:func:`~maglev_gym.config.check_plausible`).
+        SensorError: ``sensors`` not a dict / SensorSpec (allowed keys listed).
+    """
+    if not (params is None or isinstance(params, (EMSParams, dict))):
+        raise ParameterError(f"params must be a dict of EMSParams fields, an EMSParams or "
+                             f"None, got {type(params).__name__} {params!r}")
     base = EpisodeConfig(
         params=params if isinstance(params, EMSParams) else EMSParams.from_dict(params or {}),
         sensors=SensorSpec.from_dict(sensors),
@@ -59,7 +124,19 @@ def build_base_config(
         opts["faults"] = faults
     if initial_state is not None:
         opts["initial_state"] = initial_state
-    return resolve_options(base, opts, gap_limits)
+    cfg = resolve_options(base, opts, gap_limits, label=scenario is not None)
+    check_plausible(cfg.params, cfg.sensors, gap_limits, u_span)
+    return cfg
+
+
+def episode_config(base: EpisodeConfig, options: dict[str, Any] | None,
+                   gap_limits: tuple[float, float], u_span: float) -> EpisodeConfig:
+    """:func:`~maglev_gym.config.resolve_options`, plus the plausibility check of
+    a plant other than ``base``'s (checked on construction)."""
+    cfg = resolve_options(base, options, gap_limits)
+    if cfg.params is not base.params:
+        check_plausible(cfg.params, cfg.sensors, gap_limits, u_span)
+    return cfg
 
 
 def check_dt(dt: float, n_substeps: int, u_span: float) -> None:
@@ -101,8 +178,11 @@ class MaglevEMSEnv(gym.Env):
 
     Values outside [-1, 1] are clipped (the amplifier's command input
     saturates); the applied voltage is further limited to
-    ``[params.u_min, params.u_max]`` (unlimited by default). Non-finite values
-    or a wrong shape raise :class:`ActionError`.
+    ``[params.u_min, params.u_max]`` (unlimited by default). Any integer or
+    float type is accepted (float16 .. longdouble, int; converted to float64);
+    non-real values (strings such as ``'0.5'``, complex numbers, bools, dicts,
+    objects), non-finite values or a wrong shape raise :class:`ActionError`
+    (:func:`as_action`).
 
     ## Observation Space
     ``Box(float64)``: sensor readings in SI units, noisy, possibly faulty,
@@ -172,7 +252,11 @@ class MaglevEMSEnv(gym.Env):
 
     ``reset(options=...)`` takes ``scenario``, ``track``, ``faults``,
     ``params``, ``sensors`` and ``initial_state`` for that episode
-    (:mod:`maglev_gym.config`).
+    (:mod:`maglev_gym.config`; an option that overrides a scenario's piece
+    labels the episode ``"<scenario>+options"``). ``reset(seed=...)`` takes an
+    integer of any type (not a bool). Plant parameters must be physically
+    plausible (:func:`maglev_gym.config.check_plausible`). A failed reset leaves
+    the env unusable until a reset succeeds.
 
     ## Version History
     * v0: first version.
@@ -210,7 +294,7 @@ class MaglevEMSEnv(gym.Env):
         self.reward_spec = RewardSpec.from_dict(reward)
         self.gap_limits = (self.reward_spec.gap_min, self.reward_spec.gap_max)
         self.base_config = build_base_config(params, sensors, track, faults, initial_state,
-                                             scenario, self.gap_limits)
+                                             scenario, self.gap_limits, self.u_span)
         self.scenario_sampler = scenario_sampler
         s = self.base_config.sensors
         self.sensor_names = s.names
@@ -244,12 +328,18 @@ class MaglevEMSEnv(gym.Env):
         return float(self._engine.t[0])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode; see the class docstring for ``options``."""
-        super().reset(seed=seed)
+        """Start an episode; see the class docstring for ``options``.
+
+        A failed reset (a bad seed or option) leaves the env unusable: ``step()``
+        raises ``ResetNeeded`` until a reset succeeds.
+        """
+        self._done = True
+        super().reset(seed=check_seed(seed))
         if options is None and self.scenario_sampler is not None:
             options = {"scenario": self.scenario_sampler(self.np_random)}
-        self.config = resolve_options(self.base_config, options, self.gap_limits)
-        self._engine.reset_row(0, self.config, self.np_random)
+        cfg = episode_config(self.base_config, options, self.gap_limits, self.u_span)
+        self._engine.reset_row(0, cfg, self.np_random)
+        self.config = cfg
         self._done = False
         self._steps = 0
         self._max_steps = self.config.max_steps(self.dt)
@@ -263,7 +353,7 @@ class MaglevEMSEnv(gym.Env):
 
     def step(self, action):
         """Apply one control period of coil voltage; returns the Gymnasium 5-tuple."""
-        a = np.asarray(action, dtype=np.float64)
+        a = as_action(action)
         if a.size != 1 or a.ndim > 1:
             raise ActionError(
                 f"action must have shape (1,) (or be a scalar), got shape {a.shape}"

@@ -13,9 +13,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit
 
-from maglev_gym.config import OptionsError, resolve_options
+from maglev_gym.config import OptionsError
 from maglev_gym.engine import BatchEngine, fault_type_names
-from maglev_gym.env import ActionError, build_base_config, check_dt
+from maglev_gym.env import (
+    ActionError,
+    as_action,
+    build_base_config,
+    check_dt,
+    check_seed,
+    episode_config,
+)
 from maglev_gym.functional import (
     AUX_FIELDS,
     INFO_BLOCK_FIELDS,
@@ -64,6 +71,12 @@ class MaglevEMSVectorEnv(VectorEnv):
     with :class:`gymnasium.wrappers.TimeLimit` semantics, and so is each
     episode's scenario duration, as in the single env: a sub-env is truncated
     at the first of ``max_episode_steps`` and ``round(duration / dt)``.
+
+    Inputs are validated as in the single env: actions of any integer or
+    float dtype are converted to float64, non-real ones (string, complex,
+    bool, object arrays) raise :class:`~maglev_gym.env.ActionError`; seeds are
+    integers of any type (not bools); a failed ``reset`` leaves the env
+    unusable until a reset succeeds.
 
     Per-env configuration: the constructor arguments are those of the single
     env, except that ``scenario`` may be a list with one entry per sub-env.
@@ -134,7 +147,7 @@ class MaglevEMSVectorEnv(VectorEnv):
             key = id(sc)
             if key not in built:
                 built[key] = build_base_config(params, sensors, track, faults, initial_state, sc,
-                                               self.gap_limits)
+                                               self.gap_limits, self.u_span)
             self.base_configs.append(built[key])
         self.scenario_sampler = scenario_sampler
         s = self.base_configs[0].sensors
@@ -174,24 +187,30 @@ class MaglevEMSVectorEnv(VectorEnv):
 
     # ----------------------------------------------------------------- reset
     def _episode_config(self, i: int, options: dict | None):
+        """Sub-env ``i``'s next configuration (nothing is changed here)."""
         if options is None and self.scenario_sampler is not None:
             options = {"scenario": self.scenario_sampler(self._rngs[i])}
         if options is None:
-            cfg = self.base_configs[i]
-            if cfg is self.configs[i]:
-                return cfg
-        else:
-            cfg = resolve_options(self.base_configs[i], options, self.gap_limits)
+            return self.base_configs[i]
+        return episode_config(self.base_configs[i], options, self.gap_limits, self.u_span)
+
+    def _commit(self, i: int, cfg) -> None:
+        """Make ``cfg`` sub-env ``i``'s configuration (its label in the infos)."""
         self.configs[i] = cfg
         if self._scenario_names[i] != cfg.scenario:  # copy on write: infos keep theirs
             self._scenario_names = self._scenario_names.copy()
             self._scenario_names[i] = cfg.scenario
             self._scenario_names.flags.writeable = False
-        return cfg
 
     def _reset_envs(self, rows: np.ndarray, per_env: list[dict | None]) -> None:
-        cfgs = [self._episode_config(i, o) for i, o in zip(rows.tolist(), per_env, strict=False)]
-        self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in rows.tolist()])
+        # Every configuration is built (and validated) before any sub-env changes:
+        # a bad one leaves configs and labels as they were.
+        idx = rows.tolist()
+        cfgs = [self._episode_config(i, o) for i, o in zip(idx, per_env, strict=False)]
+        for i, cfg in zip(idx, cfgs, strict=True):
+            if cfg is not self.configs[i]:
+                self._commit(i, cfg)
+        self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in idx])
         self._steps[rows] = 0
         first = cfgs[0]
         if all(c is first for c in cfgs):  # the common case: one configuration
@@ -206,19 +225,24 @@ class MaglevEMSVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None):
-        """Reset every sub-env; ``seed`` is an int (env ``i`` gets ``seed + i``) or a list."""
+        """Reset every sub-env; ``seed`` is an int (env ``i`` gets ``seed + i``) or a list.
+
+        Seeds are integers of any type >= 0 (not bools). A failed reset (a bad
+        seed or option) leaves the env unusable: ``step()`` raises
+        ``ResetNeeded`` until a reset succeeds.
+        """
+        self._needs_reset = True
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(n)]
-        elif isinstance(seed, (list, tuple)) and len(seed) == n and all(
-            s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, bool))
-            for s in seed
-        ):
-            seeds = [None if s is None else int(s) for s in seed]
+        if isinstance(seed, (list, tuple)):
+            if len(seed) != n:
+                raise OptionsError(f"seed must be None, an int or a list of {n} ints, got a "
+                                   f"list of {len(seed)}: {seed!r}")
+            seeds: list[int | None] = [check_seed(s) for s in seed]
+        elif seed is None:
+            seeds = [None] * n
         else:
-            raise OptionsError(f"seed must be None, an int or a list of {n} ints, got {seed!r}")
+            first = check_seed(seed)
+            seeds = [first + i for i in range(n)]
         # The base class seeds the vector env's own np_random (unused by the sub-envs).
         super().reset(seed=seeds[0])
         if self._rngs is None:
@@ -247,17 +271,19 @@ class MaglevEMSVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions):
         """Step every sub-env (NEXT_STEP autoreset); returns the batched 5-tuple."""
-        if self._needs_reset:
-            raise gym.error.ResetNeeded("call reset() before step()")
         n = self.num_envs
-        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions, dtype=np.float64)
+        a = as_action(actions)
         if a.shape not in ((n, 1), (n,)):
             raise ActionError(f"actions must have shape ({n}, 1), got {a.shape}")
+        # as in the single env: the action is checked first, then whether a reset is due
+        # (a rejected call may leave _action half written: every step rewrites it whole)
         bad = _clip_actions(a.reshape(n), self._action)
         if bad >= 0:
             raise ActionError(
                 f"action of env {bad} is {a.reshape(n)[bad]!r}; allowed range [-1, 1]"
             )
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
         eng = self._engine
         resetting = self._autoreset
         if self._n_autoreset:

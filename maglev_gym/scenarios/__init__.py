@@ -79,7 +79,11 @@ inverts it):
 * ``stuck``, ``dropout``: no severity; only the onset is held out.
 
 The generator is ``np.random.default_rng(np.random.SeedSequence([SPLIT_SEEDS[split],
-seed]))``; samples are named ``sampled-{split}-{k:06d}``. :func:`fixed_split`
+seed]))``; its samples are named ``sampled-{split}-{k:06d}``; a sample drawn
+from a generator passed in (an env's ``np_random``) is named
+``sampled-{split}-{tag}`` after that generator's state, so that the name, like
+the draw, does not depend on what the sampler drew before
+(:meth:`ScenarioSampler.sample`). :func:`fixed_split`
 gives the deterministic evaluation list of a split (seed 0; a shorter list is
 a prefix of a longer one).
 """

@@ -8,6 +8,7 @@ table of the severity mapping, from which both the sampler's forward map
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -128,6 +129,12 @@ def fault_severity(spec: Mapping[str, Any]) -> float | None:
     return abs(deviation) / abs(unit) if rule.signed else deviation / unit
 
 
+def _state_tag(rng: np.random.Generator) -> str:
+    """12 hex digits of a hash of ``rng``'s bit-generator state."""
+    text = repr(rng.bit_generator.state).encode()
+    return hashlib.blake2b(text, digest_size=6).hexdigest()
+
+
 class ScenarioSampler:
     """Random scenarios for one split (ranges per split: :mod:`maglev_gym.scenarios`).
 
@@ -190,7 +197,7 @@ class ScenarioSampler:
 
     @property
     def count(self) -> int:
-        """Number of scenarios sampled so far."""
+        """Number of scenarios sampled so far (from any generator)."""
         return self._count
 
     def _scale(self, rng: np.random.Generator) -> float:
@@ -217,14 +224,27 @@ class ScenarioSampler:
         return spec, f"{ftype} on {sensor} at {onset:.3f} s {span}{severity}"
 
     def sample(self, rng: np.random.Generator | None = None) -> Scenario:
-        """Draw the next scenario (named ``sampled-{split}-{k:06d}``).
+        """Draw the next scenario.
 
         Args:
             rng: Draw from this generator instead of the sampler's own
                 split-seeded one (e.g. the env's ``np_random``, so that env
                 seeds fix the scenarios); the split's ranges still apply.
+
+        Returns:
+            From the sampler's own generator, the ``k``-th sample is named
+            ``sampled-{split}-{k:06d}``. From a given ``rng``, the name is
+            ``sampled-{split}-{tag}`` with ``tag`` 12 hex digits of a hash of
+            the generator's state before the draw: like the draw itself, it
+            depends on that generator alone, not on what else the sampler has
+            drawn, so vector sub-env ``i`` and a single env seeded ``seed + i``
+            sharing (or not) one sampler get the same scenarios, names included.
         """
-        rng = self._rng if rng is None else rng
+        if rng is None:
+            rng = self._rng
+            name = f"sampled-{self.split}-{self._count:06d}"
+        else:
+            name = f"sampled-{self.split}-{_state_tag(rng)}"
         mode = _TRACK_MODES[int(rng.integers(len(_TRACK_MODES)))]
         speed = float(rng.uniform(*_SPEED_RANGE))
         roughness = float(10.0 ** rng.uniform(*_LOG10_ROUGHNESS_RANGE))
@@ -235,7 +255,6 @@ class ScenarioSampler:
         if rng.random() < self.fault_prob:
             spec, what = self._fault(rng)
             faults = (spec,)
-        name = f"sampled-{self.split}-{self._count:06d}"
         self._count += 1
         desc = (f"Sampled ({self.split} split, seed {self.seed}): {what}; track {mode}, "
                 f"{speed:.2f} m/s, A_r {roughness:.3g} m, gradient {gradient:+.4f}.")
