@@ -6,13 +6,18 @@ Called through the ``maglev_gym.policies`` entry point (``pyproject.toml``):
   (:func:`baselines.controllers.load_controller`);
 * ``"paper-ftc"``: the same with the fault-tolerant gap of :mod:`baselines.fdi`
   (analytic redundancy + Kalman + voting);
+* ``"paper-i"``: the payload-capable variant, the cascade with integral action
+  on the gap, NSGA-II-tuned (:mod:`baselines.integral`,
+  ``baselines/data/paper_i.json``); ``"paper-i-ftc"``: the same with the same
+  fault-tolerant gap as ``paper-ftc``;
 * scheme ``"ftc:<controller>[@<thresholds>]"``: any classical controller
   (``paper`` or a controller JSON file, e.g.
   ``ftc:results/tune-controller/selected.json``) fed by the fault-tolerant gap,
   with the default FDI thresholds or a thresholds file of that design's own
   (``python -m baselines.calibrate_fdi --controller <controller> --out
   <thresholds JSON>``); label ``ftc:<controller stem>[@<thresholds stem>]``;
-* files ``*.json``: a controller JSON file.
+* files ``*.json``: a controller JSON file (an integral one, with ``"G_I"``, gives
+  the integral controller; so does ``ftc:<integral JSON>``).
 """
 
 from __future__ import annotations
@@ -45,6 +50,18 @@ def _paper_ftc(env_params: Any = None, dt: float = 1e-3):
     return paper_ftc(env_params, dt)
 
 
+def _paper_i(env_params: Any = None, dt: float = 1e-3):
+    from baselines.integral import integral_controller
+
+    return integral_controller("paper-i", params=env_params, dt=dt)
+
+
+def _paper_i_ftc(env_params: Any = None, dt: float = 1e-3):
+    from baselines.integral import integral_ftc_controller
+
+    return integral_ftc_controller("paper-i", params=env_params, dt=dt)
+
+
 def _split_ftc(rest: str) -> tuple[str, str | None]:
     ctrl, sep, th = rest.partition("@")
     if not ctrl.strip() or (sep and not th.strip()):
@@ -60,6 +77,10 @@ def _ftc(rest: str, env_params: Any = None, dt: float = 1e-3):
         raise PolicyError(f"policy 'ftc:{rest}': controller file {ctrl!r} does not exist")
     if th is not None and not Path(th).is_file():
         raise PolicyError(f"policy 'ftc:{rest}': thresholds file {th!r} does not exist")
+    from baselines.integral import integral_ftc_controller, is_integral_file
+
+    if ctrl.lower() != "paper" and is_integral_file(ctrl):
+        return integral_ftc_controller(ctrl, params=env_params, dt=dt, thresholds=th)
     return ftc_controller(ctrl, params=env_params, dt=dt, thresholds=th)
 
 
@@ -74,13 +95,19 @@ def _ftc_label(rest: str) -> str:
 
 def _json_file(path: Path, env_params: Any = None, dt: float = 1e-3):
     from baselines.controllers import load_controller
+    from baselines.integral import integral_controller, is_integral_file
 
+    if is_integral_file(path):
+        return integral_controller(path, params=env_params, dt=dt)
     return load_controller(path, params=env_params, dt=dt)
 
 
 def register() -> None:
-    """Register ``paper``, ``paper-ftc``, the ``ftc:`` scheme and ``*.json`` files."""
+    """Register ``paper``, ``paper-ftc``, ``paper-i``, ``paper-i-ftc``, the ``ftc:`` scheme
+    and ``*.json`` files."""
     register_policy("paper", _paper)
     register_policy("paper-ftc", _paper_ftc)
+    register_policy("paper-i", _paper_i)
+    register_policy("paper-i-ftc", _paper_i_ftc)
     register_scheme(FTC_SCHEME, _ftc, label=_ftc_label, usage=FTC_USAGE)
     register_loader(".json", _json_file)

@@ -114,6 +114,17 @@ from baselines.analysis.frequency import _Loops as _Loops
 from baselines.analysis.frequency import _margins_from_loop as _margins_from_loop
 from baselines.analysis.frequency import _margins_reference as _margins_reference
 from baselines.analysis.frequency import gain_margins_scan, loop_tfs, margins_batch
+from baselines.analysis.integral import (
+    closed_loop_integral,
+    closed_loop_integral_ss,
+    deterministic_integral_batch,
+    figures_integral_batch,
+    loop_tfs_integral,
+    margins_integral_batch,
+    poles_integral_batch,
+    sensor_noise_rms_integral_batch,
+    stochastic_rms_integral_batch,
+)
 from baselines.analysis.lyapunov import (
     lyap_batch,
     noise_rms_batch,
@@ -150,4 +161,13 @@ __all__ = [
     "check_requirements",
     "DEFAULT_STOCHASTIC_TRACK",
     "DEFAULT_DETERMINISTIC_TRACK",
+    "closed_loop_integral",
+    "closed_loop_integral_ss",
+    "poles_integral_batch",
+    "stochastic_rms_integral_batch",
+    "sensor_noise_rms_integral_batch",
+    "margins_integral_batch",
+    "deterministic_integral_batch",
+    "figures_integral_batch",
+    "loop_tfs_integral",
 ]

@@ -1,0 +1,306 @@
+"""Linear analysis of the cascade with integral action on the gap (:mod:`baselines.integral`).
+
+The same plant model (:func:`~baselines.analysis.plant.plant_model`) and the same
+figures as the cascade's analysis, with the gap integrator as a sixth closed-loop
+state: ``X = [i, zdot, gap_dev, x_a, x_i, x_g]``. The outer controller is
+``PA + G_I/s`` (discrete: the very coefficients that run,
+:func:`baselines.integral.integral_coefficients`). Batched over designs ``(P, 6)``
+(order :data:`baselines.integral.INTEGRAL_GAIN_FIELDS`).
+
+* :func:`closed_loop_integral`: the matrices (a
+  :class:`~baselines.analysis.closed_loop.ClosedLoop` with 6 states);
+* :func:`figures_integral_batch`: every figure of
+  :func:`~baselines.analysis.figures.figures_batch` (same keys; Table I is checked
+  with :func:`~baselines.analysis.requirements.check_requirements`);
+* :func:`loop_tfs_integral`: the python-control reference of the loops.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from baselines.analysis.closed_loop import ClosedLoop, _stable
+from baselines.analysis.common import (
+    DEFAULT_DETERMINISTIC_TRACK,
+    DEFAULT_STOCHASTIC_TRACK,
+    TWO_PI,
+    AnalysisError,
+    _check_time,
+)
+from baselines.analysis.deterministic import (
+    _response_figures,
+    _simulate_batch,
+    _step_mean_velocity,
+)
+from baselines.analysis.frequency import INNER_HOLDS, _Loops, _margins_from_loop
+from baselines.analysis.lyapunov import lyap_batch
+from baselines.analysis.plant import plant_model
+from baselines.integral import IntegralGains, as_integral_array, integral_coefficients
+from maglev_gym.params import EMSParams
+from maglev_gym.sensors import SensorSpec
+from maglev_gym.track import TrackSpec, transition_end
+
+__all__ = [
+    "closed_loop_integral",
+    "closed_loop_integral_ss",
+    "poles_integral_batch",
+    "stochastic_rms_integral_batch",
+    "sensor_noise_rms_integral_batch",
+    "margins_integral_batch",
+    "deterministic_integral_batch",
+    "figures_integral_batch",
+    "loop_tfs_integral",
+]
+
+_N = 6
+
+
+def closed_loop_integral(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                         time: str = "discrete", method: str = "tustin") -> ClosedLoop:
+    """Batched closed loop with the gap integrator (6 states; see the module docstring).
+
+    As :func:`~baselines.analysis.closed_loop.closed_loop`: ``X' = A X + B_w zt_dot +
+    B_n n``, ``u - u_o = C_u X + D_n n``, noise ``n = [n_gap, n_flux]``.
+    """
+    _check_time(time)
+    p = params or EMSParams()
+    pm = plant_model(p, float(dt))
+    if time == "discrete":
+        c = integral_coefficients(gains, dt, method)
+        Ap, Bu, Bw = pm.Ad, pm.Bud, pm.Bztd
+    else:
+        c = integral_coefficients(gains, None)
+        Ap, Bu, Bw = pm.A, pm.B_u, pm.B_zt
+    P = c["a_A"].shape[0]
+    d_out = c["a_D"] + c["q_D"]  # direct gain from the measured gap to b_ref
+    Ee = np.zeros((P, _N))  # flux error e = Ee X + Fe n
+    Ee[:, 0] = -p.K_i
+    Ee[:, 2] = d_out + p.K_g
+    Ee[:, 3] = c["a_C"]
+    Ee[:, 5] = c["q_C"]
+    Fe = np.stack([d_out, -np.ones(P)], axis=1)
+    C_u = c["p_D"][:, None] * Ee
+    C_u[:, 4] += c["p_C"]
+    D_n = c["p_D"][:, None] * Fe
+    A = np.zeros((P, _N, _N))
+    A[:, :3, :3] = Ap
+    A[:, :3, :] += Bu[None, :, None] * C_u[:, None, :]
+    A[:, 3, 2] = c["a_B"]
+    A[:, 3, 3] = c["a_A"]
+    A[:, 4, :] = c["p_B"][:, None] * Ee
+    A[:, 4, 4] += c["p_A"]
+    A[:, 5, 2] = c["q_B"]
+    A[:, 5, 5] = c["q_A"]
+    B_w = np.zeros((P, _N))
+    B_w[:, :3] = Bw
+    B_n = np.zeros((P, _N, 2))
+    B_n[:, :3, :] = Bu[None, :, None] * D_n[:, None, :]
+    B_n[:, 3, 0] = c["a_B"]
+    B_n[:, 4, :] = c["p_B"][:, None] * Fe
+    B_n[:, 5, 0] = c["q_B"]
+    c_acc = np.zeros(_N)
+    c_acc[:3] = pm.c_acc
+    return ClosedLoop(A, B_w, B_n, C_u, D_n, c_acc, time, float(dt))
+
+
+def closed_loop_integral_ss(gains: IntegralGains, params: EMSParams | None = None,
+                            dt: float = 1e-3, time: str = "discrete", method: str = "tustin"):
+    """One design's closed loop as a ``control.StateSpace`` (inputs ``[zt_dot, n_gap,
+    n_flux]``, outputs ``[i, zddot, gap, u]``)."""
+    import control
+
+    cl = closed_loop_integral(gains, params, dt, time, method)
+    C = np.zeros((4, _N))
+    C[0, 0] = 1.0
+    C[1] = cl.c_acc
+    C[2, 2] = 1.0
+    C[3] = cl.C_u[0]
+    D = np.zeros((4, 3))
+    D[3, 1:] = cl.D_n[0]
+    return control.ss(cl.A[0], np.column_stack([cl.B_w[0], cl.B_n[0]]), C, D,
+                      dt if time == "discrete" else 0,
+                      inputs=["zt_dot", "n_gap", "n_flux"], outputs=["i", "zddot", "gap", "u"])
+
+
+def poles_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                         time: str = "discrete", method: str = "tustin"
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop poles ``(P, 6)`` and stability flags ``(P,)``."""
+    cl = closed_loop_integral(gains, params, dt, time, method)
+    return np.linalg.eigvals(cl.A), _stable(cl)
+
+
+def stochastic_rms_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                                  track: TrackSpec = DEFAULT_STOCHASTIC_TRACK,
+                                  time: str = "discrete", method: str = "tustin"
+                                  ) -> dict[str, np.ndarray]:
+    """As :func:`~baselines.analysis.lyapunov.stochastic_rms_batch`, with the integrator."""
+    return sensor_noise_rms_integral_batch(gains, params, dt, SensorSpec(gap_noise=0.0,
+                                           flux_noise=0.0), time, method, track)
+
+
+def sensor_noise_rms_integral_batch(gains: Any, params: EMSParams | None = None,
+                                    dt: float = 1e-3, sensors: SensorSpec | None = None,
+                                    time: str = "discrete", method: str = "tustin",
+                                    track: TrackSpec | None = None) -> dict[str, np.ndarray]:
+    """As :func:`~baselines.analysis.lyapunov.sensor_noise_rms_batch`, with the integrator."""
+    s = sensors or SensorSpec()
+    cl = closed_loop_integral(gains, params, dt, time, method)
+    S = np.diag([s.gap_noise**2, s.flux_noise**2])
+    discrete = time == "discrete"
+    Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S if discrete else S * dt, cl.B_n)
+    if track is not None:
+        w = track.intensity / dt if discrete else track.intensity
+        Q = w * cl.B_w[:, :, None] * cl.B_w[:, None, :] + Q
+    X = lyap_batch(cl.A, Q, discrete)
+    var = {
+        "zddot_rms": (cl.c_acc @ X) @ cl.c_acc,
+        "i_rms": X[:, 0, 0],
+        "gap_rms": X[:, 2, 2],
+        "u_rms": (np.einsum("pi,pij,pj->p", cl.C_u, X, cl.C_u)
+                  + np.einsum("pa,ab,pb->p", cl.D_n, S, cl.D_n)),
+    }
+    ok = _stable(cl)
+    return {k: np.where(ok, np.sqrt(np.abs(v)), np.inf) for k, v in var.items()}
+
+
+class _IntegralLoops(_Loops):
+    """The loops with ``PA + G_I/s`` as the outer controller."""
+
+    def __init__(self, gains: Any, params: EMSParams | None, dt: float, time: str, method: str,
+                 inner_hold: str) -> None:
+        x = as_integral_array(gains)
+        super().__init__(x[:, :5], params, dt, time, method, inner_hold)
+        q = integral_coefficients(x, dt if self.discrete else None, method)
+        self.c.update({k: q[k] for k in ("q_A", "q_B", "q_C", "q_D")})
+
+    def parts(self, w: np.ndarray, idx: np.ndarray | slice):
+        pa, pi, gb, gg, lam = super().parts(w, idx)
+        qA, qB, qC, qD = (self.c[k][idx] for k in ("q_A", "q_B", "q_C", "q_D"))
+        return pa + qC * qB / (lam - qA) + qD, pi, gb, gg, lam
+
+
+def margins_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                           time: str = "discrete", method: str = "tustin",
+                           inner_hold: str = "open", n_freq: int = 600, w_min: float = 1e-2,
+                           w_max: float | None = None) -> dict[str, np.ndarray]:
+    """As :func:`~baselines.analysis.frequency.margins_batch` (same keys), outer
+    controller ``PA + G_I/s``."""
+    loops = _IntegralLoops(gains, params, dt, time, method, inner_hold)
+    P = loops.c["a_A"].shape[0]
+    if w_max is None:
+        w_max = math.pi / dt * (1 - 1e-6) if time == "discrete" else 2e4
+    w = np.geomspace(w_min, w_max, int(n_freq))
+    discrete = time == "discrete"
+    o = _margins_from_loop(loops.outer, P, w, discrete, dt)
+    i = _margins_from_loop(loops.inner, P, w, discrete, dt)
+    _, stable = poles_integral_batch(gains, params, dt, time, method)
+    for k in ("gm_upper", "gm_lower", "wpc_upper", "wpc_lower"):
+        o[k] = np.where(stable, o[k], np.nan)
+    with np.errstate(divide="ignore"):
+        gdb = {k: 20 * np.log10(o[k]) for k in ("gm_upper", "gm_lower")}
+    out = {
+        "pm": o["pm"], "gm_upper": o["gm_upper"], "gm_lower": o["gm_lower"],
+        "gm_upper_db": gdb["gm_upper"], "gm_lower_db": gdb["gm_lower"],
+        "outer_wpc_upper": o["wpc_upper"], "outer_wpc_lower": o["wpc_lower"],
+        "outer_wgc": o["wgc"], "outer_bw3db": o["bw3db"],
+        "inner_wgc": i["wgc"], "inner_wgc_max": i["wgc_max"], "inner_bw3db": i["bw3db"],
+    }
+    for k, src in (("outer_crossover_hz", "outer_wgc"), ("outer_bw3db_hz", "outer_bw3db"),
+                   ("inner_crossover_hz", "inner_wgc"), ("inner_bw3db_hz", "inner_bw3db")):
+        out[k] = out[src] / TWO_PI
+    return out
+
+
+def deterministic_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                                 track: TrackSpec = DEFAULT_DETERMINISTIC_TRACK,
+                                 method: str = "tustin", duration: float | None = None,
+                                 settle_frac: float = 0.02, return_traces: bool = False
+                                 ) -> dict[str, np.ndarray]:
+    """As :func:`~baselines.analysis.deterministic.deterministic_batch`, with the integrator."""
+    if not 0 < settle_frac < 1:
+        raise AnalysisError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
+    cl = closed_loop_integral(gains, params, dt, "discrete", method)
+    if duration is None:
+        duration = transition_end(track) + 6.0
+    n = int(round(duration / dt)) + 1
+    t = np.arange(n) * dt
+    w = np.ascontiguousarray(_step_mean_velocity(t, dt, track))
+    P = cl.A.shape[0]
+    gap = np.empty((P, n))
+    u = np.empty((P, n))
+    _simulate_batch(np.ascontiguousarray(cl.A), np.ascontiguousarray(cl.B_w),
+                    np.ascontiguousarray(cl.C_u), w, gap, u)
+    ok = _stable(cl)
+    gap[~ok] = np.inf
+    u[~ok] = np.inf
+    out = _response_figures(t, gap, u, track, settle_frac)
+    if return_traces:
+        out.update(t=t, gap=gap, u=u)
+    return out
+
+
+def figures_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
+                           method: str = "tustin",
+                           stochastic_track: TrackSpec = DEFAULT_STOCHASTIC_TRACK,
+                           deterministic_track: TrackSpec = DEFAULT_DETERMINISTIC_TRACK,
+                           sensors: SensorSpec | None = None, inner_hold: str = "open",
+                           deterministic: bool = True, n_freq: int = 600
+                           ) -> dict[str, np.ndarray]:
+    """Every discrete-time figure of :func:`~baselines.analysis.figures.figures_batch`
+    (same keys, plus ``spectral_radius``) for designs ``(P, 6)``."""
+    g = as_integral_array(gains)
+    out: dict[str, np.ndarray] = {}
+    ev, out["stable"] = poles_integral_batch(g, params, dt, "discrete", method)
+    out["spectral_radius"] = np.abs(ev).max(axis=1)
+    out.update(stochastic_rms_integral_batch(g, params, dt, stochastic_track, "discrete",
+                                             method))
+    out["u_noise_rms"] = sensor_noise_rms_integral_batch(g, params, dt, sensors, "discrete",
+                                                         method)["u_rms"]
+    out.update(margins_integral_batch(g, params, dt, "discrete", method, inner_hold, n_freq))
+    if deterministic:
+        out.update(deterministic_integral_batch(g, params, dt, deterministic_track, method))
+    return out
+
+
+def loop_tfs_integral(gains: IntegralGains, params: EMSParams | None = None, dt: float = 1e-3,
+                      time: str = "discrete", method: str = "tustin", inner_hold: str = "open"):
+    """Outer and inner loops ``(L_o, L_i)`` built with python-control (the reference).
+
+    As :func:`~baselines.analysis.frequency.loop_tfs`, with the outer controller
+    :func:`baselines.integral.integral_tf` (``PA + G_I/s``).
+    """
+    import control
+
+    from baselines.gains import pi_tf
+    from baselines.integral import integral_tf
+    from maglev_gym.linear import linear_model
+
+    _check_time(time)
+    if inner_hold not in INNER_HOLDS:
+        raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
+    p = params or EMSParams()
+    plant = linear_model(p)
+    fixed = control.ss(control.tf([p.K_i], [p.d, p.R_eff]))
+    if time == "discrete":
+        plant = control.c2d(plant, dt, method="zoh")
+        fixed = control.c2d(fixed, dt, method="zoh")
+        outer, pi = integral_tf(gains, dt, method), pi_tf(gains.cascade, dt, method)
+    else:
+        outer, pi = integral_tf(gains), pi_tf(gains.cascade)
+    outer, pi = control.ss(outer), control.ss(pi)
+    gb = plant[1, 0]
+    A, B, C, D = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
+    g_bg = control.ss(A, B[:, :1], C[1:3], D[1:3, :1], plant.dt)  # u -> [b, gap]
+    inner = control.feedback(g_bg * pi, np.array([[1.0, 0.0]]))
+    L_o = -outer * inner[1, 0]
+    if inner_hold == "gap_fixed":
+        L_i = pi * fixed
+    elif inner_hold == "open":
+        L_i = pi * gb
+    else:
+        L_i = pi * gb * control.feedback(1, -pi * outer * plant[2, 0])
+    return L_o, L_i
