@@ -638,3 +638,26 @@ def test_bool_and_non_integer_seeds_are_rejected(seed):
 def test_faults_error_is_still_typed():
     with pytest.raises(FaultError):
         MaglevEMSEnv().reset(seed=0, options={"faults": [{"type": "warp", "sensor": "gap"}]})
+
+
+def test_rfactor_gap_failure_run_never_scores_a_latched_alarm_as_a_detection():
+    """End to end (R_factor 1.1 + gap failure): whatever the FDI does, a delay is only
+    ever measured from an alarm that rises at or after the onset."""
+    from maglev_gym.evaluation.registry import make_policy
+    from maglev_gym.evaluation.rollout import rollout_vector
+
+    sc = get_scenario("paper-gap-failure-rough")
+    sc = sc.replace(name="rf-gap", params={"R_factor": 1.1}, duration=1.6)
+    recs = rollout_vector(make_policy("paper-ftc"), sc, [0, 1, 2, 3])
+    for rec in recs:
+        res = rec.metrics()
+        a = rec.alarm
+        rising = a & ~np.concatenate(([False], a[:-1]))
+        after = np.flatnonzero(rising & (rec.t >= rec.fault_onset))
+        if after.size:
+            assert res["detection_delay"] == pytest.approx(rec.t[after[0]] - rec.fault_onset)
+        else:
+            assert math.isnan(res["detection_delay"])
+        assert res["false_alarms"] == int(np.count_nonzero(rising & (rec.t < rec.fault_onset)))
+        if a[rec.t < rec.fault_onset].any() and a[rec.t >= rec.fault_onset].all():
+            assert math.isnan(res["detection_delay"]) and res["false_alarms"] >= 1

@@ -13,7 +13,10 @@
   codes (:func:`maglev_gym.faults.fault_type_name`; 0 healthy), or
   :data:`UNKNOWN_TYPE` = -1 where the method detects a fault but cannot tell
   its type. A method that returns only ``(alarm, isolated)`` is read as
-  ``fault_type = -1`` wherever it alarms (:func:`as_diagnosis`).
+  ``fault_type = -1`` wherever it alarms (:func:`as_diagnosis`). A method
+  that can isolate several sensors at once adds ``isolated_mask`` bool
+  ``(n_envs, n_sensors)`` (optional, default ``None``); the metrics then score
+  that set against the set of faulty sensors.
 * :class:`SignalProvider`: ``signals(state) -> {name: (n_envs,) array}``,
   every internal signal worth recording: for the classical FDI the gap
   estimates and all residuals, including the coil-circuit residual that tells
