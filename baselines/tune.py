@@ -3,7 +3,8 @@
 Usage::
 
     python -m baselines.tune controller [--pop 70 --gen 300 --seed 0 --out DIR --resume]
-                                        [--requirements spec|no-inner-bandwidth]
+                                        [--requirements spec|no-inner-bandwidth|no-noise-bound]
+                                        [--u-noise-max 25] [--check-seeds 16] [--no-fallback]
                                         [--bandwidth-measure crossover|-3dB]
                                         [--bandwidth-unit Hz|rad/s] [--inner-hold open|...]
                                         [--dt 1e-3] [--method tustin|zoh]
@@ -12,6 +13,21 @@ Usage::
                                         [--controller paper|FILE.json] [--noise-scale 1]
                                         [--validate]
     python -m baselines.tune validate   --out DIR   (nonlinear-env check of a finished run)
+    python -m baselines.tune tradeoff   --out DIR [--pop 60 --gen 200 --seed 0]
+                                        (inner crossover vs noise voltage front)
+
+**Controller, default preset** ``spec``: every Table I bound plus the 25 V rms
+noise-voltage bound. The run goes in two stages when it must: NSGA-II under
+every bound first (``DIR/all-bounds/``); if no design meets them all (the
+inner 50-100 Hz bound and the 25 V bound cannot be met together), that is
+logged and written (``fallback`` in ``summary.json`` and ``selected.json``:
+the least-infeasible design and the constraints it violates), and NSGA-II runs
+again under :data:`~baselines.tuning.controller_problem.PRESET_FALLBACK`'s
+preset (``no-inner-bandwidth``: the inner bound reported, not constrained)
+into ``DIR``. In either case the selected design is the best-ride feasible
+design that passes the nonlinear-env check with sensor noise
+(:mod:`baselines.tuning.deploy`; ``--check-seeds 0`` skips it). ``--no-fallback``
+keeps the single all-bounds run.
 
 Defaults are the source's budgets (70 x 300 for the controller, 50 x 100 for
 the Kalman filter) and the spec's requirements. Progress goes to stderr, one
@@ -21,7 +37,8 @@ stopped run from it with the same result as an uninterrupted one. Outputs in
 ``DIR``: ``pareto.csv``, ``pareto.json``, ``selected.json`` (for the controller
 loadable by :func:`baselines.controllers.load_controller`), ``hypervolume.json``,
 ``history.json``, ``summary.json``, ``config.json``, ``front.png`` and, with
-``--validate``, ``validation.json`` (+ ``validation.csv``). See
+``--validate``, ``validation.json`` (+ ``validation.csv``); for the controller
+also ``selection_check.json``. See
 :mod:`baselines.tuning.algorithm`, :mod:`~baselines.tuning.selection`,
 :mod:`~baselines.tuning.outputs` and :mod:`~baselines.tuning.validation` for the
 definitions.
@@ -41,7 +58,9 @@ from baselines.analysis import INNER_HOLDS, Requirements
 from baselines.controllers import DISCRETISATIONS, PAPER_GAINS, ClassicalGains, load_controller
 from baselines.tuning.algorithm import CHECKPOINT, optimise
 from baselines.tuning.controller_problem import (
+    CONSTRAINT_NAMES,
     CONTROLLER_OBJECTIVES,
+    PRESET_FALLBACK,
     REQUIREMENT_PRESETS,
     ControllerProblem,
     TuningError,
@@ -76,8 +95,18 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--quiet", action="store_true", help="no progress lines")
     c = sub.choices["controller"]
     c.add_argument("--requirements", choices=tuple(REQUIREMENT_PRESETS), default="spec",
-                   help="constraint set: 'spec' (all section 6 bounds, default) or "
-                        "'no-inner-bandwidth' (inner 50-100 Hz bound reported, not constrained)")
+                   help="constraint set: 'spec' (all section 6 bounds and the noise-voltage "
+                        "bound, default), 'no-inner-bandwidth' (inner 50-100 Hz bound reported, "
+                        "not constrained) or 'no-noise-bound' (noise-voltage bound reported, "
+                        "not constrained)")
+    c.add_argument("--u-noise-max", type=float, default=25.0,
+                   help="bound on the noise-driven control voltage u_noise_rms [V rms] "
+                        "(default 25, the source's section VI)")
+    c.add_argument("--check-seeds", type=int, default=16,
+                   help="seeds per nominal scenario of the nonlinear-env check that the "
+                        "selected design must pass (default 16; 0: linear selection only)")
+    c.add_argument("--no-fallback", action="store_true",
+                   help="no second stage when the preset has no feasible design")
     c.add_argument("--bandwidth-measure", choices=("crossover", "-3dB"), default="crossover",
                    help="how bandwidths are measured (default loop crossover)")
     c.add_argument("--bandwidth-unit", choices=("Hz", "rad/s"), default="Hz",
@@ -95,6 +124,12 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="nonlinear-env validation of a finished run")
     v.add_argument("--out", type=Path, required=True, help="output folder of a finished run")
     v.add_argument("--seeds", type=int, default=4, help="seeds per front design (controller)")
+    t = sub.add_parser("tradeoff", help="inner crossover vs noise voltage (two-objective front)")
+    t.add_argument("--out", type=Path, default=Path("results/tune-controller"),
+                   help="folder (a controller run's: its designs are marked)")
+    t.add_argument("--pop", type=int, default=60, help="population size (default 60)")
+    t.add_argument("--gen", type=int, default=200, help="generations (default 200)")
+    t.add_argument("--seed", type=int, default=0, help="algorithm seed (default 0)")
     return ap
 
 
@@ -102,7 +137,8 @@ def build_problem(args: argparse.Namespace) -> ControllerProblem | KalmanProblem
     """The tuning problem described by parsed arguments."""
     if args.kind == "controller":
         req = Requirements(bandwidth_unit=args.bandwidth_unit,
-                           bandwidth_measure=args.bandwidth_measure)
+                           bandwidth_measure=args.bandwidth_measure,
+                           u_noise_max=args.u_noise_max)
         return ControllerProblem(dt=args.dt, method=args.method, requirements=req,
                                  preset=args.requirements, inner_hold=args.inner_hold)
     gains = (PAPER_GAINS if args.controller == "paper"
@@ -146,6 +182,49 @@ def _validate(problem: Any, out: Path, seeds: int = 4) -> dict[str, Any]:
     return res
 
 
+ALL_BOUNDS = "all-bounds"
+"""Subfolder of the first stage (every bound of the preset) of a run with a fallback."""
+
+
+def _infeasibility_report(problem: ControllerProblem, res: Any, preset: str, fallback: str
+                          ) -> dict[str, Any]:
+    """Whether the all-bounds run found a feasible design and, if not, its least-infeasible
+    design with the constraints it violates (normalised ``G > 0``)."""
+    rows = problem.rows(res.X)
+    feasible = any(r["feasible"] for r in rows)
+    rep: dict[str, Any] = {"requested_preset": preset, "fallback_preset": fallback,
+                           "all_bounds_dir": ALL_BOUNDS, "all_bounds_feasible": feasible,
+                           "used": not feasible}
+    if not feasible:
+        r = min(rows, key=lambda r: (r["cv"], r["zddot_rms"]))
+        rep["least_infeasible"] = {
+            "gains": {k: r[k] for k in ("G_i", "t_i", "G_p", "k", "tau")},
+            "cv": r["cv"], "violated": {n: r[f"G_{n}"] for n in CONSTRAINT_NAMES
+                                        if n in problem.active_constraints and r[f"G_{n}"] > 0},
+            **{k: r[k] for k in ("inner_crossover_hz", "u_noise_rms", "zddot_rms", "i_rms")}}
+        rep["note"] = (f"no design meets every bound of preset {preset!r}; the selected design "
+                       f"is tuned under {fallback!r} and misses the bounds listed in "
+                       "missed_requirements")
+    return rep
+
+
+def _fmt_viol(v: dict[str, float]) -> str:
+    return ", ".join(f"{k} (G = {g:.3f})" for k, g in v.items()) or "nothing"
+
+
+def _tradeoff(args: argparse.Namespace) -> dict[str, Any]:
+    from baselines.tuning.tradeoff import tradeoff
+
+    t0 = time.perf_counter()
+    res = tradeoff(args.out, args.pop, args.gen, args.seed)
+    log(f"trade-off front ({res['n_front']} designs, {time.perf_counter() - t0:.1f} s): largest "
+        f"inner crossover within {res['u_noise_max']:g} V: "
+        f"{res['max_inner_crossover_hz_within_u_noise_max']} Hz; least u_noise_rms with the "
+        f"inner crossover above {res['inner_bw_min']:g} Hz: "
+        f"{res['min_u_noise_rms_for_inner_bw_min']} V -> {res['png']}")
+    return res
+
+
 def _fmt(d: dict[str, Any]) -> str:
     return " ".join(f"{k}={v:.4g}" for k, v in d.items() if isinstance(v, float))
 
@@ -156,6 +235,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.kind == "validate":
         problem = _problem_from_config(args.out)
         return _validate(problem, args.out, args.seeds)
+    if args.kind == "tradeoff":
+        return _tradeoff(args)
     t0 = time.perf_counter()
     problem = build_problem(args)
     initial = (problem.x_from_gains(PAPER_GAINS)
@@ -175,14 +256,40 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             f"{best}  "
             f"HV {st['hv_normalised']:.4f}  {st['elapsed_s']:.1f} s")
 
+    extra: dict[str, Any] = {"pop_size": args.pop, "seed": args.seed,
+                             "initial": "published" if initial is not None else None,
+                             "argv": list(sys.argv[1:] if argv is None else argv)}
+    check_seeds = max(0, int(args.check_seeds)) if args.kind == "controller" else 0
+    fallback = (PRESET_FALLBACK.get(args.requirements)
+                if args.kind == "controller" and not args.no_fallback else None)
     log(f"tuning {args.kind}: pop {args.pop}, {args.gen} generations, seed {args.seed}, "
         f"out {args.out}" + (" (resume)" if args.resume else ""))
-    res = optimise(problem, args.pop, args.gen, args.seed, checkpoint=args.out / CHECKPOINT,
-                   resume=args.resume, progress=progress, initial_x=initial)
-    summary = write_outputs(problem, res, args.out,
-                            {"pop_size": args.pop, "seed": args.seed,
-                             "initial": "published" if initial is not None else None,
-                             "argv": list(sys.argv[1:] if argv is None else argv)})
+    if fallback is None:
+        res = optimise(problem, args.pop, args.gen, args.seed, checkpoint=args.out / CHECKPOINT,
+                       resume=args.resume, progress=progress, initial_x=initial)
+    else:
+        stage1 = args.out / ALL_BOUNDS
+        log(f"stage 1: every bound of preset {args.requirements!r} ({stage1})")
+        res = optimise(problem, args.pop, args.gen, args.seed, checkpoint=stage1 / CHECKPOINT,
+                       resume=args.resume, progress=progress, initial_x=initial)
+        write_outputs(problem, res, stage1, extra)
+        report = _infeasibility_report(problem, res, args.requirements, fallback)
+        if report["all_bounds_feasible"]:
+            log("stage 1 has feasible designs: no fallback")
+        else:
+            log(f"NO DESIGN MEETS EVERY BOUND of preset {args.requirements!r}: the least-"
+                f"infeasible design violates {_fmt_viol(report['least_infeasible']['violated'])}"
+                f" (inner crossover {report['least_infeasible']['inner_crossover_hz']:.1f} Hz, "
+                f"u_noise_rms {report['least_infeasible']['u_noise_rms']:.1f} V); "
+                f"stage 2: preset {fallback!r} into {args.out}")
+            problem = ControllerProblem(dt=problem.config.dt, method=problem.config.method,
+                                        requirements=problem.requirements, preset=fallback,
+                                        inner_hold=problem.config.inner_hold)
+            res = optimise(problem, args.pop, args.gen, args.seed,
+                           checkpoint=args.out / CHECKPOINT, resume=args.resume,
+                           progress=progress, initial_x=initial)
+        extra["fallback"] = report
+    summary = write_outputs(problem, res, args.out, extra, check_seeds=check_seeds)
     summary["wall_s_total"] = time.perf_counter() - t0
     log(f"done in {summary['wall_s_total']:.1f} s: {summary['n_feasible_front']}/"
         f"{summary['n_front']} front designs feasible, HV (normalised) "
@@ -193,6 +300,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if not summary["selected_feasible"]:
         log("NO FEASIBLE DESIGN under these constraints: the outputs hold the least-infeasible "
             "design pymoo found")
+    if "selected_passes_nonlinear_check" in summary:
+        log("nonlinear-env check with sensor noise (selection_check.json): "
+            + ("passed" if summary["selected_passes_nonlinear_check"] else "FAILED")
+            + "; requirements the selected design misses (linear): "
+            + (", ".join(summary["selected_missed_requirements"]) or "none"))
     if args.validate:
         summary["validation"] = _validate(problem, args.out)
     return summary

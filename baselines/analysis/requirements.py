@@ -9,7 +9,7 @@ import numpy as np
 
 from baselines.analysis.common import TWO_PI, AnalysisError
 
-__all__ = ["Requirements", "check_requirements"]
+__all__ = ["Requirements", "check_requirements", "check_noise_voltage"]
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,12 @@ class Requirements:
         bandwidth_unit: ``"Hz"`` or ``"rad/s"`` (unit of the bandwidth bounds).
         bandwidth_measure: ``"crossover"`` (loop gain crossover) or ``"-3dB"``
             (closed-loop -3 dB bandwidth).
+        u_noise_max: RMS control voltage driven by the sensor noise alone [V]
+            (``u_noise_rms``). Not a Table I row: the source's section VI
+            ("the maximum level of the noise is restricted to around 25 V rms").
+            Checked by :func:`check_noise_voltage`, not by
+            :func:`check_requirements` (whose keys are Table I's); ``inf``
+            disables it.
     """
 
     zddot_rms_max: float = 0.5
@@ -42,8 +48,11 @@ class Requirements:
     outer_bw_max: float = 10.0
     bandwidth_unit: str = "Hz"
     bandwidth_measure: str = "crossover"
+    u_noise_max: float = 25.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.u_noise_max, (int, float)) and self.u_noise_max > 0):
+            raise AnalysisError(f"u_noise_max = {self.u_noise_max!r} V must be > 0")
         if self.bandwidth_unit not in ("Hz", "rad/s"):
             raise AnalysisError(
                 f"bandwidth_unit {self.bandwidth_unit!r} unknown; allowed: ('Hz', 'rad/s')")
@@ -90,6 +99,15 @@ def check_requirements(figures: dict[str, Any], requirements: Requirements | Non
     band("inner_bandwidth", inner, r.inner_bw_min, r.inner_bw_max)
     upper("outer_bandwidth", outer, r.outer_bw_max)
     return res
+
+
+def check_noise_voltage(u_noise_rms: Any, requirements: Requirements | None = None
+                        ) -> tuple[Any, float, Any]:
+    """``(value, limit, met)`` of the noise-driven voltage ``u_noise_rms`` [V] against
+    :attr:`Requirements.u_noise_max` (strict, like :func:`check_requirements`; elementwise)."""
+    r = requirements or Requirements()
+    value = np.asarray(u_noise_rms, dtype=float)
+    return _unwrap(value), float(r.u_noise_max), _unwrap(value < r.u_noise_max)
 
 
 def _unwrap(x: np.ndarray) -> Any:

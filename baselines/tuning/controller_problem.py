@@ -33,7 +33,12 @@ tuner and the report use one definition) plus closed-loop stability:
   ``u_peak``, ``settling_time``, ``outer_bandwidth``;
 * bands ``lo < value < hi`` as two constraints ``1 - value/lo`` and
   ``value/hi - 1``: ``phase_margin_low/high`` (35-45 deg),
-  ``inner_bandwidth_low/high`` (50-100 Hz by default).
+  ``inner_bandwidth_low/high`` (50-100 Hz by default);
+* ``u_noise_rms``: ``u_noise_rms / u_noise_max - 1``, the noise-driven voltage
+  below :attr:`baselines.analysis.Requirements.u_noise_max` (25 V rms, the
+  source's section VI: "the maximum level of the noise is restricted to around
+  25 V rms"). Not a Table I row, but without it the tuner picks designs whose
+  sensor noise alone drives the amplifier into its 300 V limit.
 
 Each is shifted by :data:`STRICT_EPS` so that ``G <= 0`` means the strict
 inequality of the spec (``check_requirements`` is strict), and clipped at
@@ -52,12 +57,17 @@ frequency responses for margins and crossovers, a batched time simulation of
 the gradient response), for the whole population in one call.
 
 **Requirement presets** (:data:`REQUIREMENT_PRESETS`): ``"spec"`` (default)
-constrains everything above with the bounds as the spec states them;
-``"no-inner-bandwidth"`` drops the inner-bandwidth pair from the constraints
-(the one requirement the published controller misses: its inner crossover is
-about 17.6 Hz) but still computes and reports it. No bound is ever loosened
-silently: the preset and the :class:`~baselines.analysis.Requirements` used are
-written into every output.
+constrains everything above, the 25 V noise bound included, with the bounds
+as the spec states them; ``"no-inner-bandwidth"`` drops the inner-bandwidth
+pair from the constraints (the one requirement the published controller
+misses: its inner crossover is about 17.6 Hz) but still computes and reports
+it; ``"no-noise-bound"`` drops the 25 V noise bound (the default before it
+was added: its designs saturate the amplifier on the env with sensor noise).
+:data:`PRESET_FALLBACK` names the preset the command line falls back to when
+a preset has no feasible design (``"spec"`` -> ``"no-inner-bandwidth"``: the
+two bounds cannot be met together, see ``python -m baselines.tune tradeoff``).
+No bound is ever loosened silently: the preset, the fallback and the
+:class:`~baselines.analysis.Requirements` used are written into every output.
 """
 
 from __future__ import annotations
@@ -71,6 +81,7 @@ import numpy as np
 from pymoo.core.problem import Problem
 
 from baselines import analysis as an
+from baselines.analysis.requirements import check_noise_voltage
 from baselines.controllers import DISCRETISATIONS, GAIN_FIELDS, PAPER_GAINS, ClassicalGains
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
@@ -85,6 +96,7 @@ __all__ = [
     "CONTROLLER_OBJECTIVES",
     "CONSTRAINT_NAMES",
     "REQUIREMENT_PRESETS",
+    "PRESET_FALLBACK",
     "preset_omit",
     "constraint_values",
     "ControllerProblem",
@@ -125,14 +137,20 @@ CONSTRAINT_NAMES: tuple[str, ...] = (
     "inner_bandwidth_low",
     "inner_bandwidth_high",
     "outer_bandwidth",
+    "u_noise_rms",
 )
 """All constraint names, in column order of :func:`constraint_values`."""
 
 REQUIREMENT_PRESETS: dict[str, tuple[str, ...]] = {
     "spec": (),
     "no-inner-bandwidth": ("inner_bandwidth_low", "inner_bandwidth_high"),
+    "no-noise-bound": ("u_noise_rms",),
 }
 """Preset name -> constraint names left out of the optimisation (still reported)."""
+
+PRESET_FALLBACK: dict[str, str] = {"spec": "no-inner-bandwidth"}
+"""Preset -> the preset the command line tunes with when the first has no feasible
+design (the missed bound is then reported, never dropped silently)."""
 
 
 class TuningError(ValueError):
@@ -173,7 +191,7 @@ def _finite(v: np.ndarray) -> np.ndarray:
 
 def constraint_values(figures: dict[str, Any], requirements: an.Requirements, dt: float
                       ) -> np.ndarray:
-    """Normalised constraint values ``G`` (P, 11) in :data:`CONSTRAINT_NAMES` order.
+    """Normalised constraint values ``G`` (P, 12) in :data:`CONSTRAINT_NAMES` order.
 
     Args:
         figures: Batched figures from :func:`baselines.analysis.figures_batch`
@@ -201,6 +219,8 @@ def constraint_values(figures: dict[str, Any], requirements: an.Requirements, dt
             high = np.where(np.isfinite(v), v / hi - 1.0, np.inf)
             cols += [low, high]
         v, lim, _ = req["outer_bandwidth"]
+        cols.append(_finite(v) / lim - 1.0)
+        v, lim, _ = check_noise_voltage(figures["u_noise_rms"], requirements)
         cols.append(_finite(v) / lim - 1.0)
     G = np.stack([np.atleast_1d(c) for c in cols], axis=1) + STRICT_EPS
     G = np.where(np.isfinite(G), G, CAP)
@@ -322,7 +342,7 @@ class ControllerProblem(Problem):
 
         Returns:
             :func:`baselines.analysis.figures_batch`'s dict plus
-            ``spectral_radius`` (P,) and ``G_all`` (P, 11), every constraint
+            ``spectral_radius`` (P,) and ``G_all`` (P, 12), every constraint
             (also the omitted ones) in :data:`CONSTRAINT_NAMES` order.
         """
         g = self.gains_from_x(x)
@@ -351,6 +371,7 @@ class ControllerProblem(Problem):
         x = np.atleast_2d(np.asarray(x, dtype=float))
         figs = self.figures(x)
         req = an.check_requirements(figs, self.requirements)
+        noise_met = np.atleast_1d(check_noise_voltage(figs["u_noise_rms"], self.requirements)[2])
         g = self.gains_from_x(x)
         out = []
         scalar_keys = [k for k, v in figs.items() if k != "G_all" and np.ndim(v) == 1]
@@ -369,7 +390,9 @@ class ControllerProblem(Problem):
                 m = bool(np.asarray(met)[p])
                 row[f"met_{name}"] = m
                 met_all &= m
-            row["meets_spec"] = met_all
+            m = bool(np.asarray(noise_met)[p])
+            row["met_u_noise_rms"] = m
+            row["meets_spec"] = met_all and m
             out.append(row)
         return out
 
@@ -392,6 +415,9 @@ def requirement_table(row: dict[str, Any], requirements: an.Requirements,
         table[name] = {"value": float(np.asarray(v).reshape(-1)[0]),
                        "limit": list(lim) if isinstance(lim, tuple) else lim,
                        "met": bool(np.asarray(met).reshape(-1)[0])}
+    if names is None or "u_noise_rms" in names:
+        v, lim, met = check_noise_voltage(row["u_noise_rms"], requirements)
+        table["u_noise_rms"] = {"value": float(v), "limit": lim, "met": bool(met)}
     table["stability"] = {"value": row["spectral_radius"], "limit": 1.0,
                           "met": bool(row["stable"])}
     return table

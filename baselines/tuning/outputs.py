@@ -4,7 +4,10 @@
 ``pareto.json`` (the final non-dominated set, feasible designs only when any
 exists, else pymoo's least-infeasible design), ``selected.json``,
 ``hypervolume.json``, ``history.json``, ``front.png``, ``config.json``.
-Also ``summary.json`` (:func:`write_outputs`'s return value).
+Also ``summary.json`` (:func:`write_outputs`'s return value) and, for the
+controller with ``check_seeds > 0``, ``selection_check.json``: every design the
+nonlinear-env check (:mod:`baselines.tuning.deploy`) ran on, in selection
+order, and the one selected.
 """
 
 from __future__ import annotations
@@ -74,8 +77,15 @@ def _front_rows(problem: Any, result: RunResult) -> list[dict[str, Any]]:
 
 
 def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
-                  extra: dict[str, Any] | None = None) -> dict[str, Any]:
+                  extra: dict[str, Any] | None = None, check_seeds: int = 0
+                  ) -> dict[str, Any]:
     """Write the Pareto set, selection, hypervolume, history, config and front plot.
+
+    ``check_seeds > 0`` (controller): the selected design is the first in the
+    selection order that passes :func:`baselines.tuning.deploy.nonlinear_check`
+    (``check_seeds`` seeds per scenario); with none passing, the linear rule's
+    design, marked as failing. ``extra["fallback"]`` (from the command line)
+    is copied into ``selected.json`` and the summary.
 
     Returns:
         The summary dict (also ``summary.json``): selected design, hypervolume,
@@ -108,23 +118,40 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
           "ref_point_meaning": _ref_meaning(kind), "n_points": int(len(feas_F)),
           "feasible_only": True, "indicator": "pymoo.indicators.hv.HV"}
     sel_i = select_controller(rows) if kind == "controller" else select_kalman(rows)
+    check = None
+    if kind == "controller" and check_seeds > 0:
+        from baselines.tuning.deploy import deployable_selection
+
+        chosen, check = deployable_selection(problem, rows, n_seeds=check_seeds)
+        sel_i = sel_i if chosen is None else chosen
+        write_json(check, out / "selection_check.json")
     sel = dict(rows[sel_i])
     if kind == "controller":
         ref_row = published_row(problem)
         pub_hv = hypervolume(np.array([[ref_row[k] for k in CONTROLLER_OBJECTIVES]]), ref)
         hv["published_point_hypervolume_normalised"] = pub_hv[1]
+        req_table = requirement_table(sel, problem.requirements)
         selected = {
             "gains": {n: sel[n] for n in GAIN_FIELDS},
             **{k: v for k, v in sel.items() if k not in GAIN_FIELDS},
-            "selection": "least zddot_rms among feasible Pareto designs (the source's rule)"
-            if sel["feasible"] else "NO FEASIBLE DESIGN: least constraint violation",
-            "requirements": requirement_table(sel, problem.requirements),
+            "selection": _controller_selection_text(sel, check),
+            "requirements": req_table,
+            "missed_requirements": [k for k, v in req_table.items() if not v["met"]],
             "requirement_preset": problem.config.preset,
             "published": {"gains": PAPER_GAINS.to_dict(), **{
                 k: v for k, v in ref_row.items() if k not in GAIN_FIELDS},
                 "requirements": requirement_table(ref_row, problem.requirements)},
             "ride_quality_vs_published": sel["zddot_rms"] - ref_row["zddot_rms"],
         }
+        if check is not None:
+            mine = [c for c in check["checked"] if c["row"] == sel_i]
+            selected["nonlinear_check"] = {
+                **{k: check[k] for k in ("rule", "scenarios", "n_seeds", "seed0",
+                                         "sensor_noise", "n_candidates", "n_checked")},
+                "passed": bool(mine and mine[0]["check"]["passed"]),
+                **(mine[0]["check"] if mine else {"failed": ["not checked (not feasible)"]})}
+        if extra and extra.get("fallback"):
+            selected["fallback"] = extra["fallback"]
     else:
         ref_row = problem.default_row()
         selected = {
@@ -149,11 +176,28 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
                "selected": {k: selected[k] for k in (("gains",) if kind == "controller"
                                                      else ("W",))},
                "selected_feasible": bool(sel["feasible"]),
+               **({"selected_passes_nonlinear_check": selected["nonlinear_check"]["passed"],
+                   "selected_missed_requirements": selected["missed_requirements"]}
+                  if kind == "controller" and check is not None else {}),
+               **({"fallback": extra["fallback"]} if extra and extra.get("fallback") else {}),
                "selected_objectives": {k: sel[k] for k in _objectives(kind)},
                "reference_objectives": {k: ref_row[k] for k in _objectives(kind)}}
     write_json(summary, out / "summary.json")
-    plot_front(kind, rows, ref_row, sel, out / "front.png", problem)
+    plot_front(kind, rows, ref_row, {**sel, **({"nonlinear_check": True} if check else {})},
+               out / "front.png", problem)
     return summary
+
+
+def _controller_selection_text(sel: dict[str, Any], check: dict[str, Any] | None) -> str:
+    if not sel["feasible"]:
+        return "NO FEASIBLE DESIGN: least constraint violation"
+    if check is None:
+        return "least zddot_rms among feasible Pareto designs (the source's rule)"
+    if check["passed"]:
+        return ("least zddot_rms among the feasible Pareto designs that pass the nonlinear-env "
+                "check with sensor noise (selection_check.json)")
+    return ("NO DESIGN PASSES THE NONLINEAR-ENV CHECK: least zddot_rms among feasible Pareto "
+            "designs (the source's rule); see selection_check.json")
 
 
 def plot_front(kind: str, rows: Sequence[dict[str, Any]], ref_row: dict[str, Any],
@@ -184,7 +228,9 @@ def plot_front(kind: str, rows: Sequence[dict[str, Any]], ref_row: dict[str, Any
         ax.scatter([ref_row[xk]], [ref_row[yk]], marker="*", s=220, c="red", edgecolors="k",
                    label=f"published (eq. 19; {pub_ok})", zorder=5)
         ax.scatter([sel[xk]], [sel[yk]], marker="o", s=120, facecolors="none",
-                   edgecolors="k", linewidths=1.8, label="selected (best ride)", zorder=6)
+                   edgecolors="k", linewidths=1.8, label="selected (best ride"
+                   + (" passing the nonlinear check)" if "nonlinear_check" in sel else ")"),
+                   zorder=6)
         ax.set_xlabel("zddot_rms (ride quality) [m/s$^2$]")
         ax.set_ylabel("i_rms [A]")
         ax.set_title(f"Controller Pareto front (preset {problem.config.preset!r}, "

@@ -18,6 +18,7 @@ import numpy as np
 
 from baselines.controllers import GAIN_FIELDS, PAPER_GAINS, ClassicalGains
 from baselines.tuning.controller_problem import ControllerProblem
+from baselines.tuning.deploy import DesignBatch
 from baselines.tuning.kalman_problem import KalmanProblem
 from baselines.tuning.outputs import gains_of, write_csv
 from maglev_gym.io import atomic_path, write_json
@@ -28,32 +29,6 @@ __all__ = [
     "validate_kalman",
     "plot_estimate_failure",
 ]
-
-
-class _DesignBatch:
-    """One policy over a batch of envs, rows ``[d * n_seeds, (d + 1) * n_seeds)`` driven by
-    design ``d``'s :class:`~baselines.controllers.ClassicalController` (rows independent)."""
-
-    def __init__(self, controllers: Sequence[Any], n_seeds: int) -> None:
-        self.controllers = list(controllers)
-        self.n_seeds = int(n_seeds)
-
-    def reset(self) -> None:
-        for c in self.controllers:
-            c.reset()
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.atleast_2d(np.asarray(observation, dtype=np.float64))
-        S = self.n_seeds
-        acts, states = [], []
-        for d, c in enumerate(self.controllers):
-            sl = slice(d * S, (d + 1) * S)
-            st = None if state is None else state[sl]
-            es = None if episode_start is None else np.asarray(episode_start)[sl]
-            a, s = c.predict(obs[sl], state=st, episode_start=es)
-            acts.append(a)
-            states.append(s)
-        return np.concatenate(acts), np.concatenate(states)
 
 
 def _noise_free_sensors():
@@ -93,7 +68,7 @@ def _env_figures(gain_list: Sequence[ClassicalGains], problem: ControllerProblem
     out: list[dict[str, float]] = [{} for _ in gain_list]
     for scen, keys, S in (("nominal-rough", _ROUGH, n_seeds),
                           ("nominal-gradient", _GRAD, n_seeds if noisy else 1)):
-        pol = _DesignBatch(ctrls, S)
+        pol = DesignBatch(ctrls, S)
         seeds = list(range(seed0, seed0 + S * len(ctrls)))
         recs = rollout_vector(pol, scen, seeds, env_kwargs=kw, record_signals=False)
         for d in range(len(ctrls)):
