@@ -1,7 +1,9 @@
 """Issue 8, section 1: robustness of ``paper-ftc`` (regression tests).
 
 * invalid readings: a non-finite or out-of-range reading isolates its sensor at
-  once, and no signal derived from it votes.
+  once, and no signal derived from it votes;
+* several faults: a set of isolated sensors, reconfiguration from what is left,
+  and a signalled fail-safe mode where the redundancy is exhausted.
 """
 
 from __future__ import annotations
@@ -10,8 +12,9 @@ import numpy as np
 import pytest
 
 from baselines.fdi import paper_ftc
-from baselines.fdi.kernel import SENSORS
-from baselines.fdi.robustness import case, fault
+from baselines.fdi.kernel import SENSORS, STATE_INDEX
+from baselines.fdi.robustness import CASES, case, fault
+from maglev_gym.evaluation.interfaces import Diagnosis
 from maglev_gym.evaluation.registry import make_policy
 from maglev_gym.evaluation.rollout import rollout_stream, rollout_vector
 from maglev_gym.scenarios.scenario import Scenario
@@ -71,3 +74,44 @@ def test_nan_never_worse_than_paper():
     for name in ("nan-gap", "nan-flux", "nan-current"):
         sc = scenario(name, [INVALID[name][1]])
         assert survived(paper_ftc(), sc) >= survived(make_policy("paper"), sc)
+
+
+# ------------------------------------------------- several faults, fail-safe
+DOUBLE_SURVIVED = ("gap-bias+current-bias", "gap-failure+current-bias",
+                   "current-bias-1s+gap-failure-2s")
+
+
+@pytest.mark.parametrize("name", DOUBLE_SURVIVED)
+def test_double_faults_survived_and_failsafe_signalled(name):
+    sc = CASES[name]
+    assert survived(paper_ftc(), sc) == len(SEEDS)
+    for rec in rollout_vector(paper_ftc(), sc, SEEDS[:3]):
+        assert rec.signals["failsafe"][-1] == 1.0  # redundancy exhausted, said so
+        assert rec.alarm[-1]
+
+
+@pytest.mark.parametrize("name", ["gap-failure+current-gain", "gap-failure+flux-bias"])
+def test_double_faults_without_redundancy_are_signalled(name):
+    """One healthy sensor left and the two faults at once: no analytic redundancy to
+    isolate the second; the gap isolation is kept (not replaced by a wrong one) and,
+    in most seeds, the fail-safe flag is raised."""
+    recs = rollout_vector(paper_ftc(), CASES[name], SEEDS[:5])
+    assert all(int(r.isolated[-1]) == SENSORS.index("gap") for r in recs)
+    assert sum(r.signals["failsafe"][-1] == 1.0 for r in recs) >= 3
+
+
+def test_mask_holds_several_sensors():
+    sc = case("nan-gap+current", [fault("dropout", "gap", value="nan"),
+                                   fault("dropout", "current", value="nan", onset=2.0)])
+    pol = paper_ftc()
+    rec = rollout_vector(pol, sc, [0])[0]
+    k1, k2 = int(1.5 / 1e-3), len(rec.t) - 1
+    assert int(rec.isolated[k1]) == SENSORS.index("gap")
+    assert int(rec.isolated[k2]) == SENSORS.index("gap")  # the first isolated sensor
+    assert rec.signals["failsafe"][k1] == 0.0 and rec.signals["failsafe"][k2] == 1.0
+    st = pol.fdi.initial_state(1)
+    st[0, STATE_INDEX["isolated_mask"]] = 5.0  # gap and current
+    np.testing.assert_array_equal(pol.fdi.isolated_mask(st), [[True, False, True]])
+    d = pol.fdi.diagnosis(st)
+    assert isinstance(d, Diagnosis)
+    np.testing.assert_array_equal(d.isolated_mask, [[True, False, True]])

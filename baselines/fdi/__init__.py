@@ -76,13 +76,28 @@ env's ``episode_start``):
 0. an *invalid reading*, i.e. one that is not finite or not strictly inside
    its sensor's range (``sensors``, a :class:`~maglev_gym.sensors.SensorSpec`;
    the env clips to the range, so a saturated reading sits on an end), is a
-   fault of that sensor: it is isolated at that sample (flux before current
-   before gap), the Kalman filter skips that channel's correction, and the
-   signals derived from the reading hold their last value and do not vote;
-1. circuit test confirmed -> flux sensor (1) if ``|s_ub| < |s_ui|``, else
-   current sensor (2);
+   fault of that sensor: it is added to the isolated set at that sample, the
+   Kalman filter skips that channel's correction, and the signals derived
+   from the reading hold their last value and do not vote;
+1. circuit test confirmed (nothing or only the gap isolated) -> flux sensor
+   (1) if ``|s_ub| < |s_ui|``, else current sensor (2); but if neither
+   ``|s_ub|`` nor ``|s_ui|`` is below ``h_u / 2`` (no pair of sensors agrees:
+   more than one fault, which the residuals cannot tell apart) nothing is
+   re-isolated and the **fail-safe** flag is raised instead;
 2. otherwise ``r_me`` or ``r_mc`` test confirmed -> gap sensor (0);
 3. ``r_ec`` test confirmed alone -> alarm without isolation.
+
+4. one of flux or current isolated and the pair left disagrees (``s_ui``
+   for gap and flux, ``s_ub`` for gap and current, confirmed like the
+   circuit test) -> a second fault with no redundancy left: fail-safe.
+
+**Several sensors.** The isolated sensors are a set (state column
+``isolated_mask``, bit k = ``SENSORS[k]``; :meth:`FaultTolerantGap.isolated_mask`,
+and ``Diagnosis.isolated_mask`` where the interface has the field); ``isolated``
+stays the first isolated sensor. Two isolated sensors, or an ambiguous
+second fault (rules 1 and 4), raise the latched ``failsafe`` flag (signal
+``failsafe``, and the alarm): the analytic redundancy is exhausted, the
+diagnosis is not refined further and the loop runs on what is left (below).
 
 Because the circuit test (time constant ``tau_u``, persistence 20) confirms
 later than the gap tests, a gap isolation (0) may later be *re-isolated* as
@@ -126,10 +141,21 @@ and ``flux_used``, the flux fed to the inner loop):
   measured gap alone; the inner loop keeps the measured flux;
 * flux sensor isolated: the measured gap alone, and the inner loop is fed the
   *virtual flux* ``B_o (I/I_o) (G_o/g_m)`` from current and measured gap
-  (the magnet law again) in place of the failed flux reading.
+  (the magnet law again) in place of the failed flux reading;
+* fail-safe (redundancy exhausted): nothing isolated -> the measured gap and
+  flux, i.e. the loop without FDI; gap isolated -> est and calc (never the
+  measured gap again); current isolated -> the Kalman estimate (also while
+  ``s_ui`` is above ``h_u``); flux isolated -> the Kalman estimate with the
+  virtual flux from it; gap and current -> the Kalman estimate; gap and
+  flux -> the Kalman estimate and the virtual flux from it; flux and current
+  -> the measured gap with the last flux fed; all three -> the last values
+  fed. In the gap-isolated mode the measured gap is used while the circuit
+  test is high only if ``s_ub`` or ``s_ui`` is below ``h_u`` (the gap agrees
+  with current or flux).
 
 ``diagnosis(state)`` returns ``alarm`` (a test has been confirmed since the
-last reset; latched) and ``isolated`` (0 gap, 1 flux, 2 current, -1 none).
+last reset; latched), ``isolated`` (the first isolated sensor: 0 gap, 1 flux,
+2 current, -1 none) and, where the interface has the field, ``isolated_mask``.
 
 **Modules** (the package re-exports the names of its ``__all__``):
 :mod:`baselines.fdi.thresholds` (:class:`FDIThresholds`, the calibrated file,

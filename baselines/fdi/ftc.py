@@ -39,7 +39,7 @@ class FaultTolerantGap:
     """Gap source with Kalman estimate, analytic redundancy, FDI and voting (:mod:`baselines.fdi`).
 
     Implements :class:`baselines.controllers.FluxGapSource` (batched; per-env
-    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 26``;
+    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 30``;
     ``obs_columns = ("gap", "flux", "current")``; :meth:`step_into` advances the
     rows in place and gives the voted gap and the inner loop's flux) and the
     diagnosis methods ``diagnosis(state)`` / ``signals(state)`` on its own state
@@ -178,13 +178,26 @@ class FaultTolerantGap:
         return st
 
     def diagnosis(self, state: np.ndarray) -> Diagnosis:
-        """``Diagnosis(alarm bool (n,), isolated int (n,): 0 gap, 1 flux, 2 current, -1 none,
-        fault_type (n,))``: the voting FDI isolates a sensor but does not tell the fault's
-        type, so ``fault_type`` is ``UNKNOWN_TYPE`` (-1) wherever it alarms, 0 elsewhere."""
+        """``Diagnosis(alarm bool (n,), isolated int (n,): the first isolated sensor, 0 gap,
+        1 flux, 2 current, -1 none; fault_type (n,); isolated_mask (n, 3) bool)``: the voting
+        FDI isolates sensors but does not tell the fault's type, so ``fault_type`` is
+        ``UNKNOWN_TYPE`` (-1) wherever it alarms, 0 elsewhere."""
         st = self._rows(state)
         alarm = st[:, STATE_INDEX["alarm"]] > 0.5
-        return Diagnosis(alarm, np.rint(st[:, STATE_INDEX["isolated"]]).astype(np.int64),
-                         np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64))
+        iso = np.rint(st[:, STATE_INDEX["isolated"]]).astype(np.int64)
+        ftype = np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64)
+        return Diagnosis(alarm, iso, ftype, self.isolated_mask(st))
+
+    def isolated_mask(self, state: np.ndarray) -> np.ndarray:
+        """The isolated sensors, ``(n, len(SENSORS))`` bool (column k: ``SENSORS[k]``)."""
+        bits = np.rint(self._rows(state)[:, STATE_INDEX["isolated_mask"]]).astype(np.int64)
+        return (bits[:, None] >> np.arange(len(SENSORS))) & 1 == 1
+
+    def failsafe(self, state: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: the analytic redundancy is exhausted (two sensors isolated, or
+        faults that the residuals cannot tell apart); the loop runs on what is left
+        (package docstring) and the alarm is raised."""
+        return self._rows(state)[:, STATE_INDEX["failsafe"]] > 0.5
 
     def signals(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """Internal signals of the last step, each ``(n,)``.
@@ -192,8 +205,11 @@ class FaultTolerantGap:
         Keys: ``gap_measured``, ``gap_estimated``, ``gap_calculated``,
         ``gap_used`` [m], ``flux_used`` [T], the smoothed residuals
         ``residual_me``, ``residual_mc``, ``residual_ec`` [m] and
-        ``residual_circuit`` [V], and ``alarm_time_steps`` (step index of the
-        first confirmed test since reset, -1 if none).
+        ``residual_circuit``, ``residual_circuit_flux_free`` (virtual flux from
+        current and measured gap) and ``residual_circuit_current_free`` (virtual
+        current from flux and measured gap) [V], ``alarm_time_steps`` (step index of the
+        first confirmed test since reset, -1 if none) and ``failsafe`` (1.0 once
+        the analytic redundancy is exhausted, else 0.0).
         """
         st = self._rows(state)
         out = {n: st[:, STATE_INDEX[n]].copy() for n in
@@ -203,6 +219,9 @@ class FaultTolerantGap:
         out["residual_ec"] = st[:, STATE_INDEX["s_ec"]].copy()
         out["residual_circuit"] = st[:, STATE_INDEX["s_u"]].copy()
         out["alarm_time_steps"] = st[:, STATE_INDEX["alarm_step"]].copy()
+        out["residual_circuit_flux_free"] = st[:, STATE_INDEX["s_ub"]].copy()
+        out["residual_circuit_current_free"] = st[:, STATE_INDEX["s_ui"]].copy()
+        out["failsafe"] = st[:, STATE_INDEX["failsafe"]].copy()
         return out
 
 

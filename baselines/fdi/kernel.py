@@ -41,6 +41,8 @@ STATE_FIELDS: tuple[str, ...] = (
     "c_me", "c_mc", "c_ec", "c_u",       # 14-17 run lengths above threshold
     "alarm", "isolated", "alarm_step", "step",  # 18-21
     "s_ub", "s_ui", "bv_prev", "iv_prev",  # 22-25 flux-free / current-free circuit residuals
+    "isolated_mask", "failsafe", "c_ub", "c_ui",  # 26-29 isolated set (bits 1 gap, 2 flux,
+    # 4 current), redundancy exhausted (1.0), run lengths of |s_ub|, |s_ui| above h_u
 )
 """Columns of :class:`~baselines.fdi.FaultTolerantGap`'s per-env state."""
 
@@ -87,6 +89,10 @@ _ST_S_UB = STATE_INDEX["s_ub"]
 _ST_S_UI = STATE_INDEX["s_ui"]
 _ST_BV_PREV = STATE_INDEX["bv_prev"]
 _ST_IV_PREV = STATE_INDEX["iv_prev"]
+_ST_MASK = STATE_INDEX["isolated_mask"]
+_ST_FAILSAFE = STATE_INDEX["failsafe"]
+_ST_C_UB = STATE_INDEX["c_ub"]
+_ST_C_UI = STATE_INDEX["c_ui"]
 
 # coefficients
 _C_GO = COEF_INDEX["G_o"]
@@ -130,6 +136,12 @@ _ISO_CURRENT = float(SENSORS.index("current"))
 _ISO_NONE_MAX = _ISO_NONE + 0.5  # isolated < this: nothing isolated
 _ISO_GAP_MAX = _ISO_GAP + 0.5  # else isolated < this: the gap sensor
 _ISO_FLUX_MAX = _ISO_FLUX + 0.5  # else isolated < this: the flux sensor (else the current)
+
+# bits of the ``isolated_mask`` column (bit k: sensor SENSORS[k] isolated)
+_M_GAP = 1 << SENSORS.index("gap")
+_M_FLUX = 1 << SENSORS.index("flux")
+_M_CURRENT = 1 << SENSORS.index("current")
+_CODE_OF_BIT = (-1.0, _ISO_GAP, _ISO_FLUX, -1.0, _ISO_CURRENT)  # code of a single-bit mask
 
 
 def coefficient_vector(values: dict[str, Any]) -> np.ndarray:
@@ -232,8 +244,12 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         b_ok = _valid(b, c[_C_FLUX_LO], c[_C_FLUX_HI])
         i_ok = _valid(i, c[_C_CUR_LO], c[_C_CUR_HI])
         # ---- Kalman filter (skip a channel's correction if its reading is invalid)
+        # and the correction of an isolated sensor's channel)
+        mask = int(st[j, _ST_MASK] + 0.5)
+        k_i = i_ok
+        k_b = b_ok
         x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
-                                 u_prev[j] - u_o, i - I_o, b - B_o, i_ok, b_ok, F, Gv, H, K)
+                                 u_prev[j] - u_o, i - I_o, b - B_o, k_i, k_b, F, Gv, H, K)
         # a diverged estimate restarts from the operating point
         st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
         st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
@@ -290,49 +306,106 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         conf_mc = st[j, _ST_C_MC] >= kp
         conf_ec = st[j, _ST_C_EC] >= kp
         conf_u = st[j, _ST_C_U] >= kpu
-        # ---- isolation (latched; gap may be re-isolated as flux/current)
-        iso = st[j, _ST_ISOLATED]
-        if iso < _ISO_NONE_MAX or (iso > _ISO_NONE_MAX and iso < _ISO_GAP_MAX):
-            new = iso
-            if not b_ok:  # an invalid reading isolates its sensor at once
-                new = _ISO_FLUX
-            elif not i_ok:
-                new = _ISO_CURRENT
-            elif not g_ok and iso < _ISO_NONE_MAX:
-                new = _ISO_GAP
-            elif iso_fc and conf_u:
-                new = _ISO_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _ISO_CURRENT
-            elif iso < _ISO_NONE_MAX and (conf_me or conf_mc):
-                new = _ISO_GAP
-            if new != iso:
-                st[j, _ST_ISOLATED] = new
-                iso = new
-                if st[j, _ST_ALARM] < 0.5:
-                    st[j, _ST_ALARM] = 1.0
-                    st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+        over_ub = abs(st[j, _ST_S_UB]) > h_u
+        over_ui = abs(st[j, _ST_S_UI]) > h_u
+        st[j, _ST_C_UB] = st[j, _ST_C_UB] + 1.0 if over_ub else 0.0
+        st[j, _ST_C_UI] = st[j, _ST_C_UI] + 1.0 if over_ui else 0.0
+        conf_ub = st[j, _ST_C_UB] >= kpu
+        conf_ui = st[j, _ST_C_UI] >= kpu
+        # ---- isolation: a set of sensors (mask), latched (package docstring)
+        failsafe = st[j, _ST_FAILSAFE] > 0.5
+        new = mask
+        if not g_ok:  # an invalid reading isolates its sensor at once
+            new |= _M_GAP
+        if not b_ok:
+            new |= _M_FLUX
+        if not i_ok:
+            new |= _M_CURRENT
+        if new == mask and not failsafe:
+            if mask == 0 or mask == _M_GAP:
+                if iso_fc and conf_u:
+                    # one quiet pair residual tells the faulty one of flux and current
+                    # and clears the gap sensor; none quiet: more than one fault and
+                    # no redundancy to tell which -> fail-safe, keep the configuration
+                    quiet_ub = abs(st[j, _ST_S_UB]) < 0.5 * h_u
+                    quiet_ui = abs(st[j, _ST_S_UI]) < 0.5 * h_u
+                    if not quiet_ub and not quiet_ui:
+                        failsafe = True
+                    else:
+                        new = _M_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _M_CURRENT
+                elif mask == 0 and (conf_me or conf_mc):
+                    new = _M_GAP
+            elif mask == _M_CURRENT and conf_ui or mask == _M_FLUX and conf_ub:
+                # the pair left (gap and flux, or gap and current) disagrees: a second
+                # fault, and no redundancy left to tell which -> fail-safe
+                failsafe = True
+        if new != mask:
+            n_iso = (new & 1) + ((new >> 1) & 1) + ((new >> 2) & 1)
+            if n_iso >= 2:
+                failsafe = True  # no analytic redundancy left
+            if new & mask != mask:  # a re-isolation (gap -> flux/current) replaces the set
+                st[j, _ST_ISOLATED] = _CODE_OF_BIT[new & -new]
+            elif st[j, _ST_ISOLATED] < _ISO_NONE_MAX:  # the first isolated sensor
+                add = new & ~mask
+                st[j, _ST_ISOLATED] = _CODE_OF_BIT[add & -add]
+            st[j, _ST_MASK] = float(new)
+            mask = new
+            if st[j, _ST_ALARM] < 0.5:
+                st[j, _ST_ALARM] = 1.0
+                st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+        if failsafe and st[j, _ST_FAILSAFE] < 0.5:
+            st[j, _ST_FAILSAFE] = 1.0
+            if st[j, _ST_ALARM] < 0.5:
+                st[j, _ST_ALARM] = 1.0
+                st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
         if conf_ec and st[j, _ST_ALARM] < 0.5:  # detected, not isolated
             st[j, _ST_ALARM] = 1.0
             st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
         st[j, _ST_STEP] += 1.0
-        # ---- voting / reconfiguration
+        # ---- voting / reconfiguration from the healthy set
         flux_used = bb  # last finite flux reading if this one is not finite
-        if iso < _ISO_NONE_MAX:
-            if suspect and over_u:
+        if mask == 0:
+            if suspect and over_u and not failsafe:
                 g_used = g_m
+            elif failsafe:
+                g_used = g_m  # ambiguous multiple fault: the loop without FDI
             elif suspect and (over_me or over_mc) and not over_ec:
                 g_used = 0.5 * (g_e + g_c)
             else:
                 g_used = (g_m + g_e + g_c) / 3.0
-        elif iso < _ISO_GAP_MAX:
-            g_used = g_m if (suspect and over_u and g_ok) else 0.5 * (g_e + g_c)
-        elif iso < _ISO_FLUX_MAX:
-            g_used = g_m
-            if i_ok and g_m > 1e-4:
-                flux_used = kmag * i / g_m
+        elif mask == _M_GAP:
+            # a current or flux fault that the gap tests caught first: the measured gap
+            # while the circuit test is high, if it agrees with the current or the flux
+            # (s_ub or s_ui below h_u; both high: the gap sensor has failed too)
+            if suspect and over_u and g_ok and not failsafe and not (over_ub and over_ui):
+                g_used = g_m
             else:
-                flux_used = B_o
-        else:
+                g_used = 0.5 * (g_e + g_c)
+        elif mask == _M_FLUX:
+            # gap and current left; once they disagree for good (fail-safe) the Kalman
+            # estimate (s_ub alone is too slow and noisy for the suspect rule here)
+            g_used = g_e if failsafe else g_m
+            if i_ok and g_used > 1e-4:
+                flux_used = kmag * i / g_used
+            else:
+                flux_used = st[j, _ST_FUSED]
+        elif mask == _M_CURRENT:
+            # gap and flux left; while they disagree (s_ui high) the Kalman estimate
+            g_used = g_e if (failsafe or (suspect and over_ui)) else g_m
+        elif mask == _M_GAP | _M_CURRENT:  # flux alone: the Kalman estimate on flux
+            g_used = g_e
+        elif mask == _M_GAP | _M_FLUX:  # current alone: Kalman on current, virtual flux
+            g_used = g_e
+            if i_ok and g_e > 1e-4:
+                flux_used = kmag * i / g_e
+            else:
+                flux_used = st[j, _ST_FUSED]
+        elif mask == _M_FLUX | _M_CURRENT:  # gap alone: hold the last flux fed
             g_used = g_m
+            flux_used = st[j, _ST_FUSED]
+        else:  # nothing left: hold the last values fed
+            g_used = st[j, _ST_GUSED]
+            flux_used = st[j, _ST_FUSED]
         st[j, _ST_GM] = g_m
         st[j, _ST_GE] = g_e
         st[j, _ST_GC] = g_c

@@ -3,9 +3,10 @@
 ``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING]`` prints the
 README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
 ``paper`` and ``paper-ftc`` on the benchmark's loop
-(:func:`maglev_gym.evaluation.rollout.rollout_stream`), survived episodes, and
+(:func:`maglev_gym.evaluation.rollout.rollout_vector`), survived episodes, and
 for ``paper-ftc`` the episodes with a false alarm (an alarm before the first
-onset; on a fault-free case any alarm) and the isolation-correct fraction.
+onset; on a fault-free case any alarm), the sensors isolated at the end and
+the episodes that end in the fail-safe mode.
 
 The cases (:data:`CASES`, plain :class:`~maglev_gym.scenarios.Scenario` objects,
 5 s episodes, onset 1 s unless named otherwise):
@@ -95,21 +96,37 @@ CASES: dict[str, Scenario] = _cases()
 
 
 def score(policy: Policy, scenario: Scenario, seeds: Sequence[int]) -> dict[str, Any]:
-    """``{"survived": int, "false_alarm_episodes": int | None, "isolation_correct": float
-    | None, "n": int}`` of ``policy`` on ``scenario`` over ``seeds``."""
-    from maglev_gym.evaluation.rollout import rollout_stream
+    """``policy`` on ``scenario`` over ``seeds`` (recorded rollouts).
 
-    sums, _ = rollout_stream(policy, scenario, list(seeds))
-    fa = [e.metrics.get("false_alarms") for e in sums]
-    iso = [e.metrics.get("isolation_correct") for e in sums]
-    iso_v = [float(x) for x in iso if x is not None]
-    return {
-        "survived": sum(bool(e.metrics["survived"]) for e in sums),
-        "false_alarm_episodes": (None if all(x is None for x in fa)
-                                 else sum(1 for x in fa if x is not None and x > 0)),
-        "isolation_correct": float(np.mean(iso_v)) if iso_v else None,
-        "n": len(sums),
-    }
+    Returns ``{"n", "survived"}`` and, for a diagnoser, ``"false_alarm_episodes"``
+    (an alarm before the first onset), ``"isolated"`` (``{sensor set: episodes}`` at
+    the end, e.g. ``"gap+current"``, ``"-"`` for none) and, where the policy gives
+    the ``failsafe`` signal, ``"failsafe_episodes"``.
+    """
+    from maglev_gym.evaluation.rollout import rollout_vector
+
+    recs = rollout_vector(policy, scenario, list(seeds))
+    out: dict[str, Any] = {"n": len(recs),
+                           "survived": sum(bool(r.truncated and not r.terminated)
+                                           for r in recs)}
+    if recs and recs[0].alarm is not None:
+        fa = 0
+        iso: dict[str, int] = {}
+        for r in recs:
+            pre = r.t < r.fault_onset
+            fa += bool(np.any(r.alarm[pre]))
+            if r.isolated_mask is not None:
+                names = [n for n, on in zip(r.sensor_names, r.isolated_mask[-1], strict=False)
+                         if on]
+            else:
+                names = [] if r.isolated[-1] < 0 else [r.sensor_names[int(r.isolated[-1])]]
+            key = "+".join(names) or "-"
+            iso[key] = iso.get(key, 0) + 1
+        out["false_alarm_episodes"] = fa
+        out["isolated"] = iso
+        if "failsafe" in recs[0].signals:
+            out["failsafe_episodes"] = sum(bool(r.signals["failsafe"][-1] > 0.5) for r in recs)
+    return out
 
 
 def table(seeds: int = 10, select: str = "") -> str:
@@ -118,16 +135,17 @@ def table(seeds: int = 10, select: str = "") -> str:
 
     paper, ftc = make_policy("paper"), make_policy("paper-ftc")
     lines = ["| case | paper: survived | paper-ftc: survived | paper-ftc: episodes with a "
-             "false alarm | paper-ftc: isolation correct |",
-             "| --- | ---: | ---: | ---: | ---: |"]
+             "false alarm | paper-ftc: isolated at the end (episodes) | paper-ftc: fail-safe "
+             "episodes |",
+             "| --- | ---: | ---: | ---: | --- | ---: |"]
     for name, sc in CASES.items():
         if select and select not in name:
             continue
         p = score(paper, sc, range(seeds))
         f = score(ftc, sc, range(seeds))
-        iso = "-" if f["isolation_correct"] is None else f"{f['isolation_correct']:.2f}"
+        iso = ", ".join(f"{k}: {v}" for k, v in sorted(f["isolated"].items()))
         lines.append(f"| `{name}` | {p['survived']} / {p['n']} | {f['survived']} / {f['n']} | "
-                     f"{f['false_alarm_episodes']} | {iso} |")
+                     f"{f['false_alarm_episodes']} | {iso} | {f.get('failsafe_episodes', '-')} |")
     return "\n".join(lines)
 
 
