@@ -15,6 +15,9 @@ Usage::
     python -m baselines.tune validate   --out DIR   (nonlinear-env check of a finished run)
     python -m baselines.tune tradeoff   --out DIR [--pop 60 --gen 200 --seed 0]
                                         (inner crossover vs noise voltage front)
+    python -m baselines.tune controller-i [--pop 70 --gen 300 --seed 0 --out DIR ...]
+                                        (paper-i, the cascade with integral action on the
+                                        gap: :mod:`baselines.tuning.integral_problem`)
 
 **Controller, default preset** ``spec``: every Table I bound plus the 25 V rms
 noise-voltage bound. The run goes in two stages when it must: NSGA-II under
@@ -65,6 +68,8 @@ from baselines.tuning.controller_problem import (
     ControllerProblem,
     TuningError,
 )
+from baselines.tuning.integral_problem import add_arguments as add_integral_arguments
+from baselines.tuning.integral_problem import run_args as run_integral_args
 from baselines.tuning.kalman_problem import KALMAN_OBJECTIVES, KalmanProblem
 from baselines.tuning.outputs import log, write_outputs
 from baselines.tuning.validation import validate_controller, validate_kalman
@@ -130,6 +135,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--pop", type=int, default=60, help="population size (default 60)")
     t.add_argument("--gen", type=int, default=200, help="generations (default 200)")
     t.add_argument("--seed", type=int, default=0, help="algorithm seed (default 0)")
+    ci = sub.add_parser("controller-i", help="tune the cascade with integral action on the gap "
+                        "(paper-i; baselines.tuning.integral_problem)")
+    add_integral_arguments(ci)
     return ap
 
 
@@ -237,6 +245,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         return _validate(problem, args.out, args.seeds)
     if args.kind == "tradeoff":
         return _tradeoff(args)
+    if args.kind == "controller-i":
+        return run_integral_args(args, list(sys.argv[1:] if argv is None else argv),
+                                 prog="python -m baselines.tune")
     t0 = time.perf_counter()
     problem = build_problem(args)
     initial = (problem.x_from_gains(PAPER_GAINS)

@@ -242,3 +242,14 @@ def test_integral_problem_small_run(tmp_path):
     assert summary["n_gen"] == 2
     sel = json.loads((tmp_path / "selected.json").read_text())
     assert load_integral_gains(tmp_path / "selected.json") == IntegralGains.from_dict(sel["gains"])
+
+
+def test_tune_controller_i_subcommand(tmp_path):
+    from baselines.tune import main
+
+    summary = main(["controller-i", "--pop", "8", "--gen", "2", "--out", str(tmp_path),
+                    "--quiet"])
+    assert summary["kind"] == "controller-i" and summary["n_gen"] == 2
+    sel = json.loads((tmp_path / "selected.json").read_text())
+    assert sel["provenance"]["command"].startswith("python -m baselines.tune controller-i")
+    assert sel["provenance"]["problem"]["preset"] == "no-inner-bandwidth"

@@ -167,8 +167,10 @@ def _gains_of(row: dict[str, Any]) -> dict[str, float]:
 
 def run_integral(problem: IntegralProblem, pop: int, gen: int, seed: int, out: Path,
                  resume: bool = False, seed_published: bool = False, log_every: int = 10,
-                 quiet: bool = False, argv: list[str] | None = None) -> dict[str, Any]:
-    """Tune, select and write ``pareto.json``, ``selected.json``, ``summary.json`` in ``out``."""
+                 quiet: bool = False, argv: list[str] | None = None,
+                 prog: str = "python -m baselines.tuning.integral_problem") -> dict[str, Any]:
+    """Tune, select and write ``pareto.json``, ``selected.json``, ``summary.json`` in ``out``
+    (``prog`` and ``argv`` make the provenance's command)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -188,7 +190,7 @@ def run_integral(problem: IntegralProblem, pop: int, gen: int, seed: int, out: P
     sel = rows[select_controller(rows)]
     ref = problem.rows(problem.x_from_gains(PUBLISHED_I))[0]
     provenance = {
-        "command": "python -m baselines.tuning.integral_problem " + " ".join(argv or []),
+        "command": " ".join([prog, *(argv or [])]),
         "seed": seed, "pop_size": pop, "n_gen": res.n_gen, "n_eval": res.n_eval,
         "initial": "published + G_I 10" if seed_published else None,
         "problem": problem.describe(),
@@ -264,9 +266,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                                              "action on the gap (paper-i).")
     add_arguments(ap)
     args = ap.parse_args(argv)
-    argv = list(sys.argv[1:] if argv is None else argv)
+    return run_args(args, list(sys.argv[1:] if argv is None else argv))
+
+
+def run_args(args: Any, argv: list[str],
+             prog: str = "python -m baselines.tuning.integral_problem") -> dict[str, Any]:
+    """Run from parsed :func:`add_arguments` options (``python -m baselines.tune controller-i``
+    calls this with its own ``prog``)."""
     return run_integral(_cli_problem(args), args.pop, args.gen, args.seed, args.out,
-                        args.resume, args.seed_published, args.log_every, args.quiet, argv)
+                        args.resume, args.seed_published, args.log_every, args.quiet, argv,
+                        prog)
 
 
 def _cli_problem(args: Any) -> IntegralProblem:
