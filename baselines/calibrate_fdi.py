@@ -8,7 +8,10 @@ Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH --controller C
    the single-fault catalogue scenarios), on the nonlinear plant
    (the benchmark's own loop, :func:`maglev_gym.evaluation.rollout.rollout_stream`,
    with a step observer collecting the residuals; default sensor noise; float32
-   actions as in every evaluation)
+   actions as in every evaluation; each seed's plant drifted within the
+   stated range, ``R_factor`` 0.9-1.4 and payload -20..+20 kg, every
+   combination of :data:`R_FACTORS` x :data:`PAYLOADS` equally often,
+   :func:`drift_params`)
    with the paper controller (or ``--controller``: ``paper`` or a controller
    JSON file) closed-loop through :class:`~baselines.fdi.FaultTolerantGap`
    with detection disabled (so the loop runs in its healthy mode, the vote of
@@ -53,6 +56,7 @@ import numpy as np
 from baselines.controllers import PAPER_GAINS, ClassicalGains, load_controller
 from baselines.fdi import (
     THRESHOLDS_PATH,
+    FaultTolerantGap,
     FDIError,
     FDIThresholds,
     ftc_controller,
@@ -61,10 +65,16 @@ from maglev_gym.evaluation.rollout import StepSample, rollout_stream
 from maglev_gym.io import write_json
 from maglev_gym.scenarios import Scenario, get_scenario
 
-__all__ = ["TRACKS", "track_options", "track_scenario", "residual_maxima", "calibrate", "main"]
+__all__ = ["TRACKS", "R_FACTORS", "PAYLOADS", "track_options", "track_scenario",
+           "drift_params", "residual_maxima", "calibrate", "main"]
 
 TRACKS: tuple[str, ...] = ("nominal-rough", "nominal-gradient", "both")
 """Fault-free calibration tracks (catalogue names, and ``both`` = the summed track)."""
+
+R_FACTORS: tuple[float, ...] = tuple(float(x) for x in np.linspace(0.9, 1.4, 6))
+"""Coil-resistance factors the calibration runs cycle through (the stated drift range)."""
+PAYLOADS: tuple[float, ...] = tuple(float(x) for x in np.linspace(-20.0, 20.0, 5))
+"""Payloads [kg] the calibration runs cycle through (the stated range)."""
 
 _KEYS = ("residual_me", "residual_mc", "residual_ec", "residual_circuit")
 _TH = ("h_me", "h_mc", "h_ec", "h_u")
@@ -95,6 +105,19 @@ def track_scenario(track: str, n_steps: int, dt: float = 1e-3) -> Scenario:
     return Scenario.from_dict(data)
 
 
+def drift_params(seed: int, r_factors: tuple[float, ...] = R_FACTORS,
+                 payloads: tuple[float, ...] = PAYLOADS) -> dict[str, float]:
+    """The plant drift of a calibration seed: ``R_factor`` cycles through ``r_factors``
+    and, every ``len(r_factors)`` seeds, ``payload`` through ``payloads`` (every
+    combination once per ``len(r_factors) * len(payloads)`` consecutive seeds)."""
+    out: dict[str, float] = {}
+    if r_factors:
+        out["R_factor"] = r_factors[seed % len(r_factors)]
+    if payloads:
+        out["payload"] = payloads[(seed // max(len(r_factors), 1)) % len(payloads)]
+    return out
+
+
 def _gains(controller: ClassicalGains | str | Path) -> ClassicalGains:
     if isinstance(controller, ClassicalGains):
         return controller
@@ -106,8 +129,9 @@ def _gains(controller: ClassicalGains | str | Path) -> ClassicalGains:
 
 def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThresholds,
                     n_steps: int = 5000, batch: int = 1024,
-                    controller: ClassicalGains | str | Path = PAPER_GAINS
-                    ) -> dict[str, np.ndarray]:
+                    controller: ClassicalGains | str | Path = PAPER_GAINS,
+                    r_factors: tuple[float, ...] = R_FACTORS,
+                    payloads: tuple[float, ...] = PAYLOADS) -> dict[str, np.ndarray]:
     """Per-episode maxima of the smoothed residuals and the alarms, fault-free.
 
     Args:
@@ -119,21 +143,30 @@ def residual_maxima(track: str, seeds: int, seed0: int, thresholds: FDIThreshold
         batch: Envs stepped together.
         controller: Gains, ``"paper"`` or a controller JSON file (default the
             paper gains).
+        r_factors, payloads: The plant drift range (:func:`drift_params`; empty
+            tuples: the nominal plant).
 
     Returns:
         ``{residual key: (seeds,) max |s|, "alarm": (seeds,) bool,
         "terminated": (seeds,) bool}``.
     """
     gains = _gains(controller)
-    pol = ftc_controller(gains, thresholds=thresholds)
+    # the resistance estimate's start-up window, shortened for short (test) runs so
+    # that the circuit residuals are seen at all
+    r_learn = min(FaultTolerantGap.R_LEARN, 0.5 * n_steps * 1e-3)
+    pol = ftc_controller(gains, thresholds=thresholds, r_learn=r_learn)
     scenario = track_scenario(track, n_steps)
     out: dict[str, list[np.ndarray]] = {k: [] for k in (*_KEYS, "alarm", "terminated")}
     done = 0
     while done < seeds:
         n = min(batch, seeds - done)
         obs = _ResidualMaxima(n, n_steps)
-        summaries, _ = rollout_stream(pol, scenario, list(range(seed0 + done, seed0 + done + n)),
-                                      observers=[obs], transient=0.0)  # no RMS used
+        seeds_b = list(range(seed0 + done, seed0 + done + n))
+        scs = [scenario.replace(params={**scenario.params,
+                                        **drift_params(sd, r_factors, payloads)})
+               for sd in seeds_b]
+        summaries, _ = rollout_stream(pol, scs, seeds_b, observers=[obs],
+                                      transient=0.0)  # no RMS used
         for r, k in enumerate(_KEYS):
             out[k].append(obs.max[r])
         out["alarm"].append(obs.alarm)
@@ -173,7 +206,9 @@ class _ResidualMaxima:
 def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
               base: FDIThresholds | None = None, n_steps: int = 5000,
               verbose: bool = True,
-              controller: ClassicalGains | str | Path = PAPER_GAINS) -> dict[str, Any]:
+              controller: ClassicalGains | str | Path = PAPER_GAINS,
+              r_factors: tuple[float, ...] = R_FACTORS,
+              payloads: tuple[float, ...] = PAYLOADS) -> dict[str, Any]:
     """Run the calibration and validation of the module docstring.
 
     Args:
@@ -186,6 +221,9 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
         verbose: Print progress.
         controller: The closed loop's controller: gains, ``"paper"`` or a
             controller JSON file (default the paper gains).
+        r_factors, payloads: The plant drift the runs cycle through
+            (:func:`drift_params`; default the stated range, ``R_factor``
+            0.9-1.4 and payload -20..+20 kg; empty: the nominal plant).
 
     Returns:
         The JSON-ready result dict.
@@ -208,7 +246,8 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
     calib: dict[str, Any] = {}
     overall = np.zeros(len(_KEYS))
     for track in TRACKS:
-        res = residual_maxima(track, seeds, 0, disabled, n_steps, controller=gains)
+        res = residual_maxima(track, seeds, 0, disabled, n_steps, controller=gains,
+                              r_factors=r_factors, payloads=payloads)
         if res["terminated"].any():
             raise FDIError(f"fault-free calibration run lost suspension on {track!r}")
         m = np.array([res[k].max() for k in _KEYS])
@@ -228,7 +267,7 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
     total_s = 0.0
     for track in TRACKS:
         res = residual_maxima(track, seeds, seed_offset, thresholds, n_steps,
-                              controller=gains)
+                              controller=gains, r_factors=r_factors, payloads=payloads)
         n_al = int(res["alarm"].sum())
         secs = seeds * n_steps * dt
         total_alarms += n_al
@@ -258,6 +297,10 @@ def calibrate(seeds: int = 128, safety: float = 1.5, seed_offset: int = 100000,
                    "validation_seeds": [seed_offset, seed_offset + seeds - 1],
                    "tracks": list(TRACKS), "safety_factor": safety, "n_steps": n_steps,
                    "dt": dt, "sensor_noise": "env default (1.5e-4 m, 0.01 T, 0.1 A)",
+                   "plant_drift": {"R_factor": list(r_factors), "payload_kg": list(payloads),
+                                   "rule": "seed i: R_factor[i % len], payload[(i // "
+                                           "len(R_factor)) % len] (every combination equally "
+                                           "often)"},
                    "design_inputs": {k: th[k] for k in ("tau_gap", "tau_u", "persistence",
                                                         "persistence_u")}},
         "calibration": calib,

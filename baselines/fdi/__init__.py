@@ -22,7 +22,18 @@ between them, and a vote that drops the gap sensor once it is isolated.
 
 (the circuit law ``u = R I + L dI/dt + N A dB/dt`` of spec section 3 over one
 control period, with the measured current and flux and the voltage the
-controller applied, which it knows exactly). Each residual is smoothed by a
+controller applied, which it knows exactly). ``R`` is the online
+estimate ``R_hat`` (signal ``R_estimate``): the plant's coil resistance
+drifts as the coil warms (``R_factor``), and an ``R`` error of ``dR`` biases
+every circuit residual by ``dR I``, which false alarms took for a flux or
+current fault. Over the first ``r_learn`` = 0.4 s it is the mean of
+``u - L dI/dt - N A dB/dt`` over the mean current (a ratio of means, so the
+derivative terms telescope), with the circuit tests off and their filters at
+zero; then it is held (``r_tau > 0`` keeps tracking it slowly, frozen once an
+alarm is raised or a test is high). The Kalman input is ``u - R_hat I_o``.
+About +-0.15 ohm of estimation error remains, which the thresholds, calibrated
+over the drifted plant (``R_factor`` 0.9-1.4, payload -20..+20 kg), cover.
+Each residual is smoothed by a
 first-order filter (exponentially weighted mean) ``s += a (r - s)`` with
 ``a = 1 - exp(-dt/T)``: ``T = tau_gap`` (5 ms) for the three gap residuals,
 ``T = tau_u`` for ``r_u``.
@@ -106,6 +117,11 @@ flux or current (never back to healthy, never between flux and current).
 the gap sensor, the source's scheme).
 
 **Not isolable** (catalogue magnitudes, checked in ``tests/test_fdi.py``): a
+flux bias of 0.1 T kicks ``r_u`` by ``N A dB / dt`` for one sample, which the
+smoothing spreads to a peak near the drift-range threshold ``h_u`` = 9.9 V: it
+is mostly not confirmed and the fault is isolated as a gap fault (the loop is
+lost, as without FTC); a current bias of 1 A (``-R dI`` = 10 V) is confirmed in
+about half the seeds, the others isolate the gap sensor and survive. A
 slow flux *drift* (0.1 T/s) leaves ``r_u`` at ``N A dB/dt`` ~ 2 V, below the
 threshold, while the gap tests fire: it is isolated as a gap fault and the
 suspension is lost (as without FTC). Extra white *noise* on the flux reading

@@ -39,7 +39,7 @@ class FaultTolerantGap:
     """Gap source with Kalman estimate, analytic redundancy, FDI and voting (:mod:`baselines.fdi`).
 
     Implements :class:`baselines.controllers.FluxGapSource` (batched; per-env
-    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 30``;
+    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 33``;
     ``obs_columns = ("gap", "flux", "current")``; :meth:`step_into` advances the
     rows in place and gives the voted gap and the inner loop's flux) and the
     diagnosis methods ``diagnosis(state)`` / ``signals(state)`` on its own state
@@ -62,8 +62,21 @@ class FaultTolerantGap:
             or its dict; default the env's): a reading that is not finite or not
             strictly inside its range (the env clips to the range, so a saturated
             reading sits on an end) isolates that sensor at once.
+        r_learn: Start-up window [s] over which the coil resistance is estimated
+            (the mean of ``u - L dI/dt - N A dB/dt`` over the mean current) with
+            the circuit tests off (default :attr:`R_LEARN`, 0.4 s; faults with an
+            earlier onset are partly learnt as resistance); ``0`` disables the
+            estimate (the nominal ``R`` throughout).
+        r_tau: Time constant [s] with which the estimate then keeps tracking a slow
+            drift (frozen once an alarm is raised, while a test is above its
+            threshold or the circuit test above half of it); ``0`` (default): the
+            estimate is held after the start-up window (a gradient transition
+            biases a running estimate by up to about 1 ohm; the coil heats over
+            minutes, so within an episode R is constant).
     """
 
+    R_LEARN: float = 0.4
+    """Default start-up window [s] of the coil-resistance estimate."""
     n_states = len(STATE_FIELDS)
     obs_columns: tuple[str, ...] = SENSORS
 
@@ -71,7 +84,8 @@ class FaultTolerantGap:
                  thresholds: FDIThresholds | dict | str | Path | None = None,
                  kalman: SteadyStateKalman | None = None, isolate_flux_current: bool = True,
                  suspect_exclusion: bool = True, b_min: float = 0.05,
-                 gap_clip: float = 0.1, sensors: SensorSpec | dict | None = None) -> None:
+                 gap_clip: float = 0.1, sensors: SensorSpec | dict | None = None,
+                 r_learn: float | None = None, r_tau: float = 0.0) -> None:
         self.params = params or EMSParams()
         self.dt = check_positive("dt", dt, "s")
         if thresholds is None:
@@ -100,6 +114,10 @@ class FaultTolerantGap:
         elif not isinstance(sensors, SensorSpec):
             sensors = SensorSpec.from_dict(sensors)
         self.sensors: SensorSpec = sensors
+        if r_learn is None:
+            r_learn = self.R_LEARN
+        self.r_learn = 0.0 if r_learn == 0 else check_positive("r_learn", r_learn, "s")
+        self.r_tau = 0.0 if r_tau == 0 else check_positive("r_tau", r_tau, "s")
         p = self.params
         kf = self.kalman
         self._F = np.ascontiguousarray(kf.Ad, dtype=np.float64)
@@ -120,6 +138,9 @@ class FaultTolerantGap:
             "flux_lo": self.sensors.flux_range[0], "flux_hi": self.sensors.flux_range[1],
             "current_lo": self.sensors.current_range[0],
             "current_hi": self.sensors.current_range[1],
+            "R_learn_steps": float(round(self.r_learn / self.dt)) if self.r_learn else 0.0,
+            "a_R": (1.0 - math.exp(-self.dt / self.r_tau)) if self.r_learn and self.r_tau
+            else 0.0,
         })
         self._row0 = initial_row(p)
 
@@ -209,7 +230,8 @@ class FaultTolerantGap:
         current and measured gap) and ``residual_circuit_current_free`` (virtual
         current from flux and measured gap) [V], ``alarm_time_steps`` (step index of the
         first confirmed test since reset, -1 if none) and ``failsafe`` (1.0 once
-        the analytic redundancy is exhausted, else 0.0).
+        the analytic redundancy is exhausted, else 0.0) and ``R_estimate``
+        (the online coil-resistance estimate [ohm]).
         """
         st = self._rows(state)
         out = {n: st[:, STATE_INDEX[n]].copy() for n in
@@ -222,6 +244,7 @@ class FaultTolerantGap:
         out["residual_circuit_flux_free"] = st[:, STATE_INDEX["s_ub"]].copy()
         out["residual_circuit_current_free"] = st[:, STATE_INDEX["s_ui"]].copy()
         out["failsafe"] = st[:, STATE_INDEX["failsafe"]].copy()
+        out["R_estimate"] = st[:, STATE_INDEX["R_hat"]].copy()
         return out
 
 
@@ -268,7 +291,7 @@ class FTCController(ClassicalController):
 
 
 _GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
-                             "kalman", "sensors")
+                             "kalman", "sensors", "r_learn", "r_tau")
 """Keyword arguments of :func:`ftc_controller` that go to :class:`FaultTolerantGap`."""
 
 
@@ -296,7 +319,8 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
         thresholds: See :class:`FaultTolerantGap` (``None``: the calibrated
             default file).
         **kwargs: ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``,
-            ``gap_clip``, ``kalman``, ``sensors`` go to :class:`FaultTolerantGap`; the rest
+            ``gap_clip``, ``kalman``, ``sensors``, ``r_learn``, ``r_tau`` go to
+            :class:`FaultTolerantGap`; the rest
             (``u_span``, ``method``, ``anti_windup``) to :class:`FTCController`.
 
     Raises:

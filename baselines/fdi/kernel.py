@@ -43,6 +43,8 @@ STATE_FIELDS: tuple[str, ...] = (
     "s_ub", "s_ui", "bv_prev", "iv_prev",  # 22-25 flux-free / current-free circuit residuals
     "isolated_mask", "failsafe", "c_ub", "c_ui",  # 26-29 isolated set (bits 1 gap, 2 flux,
     # 4 current), redundancy exhausted (1.0), run lengths of |s_ub|, |s_ui| above h_u
+    "R_hat", "R_num", "R_den",           # 30-32 online coil-resistance estimate [ohm]
+    # = R_num / R_den, the means of u - L dI/dt - N A dB/dt [V] and of the current [A]
 )
 """Columns of :class:`~baselines.fdi.FaultTolerantGap`'s per-env state."""
 
@@ -57,6 +59,7 @@ COEF_FIELDS: tuple[str, ...] = (
     "persistence", "persistence_u",                       # run lengths that confirm a test
     "isolate_flux_current", "suspect_exclusion",          # switches (1.0 on, 0.0 off)
     "gap_lo", "gap_hi", "flux_lo", "flux_hi", "current_lo", "current_hi",  # sensor ranges
+    "R_learn_steps", "a_R",              # resistance estimate: start-up window, tracking gain
 )
 """Entries of :func:`fdi_step`'s coefficient vector (``k_mag = G_o B_o / I_o``, ``NA = N A``)."""
 
@@ -93,6 +96,9 @@ _ST_MASK = STATE_INDEX["isolated_mask"]
 _ST_FAILSAFE = STATE_INDEX["failsafe"]
 _ST_C_UB = STATE_INDEX["c_ub"]
 _ST_C_UI = STATE_INDEX["c_ui"]
+_ST_R_HAT = STATE_INDEX["R_hat"]
+_ST_R_NUM = STATE_INDEX["R_num"]
+_ST_R_DEN = STATE_INDEX["R_den"]
 
 # coefficients
 _C_GO = COEF_INDEX["G_o"]
@@ -122,6 +128,8 @@ _C_FLUX_LO = COEF_INDEX["flux_lo"]
 _C_FLUX_HI = COEF_INDEX["flux_hi"]
 _C_CUR_LO = COEF_INDEX["current_lo"]
 _C_CUR_HI = COEF_INDEX["current_hi"]
+_C_R_LEARN = COEF_INDEX["R_learn_steps"]
+_C_A_R = COEF_INDEX["a_R"]
 
 # observation columns (sensor order)
 _OBS_GAP = SENSORS.index("gap")
@@ -172,6 +180,9 @@ def initial_row(params: EMSParams) -> np.ndarray:
     row[STATE_INDEX["iv_prev"]] = p.I_o
     row[STATE_INDEX["isolated"]] = _ISO_NONE
     row[STATE_INDEX["alarm_step"]] = -1.0
+    row[STATE_INDEX["R_hat"]] = p.R_eff
+    row[STATE_INDEX["R_num"]] = p.R_eff * p.I_o
+    row[STATE_INDEX["R_den"]] = p.I_o
     return row
 
 
@@ -234,6 +245,8 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     kpu = c[_C_PERS_U]
     iso_fc = c[_C_ISO_FC] > 0.5
     suspect = c[_C_SUSPECT] > 0.5
+    n_learn = c[_C_R_LEARN]
+    a_R = c[_C_A_R]
     for j in range(obs.shape[0]):
         gm_raw = obs[j, _OBS_GAP]
         b = obs[j, _OBS_FLUX]
@@ -248,8 +261,14 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         mask = int(st[j, _ST_MASK] + 0.5)
         k_i = i_ok
         k_b = b_ok
+        # the coil resistance: the online estimate (the plant's R drifts as the coil
+        # warms); the Kalman input is the voltage deviation from R_hat I_o
+        R_hat = st[j, _ST_R_HAT]
+        step = st[j, _ST_STEP]
+        learning = step < n_learn
+        u_dev = u_prev[j] - (R_hat * I_o if n_learn > 0.0 else u_o)
         x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
-                                 u_prev[j] - u_o, i - I_o, b - B_o, k_i, k_b, F, Gv, H, K)
+                                 u_dev, i - I_o, b - B_o, k_i, k_b, F, Gv, H, K)
         # a diverged estimate restarts from the operating point
         st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
         st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
@@ -273,18 +292,53 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         b_prev = st[j, _ST_B_PREV]
         ii = i if i_ok else i_prev
         bb = b if b_ok else b_prev
-        r_u = u_prev[j] - R * 0.5 * (ii + i_prev) - (L * (ii - i_prev) + NA * (bb - b_prev)) / dt
-        r_u = _clipr(r_u)
+        i_mid = 0.5 * (ii + i_prev)
+        u_l = u_prev[j] - (L * (ii - i_prev) + NA * (bb - b_prev)) / dt  # = R I, healthy
+        r_u = _clipr(u_l - R_hat * i_mid)
         s_u = st[j, _ST_S_U] + a_u * (r_u - st[j, _ST_S_U])
+        # resistance estimate from the circuit residual's low-frequency part: the
+        # ratio of the means of u_l and of the current (the derivative terms of u_l
+        # telescope in a mean; a mean of ratios would not): plain means since the
+        # start (exponential means of time constant dt / a_R once longer); after the
+        # start-up window frozen once an alarm is raised, while a gap test is above
+        # its threshold, and
+        # while the circuit test is above half its threshold (a fault's step is not
+        # learnt) and once flux or current is isolated
+        if n_learn > 0.0 and step >= 1.0 and i_ok and b_ok and \
+                (mask & (_M_FLUX | _M_CURRENT)) == 0:
+            if learning:
+                g_r = 1.0 / step
+            elif a_R > 0.0 and abs(s_u) < 0.5 * h_u and st[j, _ST_ALARM] < 0.5 and \
+                    st[j, _ST_C_ME] + st[j, _ST_C_MC] + st[j, _ST_C_EC] < 0.5:
+                g_r = 1.0 / step if 1.0 / step > a_R else a_R
+            else:
+                g_r = 0.0
+            num = st[j, _ST_R_NUM] + g_r * (_clipr(u_l) - st[j, _ST_R_NUM])
+            den = st[j, _ST_R_DEN] + g_r * (i_mid - st[j, _ST_R_DEN])
+            st[j, _ST_R_NUM] = num
+            st[j, _ST_R_DEN] = den
+            if den > 0.1 * I_o:
+                r_new = num / den
+                if r_new < 0.5 * R:
+                    r_new = 0.5 * R
+                elif r_new > 2.0 * R:
+                    r_new = 2.0 * R
+                st[j, _ST_R_HAT] = r_new
+        if learning:  # the circuit tests start from zero after the start-up window
+            s_u = 0.0
         # flux-free (virtual flux from current and measured gap) and current-free
         # (virtual current from flux and measured gap) circuit residuals
         gq = g_m if g_m > 1e-4 else 1e-4
         bv = kmag * ii / gq
         iv = bb * gq / kmag
-        r_ub = u_prev[j] - R * ii - (L * (ii - i_prev) + NA * (bv - st[j, _ST_BV_PREV])) / dt
-        r_ui = u_prev[j] - R * iv - (L * (iv - st[j, _ST_IV_PREV]) + NA * (bb - b_prev)) / dt
-        st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
-        st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
+        r_ub = u_prev[j] - R_hat * ii - (L * (ii - i_prev) + NA * (bv - st[j, _ST_BV_PREV])) / dt
+        r_ui = u_prev[j] - R_hat * iv - (L * (iv - st[j, _ST_IV_PREV]) + NA * (bb - b_prev)) / dt
+        if learning:
+            st[j, _ST_S_UB] = 0.0
+            st[j, _ST_S_UI] = 0.0
+        else:
+            st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
+            st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
         st[j, _ST_BV_PREV] = bv
         st[j, _ST_IV_PREV] = iv
         st[j, _ST_S_ME] = s_me
