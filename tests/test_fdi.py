@@ -187,15 +187,13 @@ def test_no_false_alarm_fault_free(scenario):
 EXPECTED = {
     **{f"{t}-gap": 0 for t in ("bias", "drift", "gain", "stuck", "noise", "dropout",
                                 "intermittent", "coloured_zero")},
-    **{f"{t}-flux": 1 for t in ("gain", "stuck", "dropout", "intermittent",
+    **{f"{t}-flux": 1 for t in ("bias", "gain", "stuck", "dropout", "intermittent",
                                  "coloured_zero")},
-    **{f"{t}-current": 2 for t in ("drift", "gain", "stuck", "dropout",
+    **{f"{t}-current": 2 for t in ("bias", "drift", "gain", "stuck", "dropout",
                                     "intermittent", "coloured_zero")},
 }
 """Catalogue scenarios whose faulty sensor the FDI isolates (module docstring of
-baselines.fdi for the others: drift-flux, noise-flux, noise-current, and bias-flux and
-bias-current, whose circuit residual (kick, or -R dI = 10 V) is near the threshold
-calibrated over the R_factor drift range, so some seeds isolate the gap sensor instead)."""
+baselines.fdi for the others: drift-flux, noise-flux, noise-current)."""
 
 
 def test_isolation_catalogue():

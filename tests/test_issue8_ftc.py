@@ -194,3 +194,65 @@ def test_never_worse_than_no_fdi_catalogue_and_cases():
     from maglev_gym.scenarios import list_scenarios
 
     assert _never_worse(list_scenarios() + list(CASES.values()), range(20)) == []
+
+
+# ------------------------------- payload (paper-i-ftc), flux/current faults (follow-up)
+PAYLOADS_I = (-100.0, 100.0, 200.0)  # -10 %, +10 %, +20 % of the 1000 kg carriage
+R_EXTREMES = (0.9, 1.4)
+
+
+def _payload_batch(faults, seeds=range(20)):
+    scs, sds = [], []
+    for tn, tr in TRACKS.items():
+        for rf in R_EXTREMES:
+            for pl in PAYLOADS_I:
+                sc = case(f"{tn}-R{rf}-pl{pl}", faults, tr, {"R_factor": rf, "payload": pl})
+                for s in seeds:
+                    scs.append(sc)
+                    sds.append(s)
+    return scs, sds
+
+
+def test_payload_variant_no_false_alarm_and_gap_failure_survived():
+    """paper-i-ftc, R_factor 0.9 / 1.4 x payload -10 / +10 / +20 %, rough and gradient,
+    20 seeds: no alarm fault-free (before: one at +20 % on the gradient, the Kalman
+    filter linearised at the nominal (I_o, B_o)), the gap failure survived and isolated."""
+    pol = make_policy("paper-i-ftc")
+    scs, sds = _payload_batch([])
+    sums, _ = rollout_stream(pol, scs, sds)
+    assert all(e.metrics["survived"] for e in sums)
+    assert not [(e.scenario, e.seed) for e in sums if e.metrics["false_alarms"]]
+    scs, sds = _payload_batch([CASES["R1.4-gap-failure-rough"].faults[0]])
+    sums, _ = rollout_stream(pol, scs, sds)
+    assert not [(e.scenario, e.seed) for e in sums if not e.metrics["survived"]]
+    assert all(e.metrics["isolation_correct"] for e in sums)
+    assert all(e.metrics["false_alarms"] == 0 for e in sums)
+
+
+def test_operating_point_learnt_under_payload():
+    """The start-up window's operating point: at +20 % payload the flux and current sit
+    about sqrt(1.2) above (B_o, I_o); linearised there, the Kalman gap estimate has no
+    standing offset after the gradient (0.9 mm when linearised at (B_o, I_o))."""
+    sc = case("pl200", [], {"mode": "deterministic"}, {"payload": 200.0})
+    recs = rollout_vector(make_policy("paper-i-ftc"), sc, list(range(5)))
+    late = np.array([r.signals["residual_me"][3500:].mean() for r in recs])
+    assert np.all(np.abs(late) < 4.5e-4) and abs(late.mean()) < 2e-4, late
+
+
+@pytest.mark.parametrize("name", ["bias-flux", "stuck-flux", "bias-current"])
+def test_flux_and_current_steps_isolated(name):
+    """The circuit law on low-passed signals keeps its noise far below the flux step's
+    kick (N A dB) and the current bias (-R dI): bias-flux survived and isolated in every
+    seed (0 of 20 with the raw-difference residual at h_u = 9.9 V), a current bias
+    isolated as the current (10 of 20 before), a stuck flux survived in 19 of 20."""
+    from maglev_gym.evaluation.rollout import rollout_vector as rv
+
+    recs = rv(paper_ftc(), name, list(range(20)), record_signals=False)
+    sensor = name.split("-")[1]
+    iso = [int(r.isolated[-1]) for r in recs]
+    surv = sum(bool(r.metrics()["survived"]) for r in recs)
+    if name == "stuck-flux":
+        assert surv >= 19
+    else:
+        assert surv == 20
+        assert iso == [SENSORS.index(sensor)] * 20

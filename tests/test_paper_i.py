@@ -95,6 +95,18 @@ def test_ftc_variant_diagnoses_gap_failure():
         assert r.isolated[-1] == 0  # the gap sensor
 
 
+@pytest.mark.parametrize("r_factor", [0.9, 1.4])
+def test_ftc_variant_no_false_alarm_at_plus_20_percent_payload(r_factor):
+    """The issue's case: +200 kg on nominal-gradient, R_factor 0.9 / 1.4, 20 seeds: no
+    alarm (1 of 20 alarmed while the FDI's Kalman filter was linearised at (I_o, B_o))."""
+    base = get_scenario("nominal-gradient")
+    sc = Scenario(base.name, base.version, base.description, dict(base.track), (),
+                  params={"payload": 200.0, "R_factor": r_factor}, duration=base.duration)
+    recs = rollout_vector(make_policy("paper-i-ftc"), sc, list(range(20)))
+    assert all(r.termination_reason == "" for r in recs)
+    assert not any(bool(np.any(r.alarm)) for r in recs)
+
+
 # ------------------------------------------------------------------ paper unchanged
 def _voltages(policy, scenario, seeds=(0, 1)):
     return [r.voltage for r in rollout_vector(policy, scenario, list(seeds))]

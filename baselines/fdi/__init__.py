@@ -18,21 +18,38 @@ between them, and a vote that drops the gap sensor once it is isolated.
 **Residuals.** ``r_me = g_m - g_e``, ``r_mc = g_m - g_c``, ``r_ec = g_e - g_c``
 [m] and the coil-circuit residual [V]::
 
-    r_u = u_prev - R (I_k + I_{k-1})/2 - (L (I_k - I_{k-1}) + N A (B_k - B_{k-1}))/dt
+    r_u = u_f - R (I_f,k + I_f,k-1)/2 - (L (I_f,k - I_f,k-1) + N A (B_f,k - B_f,k-1))/dt
 
 (the circuit law ``u = R I + L dI/dt + N A dB/dt`` of spec section 3 over one
 control period, with the measured current and flux and the voltage the
-controller applied, which it knows exactly). ``R`` is the online
+controller applied, which it knows exactly). ``u_f``, ``I_f``, ``B_f`` are the
+voltage, current and flux through one and the same first-order low-pass (gain
+0.2 per sample, about 5 ms; running means over the first samples): the law is
+linear, so it holds for the filtered signals, while a raw reading's difference
+over one period carries its sensor noise times ``N A / dt`` (0.01 T -> 200 V per
+sample), whose latest sample the ``tau_u`` smoothing cannot average; that noise
+set the circuit threshold (about 1 V RMS on ``s_u``, ``h_u`` 7.5-9.9 V) and now
+stays far below it (``h_u`` 3.8 V). ``R`` is the online
 estimate ``R_hat`` (signal ``R_estimate``): the plant's coil resistance
 drifts as the coil warms (``R_factor``), and an ``R`` error of ``dR`` biases
 every circuit residual by ``dR I``, which false alarms took for a flux or
 current fault. Over the first ``r_learn`` = 0.4 s it is the mean of
-``u - L dI/dt - N A dB/dt`` over the mean current (a ratio of means, so the
-derivative terms telescope), with the circuit tests off and their filters at
-zero; then it is held (``r_tau > 0`` keeps tracking it slowly, frozen once an
-alarm is raised or a test is high). The Kalman input is ``u - R_hat I_o``.
-About +-0.15 ohm of estimation error remains, which the thresholds, calibrated
-over the drifted plant (``R_factor`` 0.9-1.4, payload -20..+20 kg), cover.
+``u_f - L dI_f/dt - N A dB_f/dt`` over the mean current (a ratio of means, so the
+derivative terms telescope to an end-point difference of the low-passed
+readings; the first 25 samples are skipped), with the circuit tests off and
+their filters at zero; then it is held (``r_tau > 0`` keeps tracking it slowly,
+frozen once an alarm is raised or a test is high). About +-0.05 ohm of
+estimation error remains.
+
+**Operating point.** Over the same window the means of the current and flux
+readings give the operating point ``(I_eq, B_eq)`` (a payload moves it: +20 %
+raises both by about ``sqrt(1.2)``), then held. The Kalman filter is linearised
+around it: deviations ``I - I_eq``, ``B - B_eq``, input ``u - R_hat I_eq``, and
+``g_e = G_eq + x_hat[2]`` with ``G_eq = G_o B_o I_eq / (I_o B_eq)`` (the magnet
+law at that point). Linearised at ``(I_o, B_o)`` the estimate kept a standing
+offset of about 0.9 mm at +20 % payload after the gradient, and ``r_me`` came
+within 2 % of its threshold. The thresholds are calibrated over the drifted
+plant (``R_factor`` 0.9-1.4, payload -20..+20 kg).
 Each residual is smoothed by a
 first-order filter (exponentially weighted mean) ``s += a (r - s)`` with
 ``a = 1 - exp(-dt/T)``: ``T = tau_gap`` (5 ms) for the three gap residuals,
@@ -92,7 +109,8 @@ env's ``episode_start``):
    from the reading hold their last value and do not vote;
 1. circuit test confirmed (nothing or only the gap isolated) -> flux sensor
    (1) if ``|s_ub| < |s_ui|``, else current sensor (2); but if neither
-   ``|s_ub|`` nor ``|s_ui|`` is below ``h_u / 2`` (no pair of sensors agrees:
+   ``|s_ub|`` nor ``|s_ui|`` has stayed below ``h_u / 2`` for the last
+   ``persistence_u`` samples (no pair of sensors agrees:
    more than one fault, which the residuals cannot tell apart) nothing is
    re-isolated and the **fail-safe** flag is raised instead;
 2. otherwise ``r_me`` or ``r_mc`` test confirmed -> gap sensor (0);
@@ -116,12 +134,13 @@ flux or current (never back to healthy, never between flux and current).
 ``isolate_flux_current=False`` disables rule 1 (every detection then isolates
 the gap sensor, the source's scheme).
 
-**Not isolable** (catalogue magnitudes, checked in ``tests/test_fdi.py``): a
-flux bias of 0.1 T kicks ``r_u`` by ``N A dB / dt`` for one sample, which the
-smoothing spreads to a peak near the drift-range threshold ``h_u`` = 9.9 V: it
-is mostly not confirmed and the fault is isolated as a gap fault (the loop is
-lost, as without FTC); a current bias of 1 A (``-R dI`` = 10 V) is confirmed in
-about half the seeds, the others isolate the gap sensor and survive. A
+**Isolable steps** (catalogue magnitudes, checked in ``tests/test_fdi.py``): a
+flux bias of 0.1 T kicks ``r_u`` by ``N A dB`` (10 V on ``s_u``, spread over a few
+samples by the low-pass), far above ``h_u`` = 3.8 V, and the flux-free residual
+stays quiet: isolated as the flux sensor; a current bias of 1 A (``-R dI`` = 10 V)
+is isolated as the current sensor.
+
+**Not isolable.** A
 slow flux *drift* (0.1 T/s) leaves ``r_u`` at ``N A dB/dt`` ~ 2 V, below the
 threshold, while the gap tests fire: it is isolated as a gap fault and the
 suspension is lost (as without FTC). Extra white *noise* on the flux reading

@@ -39,7 +39,7 @@ class FaultTolerantGap:
     """Gap source with Kalman estimate, analytic redundancy, FDI and voting (:mod:`baselines.fdi`).
 
     Implements :class:`baselines.controllers.FluxGapSource` (batched; per-env
-    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 33``;
+    state of :data:`~baselines.fdi.kernel.STATE_FIELDS`, ``n_states = 40``;
     ``obs_columns = ("gap", "flux", "current")``; :meth:`step_into` advances the
     rows in place and gives the voted gap and the inner loop's flux) and the
     diagnosis methods ``diagnosis(state)`` / ``signals(state)`` on its own state

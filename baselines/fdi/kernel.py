@@ -41,10 +41,15 @@ STATE_FIELDS: tuple[str, ...] = (
     "c_me", "c_mc", "c_ec", "c_u",       # 14-17 run lengths above threshold
     "alarm", "isolated", "alarm_step", "step",  # 18-21
     "s_ub", "s_ui", "bv_prev", "iv_prev",  # 22-25 flux-free / current-free circuit residuals
+    # and the low-passed virtual flux / current of the previous step
     "isolated_mask", "failsafe", "c_ub", "c_ui",  # 26-29 isolated set (bits 1 gap, 2 flux,
     # 4 current), redundancy exhausted (1.0), run lengths of |s_ub|, |s_ui| above h_u
     "R_hat", "R_num", "R_den",           # 30-32 online coil-resistance estimate [ohm]
     # = R_num / R_den, the means of u - L dI/dt - N A dB/dt [V] and of the current [A]
+    "I_eq", "B_eq", "I_f", "B_f", "u_f",  # 33-37 operating point (start-up window means
+    # of current [A] and flux [T]; the Kalman filter's linearisation point) and the
+    # low-passed current, flux and voltage of the circuit residuals
+    "q_ub", "q_ui",                      # 38-39 run lengths of |s_ub|, |s_ui| below h_u / 2
 )
 """Columns of :class:`~baselines.fdi.FaultTolerantGap`'s per-env state."""
 
@@ -99,6 +104,13 @@ _ST_C_UI = STATE_INDEX["c_ui"]
 _ST_R_HAT = STATE_INDEX["R_hat"]
 _ST_R_NUM = STATE_INDEX["R_num"]
 _ST_R_DEN = STATE_INDEX["R_den"]
+_ST_I_EQ = STATE_INDEX["I_eq"]
+_ST_B_EQ = STATE_INDEX["B_eq"]
+_ST_I_F = STATE_INDEX["I_f"]
+_ST_B_F = STATE_INDEX["B_f"]
+_ST_U_F = STATE_INDEX["u_f"]
+_ST_Q_UB = STATE_INDEX["q_ub"]
+_ST_Q_UI = STATE_INDEX["q_ui"]
 
 # coefficients
 _C_GO = COEF_INDEX["G_o"]
@@ -130,6 +142,11 @@ _C_CUR_LO = COEF_INDEX["current_lo"]
 _C_CUR_HI = COEF_INDEX["current_hi"]
 _C_R_LEARN = COEF_INDEX["R_learn_steps"]
 _C_A_R = COEF_INDEX["a_R"]
+
+# resistance estimate: samples skipped at the start (the low-passed readings settle)
+# and the low-pass gain of the readings whose differences it telescopes
+_R_SKIP = 25.0
+_A_F = 0.2
 
 # observation columns (sensor order)
 _OBS_GAP = SENSORS.index("gap")
@@ -183,6 +200,11 @@ def initial_row(params: EMSParams) -> np.ndarray:
     row[STATE_INDEX["R_hat"]] = p.R_eff
     row[STATE_INDEX["R_num"]] = p.R_eff * p.I_o
     row[STATE_INDEX["R_den"]] = p.I_o
+    row[STATE_INDEX["I_eq"]] = p.I_o
+    row[STATE_INDEX["B_eq"]] = p.B_o
+    row[STATE_INDEX["I_f"]] = p.I_o
+    row[STATE_INDEX["B_f"]] = p.B_o
+    row[STATE_INDEX["u_f"]] = p.u_o
     return row
 
 
@@ -266,9 +288,25 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         R_hat = st[j, _ST_R_HAT]
         step = st[j, _ST_STEP]
         learning = step < n_learn
-        u_dev = u_prev[j] - (R_hat * I_o if n_learn > 0.0 else u_o)
+        # the operating point: over the start-up window the means of the current and
+        # flux readings (a payload or a drifted plant moves the equilibrium off
+        # (I_o, B_o)), then held; the Kalman filter is linearised around it
+        if learning and i_ok and b_ok:
+            g_q = 1.0 / (step + 1.0)
+            st[j, _ST_I_EQ] = st[j, _ST_I_EQ] + g_q * (i - st[j, _ST_I_EQ])
+            st[j, _ST_B_EQ] = st[j, _ST_B_EQ] + g_q * (b - st[j, _ST_B_EQ])
+        if n_learn > 0.0:
+            I_lin = st[j, _ST_I_EQ]
+            B_lin = st[j, _ST_B_EQ]
+            u_lin = R_hat * I_lin
+            G_lin = kmag * I_lin / B_lin if B_lin > b_min else G_o
+        else:
+            I_lin = I_o
+            B_lin = B_o
+            u_lin = R_hat * I_o if n_learn > 0.0 else u_o
+            G_lin = G_o
         x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
-                                 u_dev, i - I_o, b - B_o, k_i, k_b, F, Gv, H, K)
+                                 u_prev[j] - u_lin, i - I_lin, b - B_lin, k_i, k_b, F, Gv, H, K)
         # a diverged estimate restarts from the operating point
         st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
         st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
@@ -277,7 +315,7 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         # an invalid reading's signals hold their last value (none of them votes:
         # its sensor is isolated below)
         g_m = _clipg(gm_raw, lim) if g_ok else st[j, _ST_GM]
-        g_e = _clipg(G_o + st[j, _ST_X_GAP], lim)
+        g_e = _clipg(G_lin + st[j, _ST_X_GAP], lim)
         if i_ok and b_ok and b > b_min:
             g_c = _clipg(kmag * i / b, lim)
         elif i_ok and b_ok:
@@ -292,8 +330,26 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         b_prev = st[j, _ST_B_PREV]
         ii = i if i_ok else i_prev
         bb = b if b_ok else b_prev
-        i_mid = 0.5 * (ii + i_prev)
-        u_l = u_prev[j] - (L * (ii - i_prev) + NA * (bb - b_prev)) / dt  # = R I, healthy
+        # the circuit law on low-passed signals (voltage, current, flux, each through
+        # the same first-order filter: running means over the first samples, then the
+        # gain _A_F, time constant about 5 ms; the law is linear, so it holds for the
+        # filtered signals too): a raw reading's difference over one period carries
+        # its sensor noise times N A / dt (0.01 T -> 200 V per sample), whose latest
+        # sample the tau_u smoothing cannot average (about 1 V RMS on s_u); a fault's
+        # step passes over a few samples instead
+        i_f_prev = st[j, _ST_I_F]
+        b_f_prev = st[j, _ST_B_F]
+        g_f = 1.0 / (step + 1.0)
+        if g_f < _A_F:
+            g_f = _A_F
+        i_f = i_f_prev + g_f * (ii - i_f_prev)
+        b_f = b_f_prev + g_f * (bb - b_f_prev)
+        u_f = st[j, _ST_U_F] + g_f * (u_prev[j] - st[j, _ST_U_F])
+        st[j, _ST_I_F] = i_f
+        st[j, _ST_B_F] = b_f
+        st[j, _ST_U_F] = u_f
+        i_mid = 0.5 * (i_f + i_f_prev)
+        u_l = u_f - (L * (i_f - i_f_prev) + NA * (b_f - b_f_prev)) / dt  # = R I, healthy
         r_u = _clipr(u_l - R_hat * i_mid)
         s_u = st[j, _ST_S_U] + a_u * (r_u - st[j, _ST_S_U])
         # resistance estimate from the circuit residual's low-frequency part: the
@@ -304,10 +360,14 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         # its threshold, and
         # while the circuit test is above half its threshold (a fault's step is not
         # learnt) and once flux or current is isolated
-        if n_learn > 0.0 and step >= 1.0 and i_ok and b_ok and \
+        # (the derivative terms of u_l telescope to the end-point difference of the
+        # low-passed readings; raw ones would leave the full sensor noise in the
+        # estimate, N A x 0.01 T over the window: +-0.07 ohm; the first _R_SKIP
+        # samples, while the low-passed readings settle, are skipped)
+        if n_learn > 0.0 and step >= _R_SKIP and i_ok and b_ok and \
                 (mask & (_M_FLUX | _M_CURRENT)) == 0:
             if learning:
-                g_r = 1.0 / step
+                g_r = 1.0 / (step - _R_SKIP + 1.0)
             elif a_R > 0.0 and abs(s_u) < 0.5 * h_u and st[j, _ST_ALARM] < 0.5 and \
                     st[j, _ST_C_ME] + st[j, _ST_C_MC] + st[j, _ST_C_EC] < 0.5:
                 g_r = 1.0 / step if 1.0 / step > a_R else a_R
@@ -331,16 +391,21 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         gq = g_m if g_m > 1e-4 else 1e-4
         bv = kmag * ii / gq
         iv = bb * gq / kmag
-        r_ub = u_prev[j] - R_hat * ii - (L * (ii - i_prev) + NA * (bv - st[j, _ST_BV_PREV])) / dt
-        r_ui = u_prev[j] - R_hat * iv - (L * (iv - st[j, _ST_IV_PREV]) + NA * (bb - b_prev)) / dt
+        # low-passed virtual flux and current (as u_l's derivative terms)
+        bv_f = st[j, _ST_BV_PREV] + g_f * (bv - st[j, _ST_BV_PREV])
+        iv_f = st[j, _ST_IV_PREV] + g_f * (iv - st[j, _ST_IV_PREV])
+        r_ub = u_f - R_hat * i_f - (L * (i_f - i_f_prev)
+                                    + NA * (bv_f - st[j, _ST_BV_PREV])) / dt
+        r_ui = u_f - R_hat * iv_f - (L * (iv_f - st[j, _ST_IV_PREV])
+                                     + NA * (b_f - b_f_prev)) / dt
         if learning:
             st[j, _ST_S_UB] = 0.0
             st[j, _ST_S_UI] = 0.0
         else:
             st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
             st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
-        st[j, _ST_BV_PREV] = bv
-        st[j, _ST_IV_PREV] = iv
+        st[j, _ST_BV_PREV] = bv_f
+        st[j, _ST_IV_PREV] = iv_f
         st[j, _ST_S_ME] = s_me
         st[j, _ST_S_MC] = s_mc
         st[j, _ST_S_EC] = s_ec
@@ -366,6 +431,10 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         st[j, _ST_C_UI] = st[j, _ST_C_UI] + 1.0 if over_ui else 0.0
         conf_ub = st[j, _ST_C_UB] >= kpu
         conf_ui = st[j, _ST_C_UI] >= kpu
+        # a pair residual counts as quiet only after persistence_u quiet samples (a
+        # meaningless one, e.g. from a failed gap reading, may cross zero on its way)
+        st[j, _ST_Q_UB] = st[j, _ST_Q_UB] + 1.0 if abs(st[j, _ST_S_UB]) < 0.5 * h_u else 0.0
+        st[j, _ST_Q_UI] = st[j, _ST_Q_UI] + 1.0 if abs(st[j, _ST_S_UI]) < 0.5 * h_u else 0.0
         # ---- isolation: a set of sensors (mask), latched (package docstring)
         failsafe = st[j, _ST_FAILSAFE] > 0.5
         new = mask
@@ -381,8 +450,8 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
                     # one quiet pair residual tells the faulty one of flux and current
                     # and clears the gap sensor; none quiet: more than one fault and
                     # no redundancy to tell which -> fail-safe, keep the configuration
-                    quiet_ub = abs(st[j, _ST_S_UB]) < 0.5 * h_u
-                    quiet_ui = abs(st[j, _ST_S_UI]) < 0.5 * h_u
+                    quiet_ub = st[j, _ST_Q_UB] >= kpu
+                    quiet_ui = st[j, _ST_Q_UI] >= kpu
                     if not quiet_ub and not quiet_ui:
                         failsafe = True
                     else:
