@@ -8,11 +8,11 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from fake_records import FakeRecord, sample_times
 
 from baselines.controllers import ClassicalController
 from baselines.gains import GAIN_FIELDS, GAIN_RANGES, PAPER_GAINS, ClassicalGains, ControllerError
@@ -31,29 +31,8 @@ QUIET = {"gap_noise": 0.0, "flux_noise": 0.0, "current_noise": 0.0, "accel_noise
 
 
 # ============================================================ section 4: figures
-def _t(duration: float = 5.0, dt: float = 1e-3) -> np.ndarray:
-    return np.arange(int(round(duration / dt)) + 1) * dt
-
-
-@dataclass
-class Rec:
-    t: np.ndarray
-    gap: np.ndarray
-    zddot: np.ndarray
-    current: np.ndarray
-    voltage: np.ndarray
-    alarm: np.ndarray | None = None
-    isolated: np.ndarray | None = None
-    G_o: float = 0.015
-    I_eq: float = 10.0
-    u_o: float = 100.0
-    gradient_start: float | None = None
-    fault_onset: float = math.inf
-    fault_sensors: tuple[int, ...] = field(default_factory=tuple)
-    truncated: bool = True
-    terminated: bool = False
-    isolated_mask: np.ndarray | None = None
-    fault_sensor_onsets: tuple[float, ...] | None = None
+_t = sample_times
+Rec = FakeRecord
 
 
 def _rec(**kw) -> Rec:

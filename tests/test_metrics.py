@@ -3,35 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from fake_records import FakeRecord, sample_times
 
 from maglev_gym.evaluation import metrics as m
 
-
-def _t(duration: float = 5.0, dt: float = 1e-3) -> np.ndarray:
-    return np.arange(int(round(duration / dt)) + 1) * dt
-
-
-@dataclass
-class FakeRecord:
-    t: np.ndarray
-    gap: np.ndarray
-    zddot: np.ndarray
-    current: np.ndarray
-    voltage: np.ndarray
-    alarm: np.ndarray | None = None
-    isolated: np.ndarray | None = None
-    G_o: float = 0.015
-    I_eq: float = 10.0
-    u_o: float = 100.0
-    gradient_start: float | None = None
-    fault_onset: float = math.inf
-    fault_sensors: tuple[int, ...] = field(default_factory=tuple)
-    truncated: bool = True
-    terminated: bool = False
+_t = sample_times
 
 
 def _record(**kw) -> FakeRecord:

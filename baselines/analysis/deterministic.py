@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from baselines.analysis.closed_loop import _stable, closed_loop
+from baselines.analysis.closed_loop import ClosedLoop, _stable, closed_loop
 from baselines.analysis.common import DEFAULT_DETERMINISTIC_TRACK, AnalysisError
 from baselines.controllers import ClassicalGains
 from maglev_gym.evaluation.metrics import settling_instants
@@ -76,9 +76,18 @@ def deterministic_batch(
         [s] (from the transition's start), ``settling_time_after_transition``
         [s]; arrays ``(P,)``. Unstable or unsettled designs get ``inf``.
     """
+    return deterministic_of(closed_loop(gains, params, dt, "discrete", method), track, duration,
+                            settle_frac, return_traces)
+
+
+def deterministic_of(cl: ClosedLoop, track: TrackSpec = DEFAULT_DETERMINISTIC_TRACK,
+                     duration: float | None = None, settle_frac: float = 0.02,
+                     return_traces: bool = False) -> dict[str, np.ndarray]:
+    """:func:`deterministic_batch` of a built discrete closed loop (any controller's
+    :class:`~baselines.analysis.closed_loop.ClosedLoop`)."""
     if not 0 < settle_frac < 1:
         raise AnalysisError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
-    cl = closed_loop(gains, params, dt, "discrete", method)
+    dt = cl.dt
     if duration is None:
         duration = transition_end(track) + 6.0
     n = int(round(duration / dt)) + 1

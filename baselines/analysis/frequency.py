@@ -222,36 +222,54 @@ def loop_tfs(gains: ClassicalGains, params: EMSParams | None = None, dt: float =
     python-control's state-space algebra (well conditioned; the discrete
     polynomial form of ``L_o`` has poles clustered at ``z = 1`` and is not).
     """
+    _check_time(time)
+    if inner_hold not in INNER_HOLDS:
+        raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
+    plant, fixed = _plant_blocks(params, dt, time)
+    if time == "discrete":
+        pa, pi = pa_tf(gains, dt, method), pi_tf(gains, dt, method)
+    else:
+        pa, pi = pa_tf(gains), pi_tf(gains)
+    return loops_of_blocks(plant, fixed, pa, pi, inner_hold)
+
+
+def _plant_blocks(params: EMSParams | None, dt: float, time: str):
+    """The plant ``u -> [i, b, gap]`` and the gap-fixed coil ``u -> b`` (python-control,
+    ZOH at ``dt`` in discrete time)."""
     import control
 
     from maglev_gym.linear import linear_model
 
-    _check_time(time)
-    if inner_hold not in INNER_HOLDS:
-        raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
     p = params or EMSParams()
     plant = linear_model(p)
     fixed = control.ss(control.tf([p.K_i], [p.d, p.R_eff]))
     if time == "discrete":
         plant = control.c2d(plant, dt, method="zoh")
         fixed = control.c2d(fixed, dt, method="zoh")
-        pa, pi = pa_tf(gains, dt, method), pi_tf(gains, dt, method)
-    else:
-        pa, pi = pa_tf(gains), pi_tf(gains)
-    pa, pi = control.ss(pa), control.ss(pi)
+    return plant, fixed
+
+
+def loops_of_blocks(plant, fixed, outer, pi, inner_hold: str = "open"):
+    """``(L_o, L_i)`` of the cascade from its blocks: any outer (gap) controller
+    ``outer`` (the PA, or the PA plus a gap integral) around the PI flux loop ``pi``.
+
+    The outer loop is built minimal: the flux loop closed around ``[b, gap]`` (static
+    flux selector), then the outer controller in series (the closed loop's order).
+    """
+    import control
+
+    outer, pi = control.ss(outer), control.ss(pi)
     gb = plant[1, 0]
-    # outer loop, minimal: the flux loop closed around [b, gap] (static flux
-    # selector), then the PA in series; 5 states, the closed loop's order
     A, B, C, D = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
     g_bg = control.ss(A, B[:, :1], C[1:3], D[1:3, :1], plant.dt)  # u -> [b, gap]
     inner = control.feedback(g_bg * pi, np.array([[1.0, 0.0]]))
-    L_o = -pa * inner[1, 0]
+    L_o = -outer * inner[1, 0]
     if inner_hold == "gap_fixed":
         L_i = pi * fixed
     elif inner_hold == "open":
         L_i = pi * gb
     else:
-        L_i = pi * gb * control.feedback(1, -pi * pa * plant[2, 0])
+        L_i = pi * gb * control.feedback(1, -pi * outer * plant[2, 0])
     return L_o, L_i
 
 

@@ -30,18 +30,20 @@ from baselines.analysis.common import (
     AnalysisError,
     _check_time,
 )
-from baselines.analysis.deterministic import (
-    _response_figures,
-    _simulate_batch,
-    _step_mean_velocity,
+from baselines.analysis.deterministic import deterministic_of
+from baselines.analysis.frequency import (
+    INNER_HOLDS,
+    _Loops,
+    _margins_from_loop,
+    _plant_blocks,
+    loops_of_blocks,
 )
-from baselines.analysis.frequency import INNER_HOLDS, _Loops, _margins_from_loop
-from baselines.analysis.lyapunov import lyap_batch
+from baselines.analysis.lyapunov import sensor_noise_rms_of
 from baselines.analysis.plant import plant_model
 from baselines.integral import IntegralGains, as_integral_array, integral_coefficients
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
-from maglev_gym.track import TrackSpec, transition_end
+from maglev_gym.track import TrackSpec
 
 __all__ = [
     "closed_loop_integral",
@@ -147,24 +149,8 @@ def sensor_noise_rms_integral_batch(gains: Any, params: EMSParams | None = None,
                                     time: str = "discrete", method: str = "tustin",
                                     track: TrackSpec | None = None) -> dict[str, np.ndarray]:
     """As :func:`~baselines.analysis.lyapunov.sensor_noise_rms_batch`, with the integrator."""
-    s = sensors or SensorSpec()
-    cl = closed_loop_integral(gains, params, dt, time, method)
-    S = np.diag([s.gap_noise**2, s.flux_noise**2])
-    discrete = time == "discrete"
-    Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S if discrete else S * dt, cl.B_n)
-    if track is not None:
-        w = track.intensity / dt if discrete else track.intensity
-        Q = w * cl.B_w[:, :, None] * cl.B_w[:, None, :] + Q
-    X = lyap_batch(cl.A, Q, discrete)
-    var = {
-        "zddot_rms": (cl.c_acc @ X) @ cl.c_acc,
-        "i_rms": X[:, 0, 0],
-        "gap_rms": X[:, 2, 2],
-        "u_rms": (np.einsum("pi,pij,pj->p", cl.C_u, X, cl.C_u)
-                  + np.einsum("pa,ab,pb->p", cl.D_n, S, cl.D_n)),
-    }
-    ok = _stable(cl)
-    return {k: np.where(ok, np.sqrt(np.abs(v)), np.inf) for k, v in var.items()}
+    return sensor_noise_rms_of(closed_loop_integral(gains, params, dt, time, method), sensors,
+                               track)
 
 
 class _IntegralLoops(_Loops):
@@ -221,26 +207,8 @@ def deterministic_integral_batch(gains: Any, params: EMSParams | None = None, dt
                                  settle_frac: float = 0.02, return_traces: bool = False
                                  ) -> dict[str, np.ndarray]:
     """As :func:`~baselines.analysis.deterministic.deterministic_batch`, with the integrator."""
-    if not 0 < settle_frac < 1:
-        raise AnalysisError(f"settle_frac = {settle_frac!r} must be in (0, 1)")
-    cl = closed_loop_integral(gains, params, dt, "discrete", method)
-    if duration is None:
-        duration = transition_end(track) + 6.0
-    n = int(round(duration / dt)) + 1
-    t = np.arange(n) * dt
-    w = np.ascontiguousarray(_step_mean_velocity(t, dt, track))
-    P = cl.A.shape[0]
-    gap = np.empty((P, n))
-    u = np.empty((P, n))
-    _simulate_batch(np.ascontiguousarray(cl.A), np.ascontiguousarray(cl.B_w),
-                    np.ascontiguousarray(cl.C_u), w, gap, u)
-    ok = _stable(cl)
-    gap[~ok] = np.inf
-    u[~ok] = np.inf
-    out = _response_figures(t, gap, u, track, settle_frac)
-    if return_traces:
-        out.update(t=t, gap=gap, u=u)
-    return out
+    return deterministic_of(closed_loop_integral(gains, params, dt, "discrete", method), track,
+                            duration, settle_frac, return_traces)
 
 
 def figures_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
@@ -273,34 +241,15 @@ def loop_tfs_integral(gains: IntegralGains, params: EMSParams | None = None, dt:
     As :func:`~baselines.analysis.frequency.loop_tfs`, with the outer controller
     :func:`baselines.integral.integral_tf` (``PA + G_I/s``).
     """
-    import control
-
     from baselines.gains import pi_tf
     from baselines.integral import integral_tf
-    from maglev_gym.linear import linear_model
 
     _check_time(time)
     if inner_hold not in INNER_HOLDS:
         raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
-    p = params or EMSParams()
-    plant = linear_model(p)
-    fixed = control.ss(control.tf([p.K_i], [p.d, p.R_eff]))
+    plant, fixed = _plant_blocks(params, dt, time)
     if time == "discrete":
-        plant = control.c2d(plant, dt, method="zoh")
-        fixed = control.c2d(fixed, dt, method="zoh")
         outer, pi = integral_tf(gains, dt, method), pi_tf(gains.cascade, dt, method)
     else:
         outer, pi = integral_tf(gains), pi_tf(gains.cascade)
-    outer, pi = control.ss(outer), control.ss(pi)
-    gb = plant[1, 0]
-    A, B, C, D = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
-    g_bg = control.ss(A, B[:, :1], C[1:3], D[1:3, :1], plant.dt)  # u -> [b, gap]
-    inner = control.feedback(g_bg * pi, np.array([[1.0, 0.0]]))
-    L_o = -outer * inner[1, 0]
-    if inner_hold == "gap_fixed":
-        L_i = pi * fixed
-    elif inner_hold == "open":
-        L_i = pi * gb
-    else:
-        L_i = pi * gb * control.feedback(1, -pi * outer * plant[2, 0])
-    return L_o, L_i
+    return loops_of_blocks(plant, fixed, outer, pi, inner_hold)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analysis.closed_loop import _stable, closed_loop
+from baselines.analysis.closed_loop import ClosedLoop, _stable, closed_loop
 from baselines.analysis.common import DEFAULT_STOCHASTIC_TRACK
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
@@ -98,10 +98,17 @@ def sensor_noise_rms_batch(
         (``u_rms`` of ``u - u_o``: without ``track`` it is ``u_noise_rms``), arrays
         ``(P,)``; ``inf`` for unstable designs.
     """
+    return sensor_noise_rms_of(closed_loop(gains, params, dt, time, method), sensors, track)
+
+
+def sensor_noise_rms_of(cl: ClosedLoop, sensors: SensorSpec | None = None,
+                        track: TrackSpec | None = None) -> dict[str, np.ndarray]:
+    """:func:`sensor_noise_rms_batch` of a built closed loop (any controller's
+    :class:`~baselines.analysis.closed_loop.ClosedLoop`)."""
     s = sensors or SensorSpec()
-    cl = closed_loop(gains, params, dt, time, method)
+    dt = cl.dt
     S = np.diag([s.gap_noise**2, s.flux_noise**2])
-    discrete = time == "discrete"
+    discrete = cl.time == "discrete"
     Q = np.einsum("pia,ab,pjb->pij", cl.B_n, S if discrete else S * dt, cl.B_n)
     if track is not None:
         w = track.intensity / dt if discrete else track.intensity
