@@ -184,7 +184,15 @@ def margins_batch(
         ``inner_crossover_hz``, ``inner_bw3db_hz``. ``nan`` where there is no
         such frequency, ``pm`` ``inf`` where there is no gain crossover.
     """
-    loops = _Loops(gains, params, dt, time, method, inner_hold)
+    _, stable = poles_batch(gains, params, dt, time, method)
+    return margins_of(_Loops(gains, params, dt, time, method, inner_hold), stable, dt, time,
+                      n_freq, w_min, w_max)
+
+
+def margins_of(loops: _Loops, stable: np.ndarray, dt: float, time: str, n_freq: int = 600,
+               w_min: float = 1e-2, w_max: float | None = None) -> dict[str, np.ndarray]:
+    """:func:`margins_batch` of built loops (any outer controller's :class:`_Loops`) and
+    their closed-loop stability flags."""
     P = loops.c["a_A"].shape[0]
     if w_max is None:
         w_max = math.pi / dt * (1 - 1e-6) if time == "discrete" else 2e4
@@ -192,7 +200,6 @@ def margins_batch(
     discrete = time == "discrete"
     o = _margins_from_loop(loops.outer, P, w, discrete, dt)
     i = _margins_from_loop(loops.inner, P, w, discrete, dt)
-    _, stable = poles_batch(gains, params, dt, time, method)
     for k in ("gm_upper", "gm_lower", "wpc_upper", "wpc_lower"):
         o[k] = np.where(stable, o[k], np.nan)
     with np.errstate(divide="ignore"):

@@ -17,7 +17,6 @@ state: ``X = [i, zdot, gap_dev, x_a, x_i, x_g]``. The outer controller is
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -26,7 +25,6 @@ from baselines.analysis.closed_loop import ClosedLoop, _stable
 from baselines.analysis.common import (
     DEFAULT_DETERMINISTIC_TRACK,
     DEFAULT_STOCHASTIC_TRACK,
-    TWO_PI,
     AnalysisError,
     _check_time,
 )
@@ -34,9 +32,9 @@ from baselines.analysis.deterministic import deterministic_of
 from baselines.analysis.frequency import (
     INNER_HOLDS,
     _Loops,
-    _margins_from_loop,
     _plant_blocks,
     loops_of_blocks,
+    margins_of,
 )
 from baselines.analysis.lyapunov import sensor_noise_rms_of
 from baselines.analysis.plant import plant_model
@@ -175,30 +173,9 @@ def margins_integral_batch(gains: Any, params: EMSParams | None = None, dt: floa
                            w_max: float | None = None) -> dict[str, np.ndarray]:
     """As :func:`~baselines.analysis.frequency.margins_batch` (same keys), outer
     controller ``PA + G_I/s``."""
-    loops = _IntegralLoops(gains, params, dt, time, method, inner_hold)
-    P = loops.c["a_A"].shape[0]
-    if w_max is None:
-        w_max = math.pi / dt * (1 - 1e-6) if time == "discrete" else 2e4
-    w = np.geomspace(w_min, w_max, int(n_freq))
-    discrete = time == "discrete"
-    o = _margins_from_loop(loops.outer, P, w, discrete, dt)
-    i = _margins_from_loop(loops.inner, P, w, discrete, dt)
     _, stable = poles_integral_batch(gains, params, dt, time, method)
-    for k in ("gm_upper", "gm_lower", "wpc_upper", "wpc_lower"):
-        o[k] = np.where(stable, o[k], np.nan)
-    with np.errstate(divide="ignore"):
-        gdb = {k: 20 * np.log10(o[k]) for k in ("gm_upper", "gm_lower")}
-    out = {
-        "pm": o["pm"], "gm_upper": o["gm_upper"], "gm_lower": o["gm_lower"],
-        "gm_upper_db": gdb["gm_upper"], "gm_lower_db": gdb["gm_lower"],
-        "outer_wpc_upper": o["wpc_upper"], "outer_wpc_lower": o["wpc_lower"],
-        "outer_wgc": o["wgc"], "outer_bw3db": o["bw3db"],
-        "inner_wgc": i["wgc"], "inner_wgc_max": i["wgc_max"], "inner_bw3db": i["bw3db"],
-    }
-    for k, src in (("outer_crossover_hz", "outer_wgc"), ("outer_bw3db_hz", "outer_bw3db"),
-                   ("inner_crossover_hz", "inner_wgc"), ("inner_bw3db_hz", "inner_bw3db")):
-        out[k] = out[src] / TWO_PI
-    return out
+    return margins_of(_IntegralLoops(gains, params, dt, time, method, inner_hold), stable, dt,
+                      time, n_freq, w_min, w_max)
 
 
 def deterministic_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
