@@ -34,6 +34,13 @@ from maglev_gym.sensors import SensorSpec
 
 __all__ = ["FaultTolerantGap", "FTCController", "ftc_controller", "paper_ftc"]
 
+_MASK = STATE_INDEX["isolated_mask"]
+_ISOLATED = STATE_INDEX["isolated"]
+_FAILSAFE = STATE_INDEX["failsafe"]
+_ALARM = STATE_INDEX["alarm"]
+_ALARM_STEP = STATE_INDEX["alarm_step"]
+_STEP = STATE_INDEX["step"]
+
 
 class FaultTolerantGap:
     """Gap source with Kalman estimate, analytic redundancy, FDI and voting (:mod:`baselines.fdi`).
@@ -73,6 +80,12 @@ class FaultTolerantGap:
             estimate is held after the start-up window (a gradient transition
             biases a running estimate by up to about 1 ohm; the coil heats over
             minutes, so within an episode R is constant).
+        external_isolation: The isolated set comes from outside (default False):
+            the residual isolation rules 1-4 and the ``r_ec`` alarm are off, an
+            invalid reading still isolates its sensor (rule 0), and
+            :meth:`isolate` adds sensors to the set (a learned detector, or the
+            ground truth when flying a data-collection loop); the vote and the
+            reconfiguration from the set are unchanged.
     """
 
     R_LEARN: float = 0.4
@@ -85,7 +98,8 @@ class FaultTolerantGap:
                  kalman: SteadyStateKalman | None = None, isolate_flux_current: bool = True,
                  suspect_exclusion: bool = True, b_min: float = 0.05,
                  gap_clip: float = 0.1, sensors: SensorSpec | dict | None = None,
-                 r_learn: float | None = None, r_tau: float = 0.0) -> None:
+                 r_learn: float | None = None, r_tau: float = 0.0,
+                 external_isolation: bool = False) -> None:
         self.params = params or EMSParams()
         self.dt = check_positive("dt", dt, "s")
         if thresholds is None:
@@ -107,6 +121,7 @@ class FaultTolerantGap:
             raise FDIError(f"kalman.dt = {self.kalman.dt!r} s differs from dt = {self.dt!r} s")
         self.isolate_flux_current = bool(isolate_flux_current)
         self.suspect_exclusion = bool(suspect_exclusion)
+        self.external_isolation = bool(external_isolation)
         self.b_min = check_positive("b_min", b_min, "T")
         self.gap_clip = check_positive("gap_clip", gap_clip, "m")
         if sensors is None:
@@ -141,6 +156,7 @@ class FaultTolerantGap:
             "R_learn_steps": float(round(self.r_learn / self.dt)) if self.r_learn else 0.0,
             "a_R": (1.0 - math.exp(-self.dt / self.r_tau)) if self.r_learn and self.r_tau
             else 0.0,
+            "external_isolation": 1.0 if self.external_isolation else 0.0,
         })
         self._row0 = initial_row(p)
 
@@ -190,6 +206,46 @@ class FaultTolerantGap:
         """GapSource: ``(gap_used (n,), new_state (n, n_states))``."""
         gap, _, st = self.update(obs, u_prev, state)
         return gap, st
+
+    def isolate(self, state: np.ndarray, mask: np.ndarray) -> None:
+        """Add sensors to the isolated sets of the FDI rows ``state`` (in place).
+
+        As the kernel's own isolation: the first isolated sensor is kept in
+        ``isolated``, two or more isolated sensors raise ``failsafe``, and the
+        alarm is raised (its step: the last sample processed) where it was not.
+        Meant for ``external_isolation=True``; sensors are never removed
+        (latched until the env's ``episode_start``).
+
+        Args:
+            state: ``(n, n_states)`` float64 FDI rows, modified in place (e.g. the
+                view :meth:`~baselines.controllers.ClassicalController.gap_source_state`
+                returns).
+            mask: ``(n, len(SENSORS))`` bool, the sensors to add.
+
+        Raises:
+            FDIError: wrong shapes or dtype.
+        """
+        if not isinstance(state, np.ndarray) or state.dtype != np.float64 or state.ndim != 2 \
+                or state.shape[1] != self.n_states:
+            raise FDIError(f"state must be a float64 array of shape (n, {self.n_states}), got "
+                           f"{getattr(state, 'shape', type(state).__name__)}")
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (state.shape[0], len(SENSORS)):
+            raise FDIError(f"mask must have shape ({state.shape[0]}, {len(SENSORS)}), "
+                           f"got {m.shape}")
+        bits = m.astype(np.int64) @ (1 << np.arange(len(SENSORS)))
+        old = np.rint(state[:, _MASK]).astype(np.int64)
+        new = old | bits
+        for j in np.flatnonzero(new != old):
+            added = int(new[j] & ~old[j])
+            if state[j, _ISOLATED] < -0.5:
+                state[j, _ISOLATED] = float((added & -added).bit_length() - 1)
+            state[j, _MASK] = float(new[j])
+            if bin(int(new[j])).count("1") >= 2:
+                state[j, _FAILSAFE] = 1.0
+            if state[j, _ALARM] < 0.5:
+                state[j, _ALARM] = 1.0
+                state[j, _ALARM_STEP] = state[j, _STEP] - 1.0
 
     # ------------------------------------------------------------ diagnosis
     def _rows(self, state: np.ndarray) -> np.ndarray:
@@ -291,7 +347,7 @@ class FTCController(ClassicalController):
 
 
 _GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
-                             "kalman", "sensors", "r_learn", "r_tau")
+                             "kalman", "sensors", "r_learn", "r_tau", "external_isolation")
 """Keyword arguments of :func:`ftc_controller` that go to :class:`FaultTolerantGap`."""
 
 
@@ -319,7 +375,8 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
         thresholds: See :class:`FaultTolerantGap` (``None``: the calibrated
             default file).
         **kwargs: ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``,
-            ``gap_clip``, ``kalman``, ``sensors``, ``r_learn``, ``r_tau`` go to
+            ``gap_clip``, ``kalman``, ``sensors``, ``r_learn``, ``r_tau``,
+            ``external_isolation`` go to
             :class:`FaultTolerantGap`; the rest
             (``u_span``, ``method``, ``anti_windup``) to :class:`FTCController`.
 

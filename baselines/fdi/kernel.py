@@ -65,6 +65,8 @@ COEF_FIELDS: tuple[str, ...] = (
     "isolate_flux_current", "suspect_exclusion",          # switches (1.0 on, 0.0 off)
     "gap_lo", "gap_hi", "flux_lo", "flux_hi", "current_lo", "current_hi",  # sensor ranges
     "R_learn_steps", "a_R",              # resistance estimate: start-up window, tracking gain
+    "external_isolation",                # 1.0: rules 1-4 and the r_ec alarm off; the isolated
+    # set comes from outside (FaultTolerantGap.isolate), rule 0 and the vote stay
 )
 """Entries of :func:`fdi_step`'s coefficient vector (``k_mag = G_o B_o / I_o``, ``NA = N A``)."""
 
@@ -142,6 +144,7 @@ _C_CUR_LO = COEF_INDEX["current_lo"]
 _C_CUR_HI = COEF_INDEX["current_hi"]
 _C_R_LEARN = COEF_INDEX["R_learn_steps"]
 _C_A_R = COEF_INDEX["a_R"]
+_C_EXT = COEF_INDEX["external_isolation"]
 
 # resistance estimate: samples skipped at the start (the low-passed readings settle)
 # and the low-pass gain of the readings whose differences it telescopes
@@ -269,6 +272,7 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     suspect = c[_C_SUSPECT] > 0.5
     n_learn = c[_C_R_LEARN]
     a_R = c[_C_A_R]
+    external = c[_C_EXT] > 0.5
     for j in range(obs.shape[0]):
         gm_raw = obs[j, _OBS_GAP]
         b = obs[j, _OBS_FLUX]
@@ -444,7 +448,7 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
             new |= _M_FLUX
         if not i_ok:
             new |= _M_CURRENT
-        if new == mask and not failsafe:
+        if new == mask and not failsafe and not external:
             if mask == 0 or mask == _M_GAP:
                 if iso_fc and conf_u:
                     # one quiet pair residual tells the faulty one of flux and current
@@ -481,7 +485,7 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
             if st[j, _ST_ALARM] < 0.5:
                 st[j, _ST_ALARM] = 1.0
                 st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
-        if conf_ec and st[j, _ST_ALARM] < 0.5:  # detected, not isolated
+        if conf_ec and st[j, _ST_ALARM] < 0.5 and not external:  # detected, not isolated
             st[j, _ST_ALARM] = 1.0
             st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
         st[j, _ST_STEP] += 1.0
