@@ -1,0 +1,299 @@
+"""Learned residual fault classifiers (issue 9): data, models, decision, metrics, policy."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("pyarrow")
+
+from baselines.fdi import STATE_FIELDS, FaultTolerantGap, paper_ftc  # noqa: E402
+from maglev_gym.evaluation.detection import (  # noqa: E402
+    episode_detection,
+    poisson_upper,
+    roc_auc,
+    summarise_detection,
+)
+from maglev_gym.evaluation.rollout import rollout_vector  # noqa: E402
+from training.fdi.data import GenerateConfig, generate, load_split  # noqa: E402
+from training.fdi.dataset import (  # noqa: E402
+    LagWindows,
+    Normaliser,
+    SequenceCrops,
+    load_arrays,
+)
+from training.fdi.decision import DecisionRule, isolation_trace  # noqa: E402
+from training.fdi.episodes import SPLIT_OFFSETS, DataError, EpisodeConfig, episode_spec  # noqa: E402
+from training.fdi.features import FEATURES, N_CLASSES, SENSORS  # noqa: E402
+from training.fdi.inference import (  # noqa: E402
+    StreamingDetector,
+    load_detector,
+    predict_episodes,
+    save_detector,
+)
+from training.fdi.models import ModelError, build_model  # noqa: E402
+
+SENS = ("gap", "flux", "current")
+
+
+# ------------------------------------------------------------------ FDI external mode
+def test_external_isolation_disables_residual_rules_but_keeps_rule_0():
+    normal = paper_ftc()
+    ext = paper_ftc(external_isolation=True)
+    rn = rollout_vector(normal, "bias-current", [0, 1])
+    re_ = rollout_vector(ext, "bias-current", [0, 1])
+    assert all(r.alarm.any() for r in rn)  # the voting FDI isolates this fault
+    assert not any(r.alarm.any() for r in re_)  # external mode: nothing isolates by itself
+    fdi = FaultTolerantGap(external_isolation=True)
+    st = fdi.initial_state(2)
+    out = np.empty((2, 2))
+    obs = np.array([[0.015, np.nan, 10.0], [0.015, 1.0, 10.0]])
+    fdi.step_into(obs, np.full(2, 100.0), st, out)
+    assert fdi.isolated_mask(st).tolist() == [[False, True, False], [False, False, False]]
+
+
+def test_isolate_adds_sensors_latches_and_raises_failsafe_on_two():
+    fdi = FaultTolerantGap(external_isolation=True)
+    st = fdi.initial_state(3)
+    out = np.empty((3, 2))
+    fdi.step_into(np.tile([0.015, 1.0, 10.0], (3, 1)), np.full(3, 100.0), st, out)
+    fdi.isolate(st, np.array([[False, True, False], [False, False, False], [True, False, True]]))
+    d = fdi.diagnosis(st)
+    assert d.alarm.tolist() == [True, False, True]
+    assert d.isolated.tolist() == [1, -1, 0]
+    assert fdi.failsafe(st).tolist() == [False, False, True]
+    assert st[0, STATE_FIELDS.index("alarm_step")] == 0.0
+    fdi.isolate(st, np.zeros((3, 3), dtype=bool))  # nothing removed
+    assert fdi.isolated_mask(st)[0].tolist() == [False, True, False]
+    with pytest.raises(Exception, match="mask must have shape"):
+        fdi.isolate(st, np.zeros((2, 3), dtype=bool))
+
+
+# ------------------------------------------------------------------ episodes and data
+def test_episode_specs_are_deterministic_and_splits_disjoint():
+    cfg = EpisodeConfig()
+    a = episode_spec("train", 7, cfg)
+    b = episode_spec("train", 7, cfg)
+    assert a == b
+    seeds = {s: {episode_spec(s, i, cfg).env_seed for i in range(50)} for s in SPLIT_OFFSETS}
+    assert not (seeds["train"] & seeds["val"]) and not (seeds["val"] & seeds["test"])
+    assert not (seeds["train"] & seeds["test"])
+    test = [episode_spec("test", i, cfg) for i in range(40)]
+    onsets = [s.scenario.faults[0]["onset"] for s in test if s.scenario.faults]
+    assert onsets and all(2.0 <= o < 3.0 for o in onsets)  # the test split's held-out onsets
+    for s in test:
+        assert 0.9 <= s.r_factor <= 1.4 and all(0.5 <= v <= 2.0 for v in s.noise_scale)
+    doubles = [s for s in (episode_spec("train", i, cfg) for i in range(300))
+               if len(s.scenario.faults) == 2]
+    assert doubles and all(d.scenario.faults[0]["sensor"] != d.scenario.faults[1]["sensor"]
+                           for d in doubles)
+    with pytest.raises(DataError, match="seed"):
+        EpisodeConfig(seed=12)
+    with pytest.raises(DataError, match="unknown split"):
+        episode_spec("dev", 0, cfg)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fdi-data")
+    cfg = GenerateConfig({"train": 6, "val": 4, "test": 3}, chunk_size=3)
+    m = generate(root, cfg, progress=False)
+    return root, cfg, m
+
+
+def test_generation_is_byte_identical_and_resumes(tiny_data, tmp_path):
+    root, cfg, m = tiny_data
+    assert set(m["splits"]) == {"train", "val", "test"}
+    assert m["schema"]["steps"]["fault_label_flux"] == "int8" and m["packages"]["numpy"]
+    again = generate(tmp_path / "again", cfg, progress=False)
+    assert again["files"] == m["files"] and again["content_hash"] == m["content_hash"]
+    # a killed run: one chunk missing, one torn (only its steps file) -> resumed, same bytes
+    (tmp_path / "again" / "train" / "episodes-00001.parquet").unlink()
+    (tmp_path / "again" / "val" / "steps-00000.parquet").unlink()
+    resumed = generate(tmp_path / "again", cfg, progress=False)
+    assert resumed["content_hash"] == m["content_hash"]
+    assert resumed["generated_steps_this_run"] > 0
+    with pytest.raises(DataError, match="another configuration"):
+        generate(tmp_path / "again", GenerateConfig({"train": 5}, chunk_size=3), progress=False)
+
+
+def test_labels_follow_the_scenario_and_no_episode_is_in_two_splits(tiny_data):
+    root, cfg, _ = tiny_data
+    seen = {}
+    for split in ("train", "val", "test"):
+        st, ep = load_split(root, split)
+        rows = ep.to_pylist()
+        seen[split] = {r["env_seed"] for r in rows}
+        step = st.column("step").to_numpy()
+        epi = st.column("episode").to_numpy()
+        for r in rows:
+            m = epi == r["episode"]
+            t = step[m] * 1e-3
+            if not r["n_faults"]:
+                continue
+            j = SENS.index(r["fault_sensor"])
+            active = st.column(f"fault_active_{SENS[j]}").to_numpy()[m]
+            on = t >= r["fault_onset"] - 1e-9
+            end = r["fault_onset"] + r["fault_duration"]
+            expect = on & (t < end - 1e-9) if math.isfinite(end) else on
+            if r["fault_type"] != "intermittent":
+                assert np.array_equal(active[1:], expect[1:])
+    assert not (seen["train"] & seen["val"]) and not (seen["val"] & seen["test"])
+
+
+def test_normaliser_is_fitted_on_train_only(tiny_data):
+    root, _, _ = tiny_data
+    tr, va = load_arrays(root, "train"), load_arrays(root, "val")
+    norm = Normaliser.fit(tr)
+    healthy = (tr.labels == 0).all(axis=1)
+    assert np.allclose(norm(tr.features[healthy]).mean(axis=0), 0.0, atol=1e-3)
+    with pytest.raises(DataError, match="training split only"):
+        Normaliser.fit(va)
+    assert Normaliser.from_dict(norm.to_dict()).mean.tolist() == norm.mean.tolist()
+
+
+def test_windows_are_causal(tiny_data):
+    root, _, _ = tiny_data
+    tr = load_arrays(root, "train")
+    norm = Normaliser.fit(tr)
+    lw = LagWindows(tr, norm, (0, 1, 5))
+    sl = tr.episode(1)
+    k = sl.start + 10
+    x, _ = lw.gather(np.array([k]))
+    assert np.array_equal(x[0, 0], lw.x[k]) and np.array_equal(x[0, 2], lw.x[k - 5])
+    x0, _ = lw.gather(np.array([sl.start + 2]))
+    assert np.array_equal(x0[0, 2], lw.x[sl.start])  # clamped at the episode's start
+    lw.x[k + 1:] = 1e3  # the future does not enter
+    x2, _ = lw.gather(np.array([k]))
+    assert np.array_equal(x, x2)
+    sc = SequenceCrops(tr, norm, length=64, burn_in=16)
+    xs, ys, ms = sc[1]
+    assert xs.shape == (64, len(FEATURES)) and ms[:16].sum() == 0 and ms[16:].all()
+
+
+# ------------------------------------------------------------------ models
+@pytest.mark.parametrize("kind,hp", [("mlp", {"hidden": 16, "lags": (0, 1, 3, 7)}),
+                                     ("tcn", {"channels": 8, "dilations": (1, 2, 4)}),
+                                     ("gru", {"hidden": 8})])
+def test_models_are_causal_and_streaming_equals_batch(kind, hp, tmp_path):
+    torch.manual_seed(0)
+    m = build_model(kind, **hp).eval()
+    T = 40
+    x = torch.randn(2, T, len(FEATURES))
+    with torch.no_grad():
+        if kind == "mlp":
+            idx = torch.clamp(torch.arange(T)[:, None] - torch.tensor(m.lags)[None, :], min=0)
+            full = m(x[:, idx])
+        else:
+            full = m(x)
+        x2 = x.clone()
+        x2[:, 25:] += 5.0
+        if kind == "mlp":
+            changed = m(x2[:, idx])
+        else:
+            changed = m(x2)
+    assert full.shape == (2, T, len(SENSORS), N_CLASSES)
+    assert torch.allclose(full[:, :25], changed[:, :25], atol=1e-6)
+    assert not torch.allclose(full[:, 25:], changed[:, 25:])
+    norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
+    save_detector(tmp_path, m, kind, hp, norm, DecisionRule(), {})
+    sd = StreamingDetector(load_detector(tmp_path))
+    sd.reset(2)
+    stream = np.stack([sd.step(x[:, k].numpy()) for k in range(T)], axis=1)
+    assert np.allclose(stream, torch.softmax(full, -1).numpy(), atol=1e-5)
+
+
+def test_weights_load_without_unpickling(tmp_path):
+    m = build_model("gru", hidden=4)
+    norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
+    save_detector(tmp_path, m, "gru", {"hidden": 4}, norm, DecisionRule(), {})
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    (tmp_path / "model.pt").write_bytes(pickle.dumps({"x": Evil()}))
+    with pytest.raises(ModelError, match="do not load"):
+        load_detector(tmp_path)
+    with pytest.raises(ModelError, match="unknown model kind"):
+        build_model("transformer")
+
+
+# ------------------------------------------------------------------ decision and metrics
+def test_isolation_trace_run_length_type_and_rule_0():
+    T = 10
+    p = np.zeros((T, 3, N_CLASSES))
+    p[..., 0] = 1.0
+    p[[2, 4, 5, 6], 1, 0] = 0.05  # flux: above 0.9 at 2 (alone), then 4, 5, 6
+    p[[2, 4, 5, 6], 1, 3] = 0.95  # type code 3 (gain)
+    invalid = np.zeros((T, 3), dtype=bool)
+    invalid[8, 2] = True
+    iso, ty = isolation_trace(p, DecisionRule(0.9, 3), invalid)
+    assert iso[:, 1].tolist() == [False] * 6 + [True] * 4  # 3 in a row at 4, 5, 6
+    assert ty[6, 1] == 3 and ty[5, 1] == 0
+    assert iso[:, 2].tolist() == [False] * 8 + [True] * 2
+    assert not iso[:, 0].any()
+    with pytest.raises(ValueError, match="threshold"):
+        DecisionRule(1.5, 2)
+
+
+def _truth(T, onset, sensor, code=1):
+    fa = np.zeros((T, 3), dtype=bool)
+    fa[onset:, sensor] = True
+    return fa, fa.astype(np.int64) * code
+
+
+def test_episode_detection_definitions():
+    t = np.arange(100) * 1e-3
+    fa, lab = _truth(100, 40, 1, code=2)
+    iso = np.zeros((100, 3), dtype=bool)
+    iso[45:, 1] = True
+    ty = np.where(iso, 2, 0)
+    r = episode_detection(t, fa, lab, iso, ty, SENS)
+    assert r.detected and r.delay == pytest.approx(0.005) and r.first_correct
+    assert r.first_type_correct and r.final_correct and r.false_alarm_events == 0
+    assert r.fault_free_time == pytest.approx(0.040) and r.group == "drift-flux"
+    iso2 = np.zeros((100, 3), dtype=bool)
+    iso2[30:, 0] = True  # before the onset: a false alarm, detection undefined
+    r2 = episode_detection(t, fa, lab, iso2, None, SENS)
+    assert not r2.detected and math.isnan(r2.delay) and r2.false_alarm_events == 1
+    iso3 = np.zeros((100, 3), dtype=bool)
+    iso3[42:, 0] = True
+    iso3[60:, 1] = True  # first wrong (gap), finally gap+flux: final not correct either
+    r3 = episode_detection(t, fa, lab, iso3, None, SENS)
+    assert r3.detected and not r3.first_correct and not r3.final_correct
+    assert r3.first_type_correct is None
+    s = summarise_detection([r, r2, r3])
+    assert s["detection_rate"] == pytest.approx(2 / 3)
+    assert s["correct_diagnosis_rate"] == pytest.approx(0.5)
+    assert math.isnan(summarise_detection([r2])["detection_delay_median"])
+    assert s["by_fault"]["drift-flux"]["faulty_episodes"] == 3
+
+
+def test_poisson_upper_and_auc_against_closed_forms():
+    assert poisson_upper(0, 10.0) == pytest.approx(-math.log(0.05) / 10.0, rel=1e-9)
+    assert math.isnan(poisson_upper(0, 0.0))
+    rng = np.random.default_rng(0)
+    pos, neg = rng.normal(1.0, 1.0, 4000), rng.normal(0.0, 1.0, 4000)
+    from scipy.stats import norm
+
+    assert roc_auc(pos, neg)["auc"] == pytest.approx(norm.cdf(1 / math.sqrt(2)), abs=0.015)
+    assert roc_auc(np.ones(3), np.zeros(3))["auc"] == 1.0
+    assert math.isnan(roc_auc(np.array([]), np.zeros(3))["auc"])
+
+
+def test_predict_episodes_matches_per_episode_forward(tiny_data):
+    root, _, _ = tiny_data
+    va = load_arrays(root, "val")
+    torch.manual_seed(1)
+    m = build_model("gru", hidden=8).eval()
+    norm = Normaliser.fit(load_arrays(root, "train"))
+    probs = predict_episodes(m, va, norm, batch=3)
+    e = va.n_episodes - 1
+    with torch.no_grad():
+        one = torch.softmax(m(torch.from_numpy(norm(va.features[va.episode(e)]))[None]), -1)
+    assert np.allclose(probs[e], one[0].numpy(), atol=1e-5)

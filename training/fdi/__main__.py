@@ -1,0 +1,74 @@
+"""``python -m training.fdi {generate,train,evaluate}``: the learned FDI's command line.
+
+* ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]``:
+  the Parquet dataset (:mod:`training.fdi.data`);
+* ``train --data DIR --model mlp|tcn|gru --out DIR [...]``: one detector
+  (:mod:`training.fdi.train`, every option there);
+* ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
+  learned detector beside the voting FDI (:mod:`training.fdi.evaluate`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from training.fdi.episodes import DataError, EpisodeConfig
+
+
+def _generate(argv: Sequence[str]) -> int:
+    from training.fdi.data import GenerateConfig, generate
+
+    ap = argparse.ArgumentParser(prog="python -m training.fdi generate",
+                                 description="Write the classifier dataset (Parquet).")
+    ap.add_argument("--out", required=True, help="output folder (resumed if it exists)")
+    ap.add_argument("--train", type=int, default=1024, help="training episodes")
+    ap.add_argument("--val", type=int, default=256, help="validation episodes")
+    ap.add_argument("--test", type=int, default=512, help="test episodes")
+    ap.add_argument("--chunk-size", type=int, default=256, help="episodes per vector run/file")
+    ap.add_argument("--seed", type=int, default=0, help="dataset seed, 0-9")
+    ap.add_argument("--flyer", default="oracle",
+                    help="'oracle' (published FTC, ground-truth isolation) or a detector "
+                         "folder (clf-ftc flies, ground truth as fallback: a DAgger round)")
+    ap.add_argument("--oracle-delay", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="oracle (fallback) isolation delay range [s] (default 0 0.05)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a = ap.parse_args(argv)
+    try:
+        ekw = {} if a.oracle_delay is None else {"oracle_delay": tuple(a.oracle_delay)}
+        cfg = GenerateConfig({"train": a.train, "val": a.val, "test": a.test}, a.chunk_size,
+                             EpisodeConfig(seed=a.seed, **ekw), a.flyer)
+        m = generate(a.out, cfg, progress=not a.no_progress)
+    except DataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rate = m["generated_steps_this_run"] / max(m["wall_s_this_run"], 1e-9)
+    print(f"wrote {a.out}: {m['generated_steps_this_run']} steps in {m['wall_s_this_run']:.1f} s "
+          f"({rate:,.0f} labelled env-steps/s incl. writing); content hash "
+          f"{m['content_hash'][:16]}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch to a subcommand; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cmds = {"generate": _generate}
+    try:
+        from training.fdi.train import main as train_main
+        cmds["train"] = train_main
+    except ImportError:  # pragma: no cover - during development
+        pass
+    try:
+        from training.fdi.evaluate import main as eval_main
+        cmds["evaluate"] = eval_main
+    except ImportError:  # pragma: no cover
+        pass
+    if not argv or argv[0] not in cmds:
+        print(f"usage: python -m training.fdi {{{','.join(cmds)}}} ...", file=sys.stderr)
+        return 2
+    return int(cmds[argv[0]](argv[1:]) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""From per-step class probabilities to alarms and isolation: the decision rule.
+
+Per sensor, the fault probability is ``p = 1 - P(healthy)``. A sensor is
+**isolated** (latched until the episode's end, like the voting FDI's) once
+``p > threshold`` for ``persistence`` consecutive samples; its diagnosed
+type is the most probable fault class at that sample. An invalid reading (not
+finite or outside its range) isolates its sensor at once, as the FDI's rule 0
+does for every method.
+
+:func:`tune_rule` picks ``(threshold, persistence)`` on the **validation
+split** for the stated false-alarm target: among the grid points with no
+false alarm on the validation episodes' fault-free time, the one with the
+largest share of faulty episodes detected with a correct first diagnosis,
+then the lowest median delay, and then
+moves the threshold ``margin`` further (in logit units) towards 1 as a guard
+against the val set's finite fault-free time. The test split is never
+looked at.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from maglev_gym.evaluation.detection import episode_detection, summarise_detection
+from training.fdi.features import SENSORS
+
+__all__ = ["DecisionRule", "isolation_trace", "tune_rule"]
+
+
+@dataclass(frozen=True)
+class DecisionRule:
+    """Threshold on ``1 - P(healthy)`` and the run length that confirms it (module docstring)."""
+
+    threshold: float = 0.9
+    persistence: int = 3
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.threshold, float) and 0.0 < self.threshold < 1.0):
+            raise ValueError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
+        if isinstance(self.persistence, bool) or not isinstance(self.persistence, int) \
+                or not 1 <= self.persistence <= 1000:
+            raise ValueError(f"persistence = {self.persistence!r} must be an integer in "
+                             "[1, 1000]")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (JSON)."""
+        return asdict(self)
+
+
+def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The latched isolated set and diagnosed types of one episode.
+
+    Args:
+        probs: ``(T, S, C)`` class probabilities (class 0 healthy).
+        rule: The decision rule.
+        invalid: ``(T, S)`` bool invalid readings (isolate at once), or ``None``.
+
+    Returns:
+        ``isolated (T, S)`` bool and ``types (T, S)`` int (0 where not isolated).
+    """
+    T, S, _ = probs.shape
+    over = (1.0 - probs[..., 0]) > rule.threshold
+    # run length of consecutive samples above threshold, per sensor
+    run = np.zeros((T, S), dtype=np.int64)
+    if T:
+        idx = np.arange(T)[:, None]
+        last_below = np.where(~over, idx, -1)
+        last_below = np.maximum.accumulate(last_below, axis=0)
+        run = idx - last_below
+    fire = run >= rule.persistence
+    if invalid is not None:
+        fire = fire | np.asarray(invalid, dtype=bool)
+    iso = np.logical_or.accumulate(fire, axis=0)
+    types = np.zeros((T, S), dtype=np.int64)
+    best = probs[..., 1:].argmax(axis=-1) + 1
+    for s in range(S):
+        hit = np.flatnonzero(fire[:, s])
+        if hit.size:
+            types[hit[0]:, s] = best[hit[0], s]
+    return iso, types
+
+
+def _score(episodes: Sequence[dict[str, Any]], rule: DecisionRule) -> dict[str, Any]:
+    rows = []
+    for ep in episodes:
+        iso, ty = isolation_trace(ep["probs"], rule, ep.get("invalid"))
+        rows.append(episode_detection(ep["t"], ep["fault_active"], ep["labels"], iso, ty,
+                                      SENSORS))
+    return summarise_detection(rows)
+
+
+def tune_rule(episodes: Sequence[dict[str, Any]],
+              thresholds: Sequence[float] = (0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995,
+                                             0.998, 0.999),
+              persistences: Sequence[int] = (1, 2, 3, 5, 8, 12), margin: float = 0.5
+              ) -> tuple[DecisionRule, dict[str, Any]]:
+    """Tune the rule on validation episodes (module docstring).
+
+    Args:
+        episodes: Dicts with ``t (T,)``, ``probs (T, S, C)``, ``fault_active (T, S)``,
+            ``labels (T, S)`` and optionally ``invalid (T, S)``: the **validation** split.
+        thresholds, persistences: The grid.
+        margin: Logit units added to the chosen threshold.
+
+    Returns:
+        The rule and a report (the grid's figures, the choice).
+    """
+    grid = []
+    for p in persistences:
+        for th in thresholds:
+            s = _score(episodes, DecisionRule(float(th), int(p)))
+            grid.append({"threshold": th, "persistence": p,
+                         "false_alarm_events": s["false_alarm_events"],
+                         "correct_diagnosis_rate": s["correct_diagnosis_rate"],
+                         "detection_rate": s["detection_rate"],
+                         "detection_delay_median": s["detection_delay_median"]})
+    ok = [g for g in grid if g["false_alarm_events"] == 0] or \
+        sorted(grid, key=lambda g: g["false_alarm_events"])[:1]
+
+    def key(g):  # most episodes detected with the right first diagnosis, then fastest
+        cd = g["correct_diagnosis_rate"]
+        dr = g["detection_rate"]
+        right = cd * dr if cd == cd and dr == dr else 0.0
+        d = g["detection_delay_median"]
+        return (-round(right, 3), d if d == d else math.inf)
+
+    best = min(ok, key=key)
+    logit = math.log(best["threshold"] / (1 - best["threshold"])) + margin
+    th = 1.0 / (1.0 + math.exp(-logit))
+    rule = DecisionRule(float(min(th, 0.9999)), int(best["persistence"]))
+    final = _score(episodes, rule)
+    return rule, {"grid": grid, "chosen_grid_point": best, "margin_logit": margin,
+                  "rule": rule.to_dict(),
+                  "val": {k: final[k] for k in ("false_alarm_events", "fault_free_hours",
+                                                "detection_rate", "correct_diagnosis_rate",
+                                                "detection_delay_median",
+                                                "detection_delay_p90")}}

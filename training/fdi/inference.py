@@ -1,0 +1,210 @@
+"""A trained detector on disk: saving, safe loading, batch and streaming inference.
+
+A model folder holds ``model.pt`` (the ``state_dict``: tensors only, loaded
+with ``torch.load(..., weights_only=True)``, so a file from elsewhere cannot
+run code), ``config.json`` (family and hyperparameters, the training split's
+normalisation, the decision rule tuned on val, the training arguments,
+package versions) and ``card.md`` / ``card.json`` (the model card).
+
+:func:`predict_episodes` gives the class probabilities of whole episodes at
+once (the offline evaluation); :class:`StreamingDetector` steps a batch of
+envs one sample at a time with per-env state (the loop).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from maglev_gym.io import atomic_path, write_json
+from training.fdi.dataset import LagWindows, Normaliser, SplitArrays
+from training.fdi.decision import DecisionRule
+from training.fdi.features import FEATURES, SENSORS
+from training.fdi.models import MLPDetector, ModelError, build_model
+
+__all__ = ["SHIPPED", "DetectorBundle", "load_detector", "save_detector", "predict_episodes",
+           "StreamingDetector"]
+
+SHIPPED = Path(__file__).resolve().parent / "shipped"
+"""The shipped model's folder."""
+
+
+class DetectorBundle:
+    """A model with its normaliser, decision rule and configuration."""
+
+    def __init__(self, model: torch.nn.Module, kind: str, hp: dict[str, Any],
+                 norm: Normaliser, rule: DecisionRule, config: dict[str, Any]) -> None:
+        self.model, self.kind, self.hp = model.eval(), kind, hp
+        self.norm, self.rule, self.config = norm, rule, config
+
+
+def save_detector(out: str | Path, model: torch.nn.Module, kind: str, hp: dict[str, Any],
+                  norm: Normaliser, rule: DecisionRule, extra: dict[str, Any]) -> Path:
+    """Write ``model.pt`` and ``config.json`` into ``out`` (atomically)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.save(model.state_dict(), buf)
+    with atomic_path(out / "model.pt") as tmp:
+        tmp.write_bytes(buf.getvalue())
+    write_json({"kind": kind, "hyperparameters": hp, "normaliser": norm.to_dict(),
+                "rule": rule.to_dict(), "features": list(FEATURES), **extra},
+               out / "config.json")
+    return out
+
+
+def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
+    """Load a model folder (module docstring); weights only, no unpickling.
+
+    Raises:
+        ModelError: missing files, other features, or weights that do not fit.
+    """
+    path = Path(path)
+    cfg_path, w_path = path / "config.json", path / "model.pt"
+    if not cfg_path.is_file() or not w_path.is_file():
+        raise ModelError(f"{path} is not a detector folder (needs config.json and model.pt)")
+    cfg = json.loads(cfg_path.read_text())
+    if cfg.get("features") != list(FEATURES):
+        raise ModelError(f"{path}: trained on features {cfg.get('features')}, this version "
+                         f"computes {list(FEATURES)}")
+    hp = dict(cfg["hyperparameters"])
+    for k, v in hp.items():
+        if isinstance(v, list):
+            hp[k] = tuple(v)
+    model = build_model(cfg["kind"], **hp)
+    try:
+        state = torch.load(w_path, map_location="cpu", weights_only=True)
+        model.load_state_dict(state)
+    except (RuntimeError, ValueError, KeyError, EOFError, pickle.UnpicklingError) as exc:
+        raise ModelError(f"{w_path}: weights do not load into a {cfg['kind']} model ({exc})"
+                         ) from exc
+    rule = DecisionRule(float(cfg["rule"]["threshold"]), int(cfg["rule"]["persistence"]))
+    return DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
+                          rule, cfg)
+
+
+@torch.inference_mode()
+def predict_episodes(bundle_or_model: Any, arrays: SplitArrays, norm: Normaliser | None = None,
+                     batch: int = 64) -> list[np.ndarray]:
+    """Class probabilities ``(T_e, S, C)`` of every episode of ``arrays`` (causal)."""
+    if isinstance(bundle_or_model, DetectorBundle):
+        model, norm = bundle_or_model.model, bundle_or_model.norm
+    else:
+        model = bundle_or_model
+    assert norm is not None
+    model.eval()
+    out: list[np.ndarray] = []
+    if isinstance(model, MLPDetector):
+        lw = LagWindows(arrays, norm, model.lags)
+        for e in range(arrays.n_episodes):
+            sl = arrays.episode(e)
+            x, _ = lw.gather(np.arange(sl.start, sl.stop))
+            out.append(torch.softmax(model(torch.from_numpy(x)), -1).numpy())
+        return out
+    x_all = norm(arrays.features)
+    for a in range(0, arrays.n_episodes, batch):
+        eps = range(a, min(a + batch, arrays.n_episodes))
+        lens = [arrays.starts[e + 1] - arrays.starts[e] for e in eps]
+        x = np.zeros((len(lens), max(lens), x_all.shape[1]), dtype=np.float32)
+        for i, e in enumerate(eps):
+            x[i, : lens[i]] = x_all[arrays.episode(e)]
+        p = torch.softmax(model(torch.from_numpy(x)), -1).numpy()
+        out += [p[i, : lens[i]] for i in range(len(lens))]
+    return out
+
+
+class _NumpyMLPStream:
+    """The lag-window MLP step by step in numpy (float32): a ring buffer of past features
+    per env and three small matrix products; torch's per-call overhead dominates such a
+    tiny network at one env. Equal to :meth:`MLPDetector.stream_step` (tested)."""
+
+    def __init__(self, model: MLPDetector) -> None:
+        lin = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+        # torch's matmul (numpy's OpenBLAS threads and torch's OpenMP threads in one
+        # process oversubscribe the cores: 8 ms instead of 0.3 ms per product measured)
+        self.w = [m.weight.detach().T.contiguous() for m in lin]
+        self.b = [m.bias.detach().clone() for m in lin]
+        self.lags = np.asarray(model.lags, dtype=np.int64)
+        self.L = int(self.lags.max()) + 1
+
+    def stream_init(self, n: int) -> dict[str, Any]:
+        nf = int(self.w[0].shape[0]) // len(self.lags)
+        return {"buf": np.zeros((n, self.L, nf), dtype=np.float32), "k": 0,
+                "fresh": np.ones(n, dtype=bool)}
+
+    @torch.inference_mode()
+    def stream_step(self, x: torch.Tensor, st: dict[str, Any]) -> tuple[np.ndarray, Any]:
+        x = x.numpy() if isinstance(x, torch.Tensor) else x
+        buf, k, fresh = st["buf"], st["k"], st["fresh"]
+        if fresh.any():  # an empty buffer is filled with the first sample
+            buf[fresh] = x[fresh][:, None, :]
+            fresh[:] = False
+        k = (k + 1) % self.L
+        buf[:, k] = x
+        h = torch.from_numpy(buf[:, (k - self.lags) % self.L].reshape(len(x), -1))
+        h = torch.relu(torch.addmm(self.b[0], h, self.w[0]))
+        h = torch.relu(torch.addmm(self.b[1], h, self.w[1]))
+        logits = torch.addmm(self.b[2], h, self.w[2]).numpy().reshape(len(x), len(SENSORS), -1)
+        st["k"] = k
+        return logits, st
+
+
+class StreamingDetector:
+    """Per-sample inference for ``n`` envs with per-env model state.
+
+    Args:
+        bundle: The loaded detector.
+    """
+
+    def __init__(self, bundle: DetectorBundle) -> None:
+        self.bundle = bundle
+        self.model = _NumpyMLPStream(bundle.model) if isinstance(bundle.model, MLPDetector) \
+            else bundle.model
+        self.mean = torch.from_numpy(bundle.norm.mean)
+        self.std = torch.from_numpy(bundle.norm.std)
+        self.state: Any = None
+        self.n = 0
+
+    def reset(self, n: int, rows: np.ndarray | None = None) -> None:
+        """Fresh state for all ``n`` envs, or only for the env ``rows`` (bool ``(n,)``)."""
+        fresh = self.model.stream_init(n)
+        if rows is None or self.state is None or self.n != n:
+            self.state, self.n = fresh, n
+            return
+        m = torch.from_numpy(np.asarray(rows, dtype=bool))
+        if isinstance(self.model, _NumpyMLPStream):
+            self.state["fresh"][np.asarray(rows, dtype=bool)] = True
+        elif isinstance(self.state, dict):  # TCN: zero the env's past inputs (approximate:
+            # training pads the hidden layers, not the input, before an episode's start)
+            self.state["buf"][m] = 0.0
+        elif self.state.dim() == 3 and self.state.shape[0] == 1:  # GRU (1, n, H)
+            self.state[:, m] = fresh[:, m]
+        else:  # MLP buffer (n, L, F)
+            self.state[m] = fresh[m]
+
+    @torch.inference_mode()
+    def step(self, features: np.ndarray) -> np.ndarray:
+        """Probabilities ``(n, S, C)`` for the features ``(n, F)`` of this sample."""
+        if isinstance(self.model, _NumpyMLPStream):
+            x = (np.asarray(features, dtype=np.float32) - self.bundle.norm.mean) \
+                / self.bundle.norm.std
+            logits, self.state = self.model.stream_step(x, self.state)
+            z = np.exp(logits - logits.max(axis=-1, keepdims=True))
+            return z / z.sum(axis=-1, keepdims=True)
+        x = (torch.from_numpy(np.asarray(features, dtype=np.float32)) - self.mean) / self.std
+        logits, self.state = self.model.stream_step(x, self.state)
+        return torch.softmax(logits, -1).numpy()
+
+
+def write_card(out: str | Path, card: dict[str, Any], text: str) -> None:
+    """``card.json`` and ``card.md`` in ``out`` (atomically)."""
+    out = Path(out)
+    write_json(card, out / "card.json")
+    with atomic_path(out / "card.md") as tmp:
+        tmp.write_text(text)

@@ -1,0 +1,160 @@
+"""``clf-ftc``: the published fault-tolerant controller with a learned isolation.
+
+:class:`ClassifierFTC` is the cascade of ``paper-ftc`` (the same Kalman
+estimate, calculated gap, vote and reconfiguration,
+:class:`baselines.fdi.FTCController`), its FDI run with
+``external_isolation=True``: the residual tests no longer isolate; at every
+sample the learned detector (:class:`~training.fdi.inference.StreamingDetector`)
+reads the FDI's signals (:func:`training.fdi.features.feature_matrix`), its
+decision rule (:class:`~training.fdi.decision.DecisionRule`, tuned on val)
+isolates sensors, and the FDI reconfigures from the next sample on (one
+sample of latency). An invalid reading still isolates its sensor at once
+(rule 0), as in ``paper-ftc``.
+
+It is a :class:`~maglev_gym.evaluation.interfaces.Policy`, ``Diagnoser`` (the
+FDI's alarm and isolated set, and the learned fault type of the first
+isolated sensor; -1 where rule 0 isolated it) and ``SignalProvider`` (the FDI's
+signals and ``p_fault_<sensor>``, the detector's fault probabilities).
+
+The detector's model state (GRU hidden state, lag buffer) is kept in the
+object for the batch of envs it last saw; the ``state`` that ``predict``
+returns holds the controller's rows and the rule's run lengths and types.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
+from baselines.controllers import observation_batch
+from baselines.fdi import paper_ftc
+from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
+from maglev_gym.params import EMSParams
+from training.fdi.features import SENSORS, feature_matrix
+from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
+
+__all__ = ["ClassifierFTC", "clf_ftc"]
+
+_U_PREV = CTRL_FIELDS.index("u_prev")
+_N_CTRL = len(CTRL_FIELDS)  # the FDI's rows follow the controller's own columns
+_S = len(SENSORS)
+
+
+class ClassifierFTC:
+    """Fault-tolerant control with learned isolation (module docstring).
+
+    Args:
+        detector: A :class:`DetectorBundle` or a model folder (default: the shipped one).
+        params: Plant parameters the controller and the FDI assume.
+        dt: Control period [s].
+        threads: torch CPU threads to set (default 1: a network this small runs
+            fastest on one thread, and several spin-waiting threads slow down
+            badly on a loaded machine); ``None`` leaves torch's setting alone.
+    """
+
+    def __init__(self, detector: DetectorBundle | str | Path | None = None,
+                 params: EMSParams | None = None, dt: float = 1e-3,
+                 threads: int | None = 1) -> None:
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(int(threads))
+        self.bundle = detector if isinstance(detector, DetectorBundle) else \
+            load_detector(detector if detector is not None else SHIPPED)
+        self.ctrl = paper_ftc(params, dt, external_isolation=True)
+        self.fdi = self.ctrl.fdi
+        self.params = self.ctrl.params
+        self.detector = StreamingDetector(self.bundle)
+        self.rule = self.bundle.rule
+        self._nc = self.ctrl.n_states
+        self.n_states = self._nc + 2 * _S  # controller rows, run lengths, types
+        self._state: np.ndarray | None = None
+        self._last_p: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the stored state."""
+        self._state = None
+        self.ctrl.reset()
+        self.detector.state = None
+
+    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Action ``(n, 1)`` (or ``(1,)``) and the new state (see :class:`Policy`)."""
+        obs2, single = observation_batch(observation, 3, "[gap, flux, current]")
+        n = obs2.shape[0]
+        st = self._state if state is None else np.asarray(state, dtype=np.float64)
+        if st is None or st.shape[0] != n:
+            st = np.zeros((n, self.n_states))
+            st[:, : self._nc] = self.ctrl.initial_state(n)
+            start = np.ones(n, dtype=bool)
+        else:
+            start = (np.zeros(n, dtype=bool) if episode_start is None
+                     else np.asarray(episode_start, dtype=bool).reshape(-1))
+        if self.detector.state is None or self.detector.n != n:
+            self.detector.reset(n)
+            start = np.ones(n, dtype=bool)
+        elif start.any():
+            self.detector.reset(n, start)
+        u_prev = np.where(start, self.params.u_o, st[:, _U_PREV])
+        action, cs = self.ctrl.predict(obs2, st[:, : self._nc], start)
+        new = np.empty((n, self.n_states))
+        new[:, : self._nc] = cs
+        run = np.where(start[:, None], 0.0, st[:, self._nc:self._nc + _S])
+        types = np.where(start[:, None], 0.0, st[:, self._nc + _S:])
+        gs = new[:, _N_CTRL: self._nc]  # the FDI's rows (a view)
+        sig = self.fdi.signals(gs)
+        sig["flux_reading"] = obs2[:, 1]
+        sig["current_reading"] = obs2[:, 2]
+        sig["u_prev"] = u_prev
+        probs = self.detector.step(feature_matrix(sig, self.params))
+        self._last_p = 1.0 - probs[..., 0]
+        run = np.where(self._last_p > self.rule.threshold, run + 1.0, 0.0)
+        mask = self.fdi.isolated_mask(gs)
+        fire = (run >= self.rule.persistence) & ~mask
+        if fire.any():
+            best = probs[..., 1:].argmax(axis=-1) + 1
+            types = np.where(fire, best, types)
+            self.fdi.isolate(gs, fire)
+        new[:, self._nc:self._nc + _S] = run
+        new[:, self._nc + _S:] = types
+        self._state = new
+        return (action[0] if single else action), new
+
+    def gap_source_state(self, state: np.ndarray | None = None) -> np.ndarray:
+        """The FDI's rows of ``state`` (default: the last returned), a view."""
+        return self._rows(state)[:, _N_CTRL: self._nc]
+
+    def _rows(self, state: np.ndarray | None) -> np.ndarray:
+        st = self._state if state is None else np.atleast_2d(np.asarray(state, dtype=float))
+        if st is None:
+            raise ValueError("no state yet: call predict() first or pass state")
+        return st
+
+    def diagnosis(self, state: np.ndarray | None = None) -> Diagnosis:
+        """Alarm, first isolated sensor, its learned type (-1: isolated by rule 0), set."""
+        st = self._rows(state)
+        d = self.fdi.diagnosis(st[:, _N_CTRL: self._nc])
+        types = st[:, self._nc + _S:].astype(np.int64)
+        iso = d.isolated
+        ft = np.where(iso >= 0, types[np.arange(len(iso)), np.maximum(iso, 0)], 0)
+        ft = np.where(d.alarm & (ft <= 0), UNKNOWN_TYPE, ft)
+        return Diagnosis(d.alarm, iso, ft, d.isolated_mask)
+
+    def signals(self, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The FDI's signals and ``p_fault_<sensor>`` of the last sample."""
+        st = self._rows(state)
+        out = self.fdi.signals(st[:, _N_CTRL: self._nc])
+        p = self._last_p if self._last_p is not None and len(self._last_p) == len(st) \
+            else np.full((len(st), _S), np.nan)
+        for j, s in enumerate(SENSORS):
+            out[f"p_fault_{s}"] = p[:, j].copy()
+        return out
+
+
+def clf_ftc(env_params: Any = None, dt: float = 1e-3, detector: Any = None) -> ClassifierFTC:
+    """The registry's ``clf-ftc`` (the shipped detector) or ``clf-ftc:<model folder>``."""
+    return ClassifierFTC(detector, env_params, dt)
