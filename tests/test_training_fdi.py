@@ -297,3 +297,78 @@ def test_predict_episodes_matches_per_episode_forward(tiny_data):
     with torch.no_grad():
         one = torch.softmax(m(torch.from_numpy(norm(va.features[va.episode(e)]))[None]), -1)
     assert np.allclose(probs[e], one[0].numpy(), atol=1e-5)
+
+
+# ------------------------------------------------------------------ shipped model, registry
+def test_shipped_model_loads_safely_and_reproduces_its_card():
+    import json
+
+    from maglev_gym.evaluation.registry import make_policy, policy_label
+    from training.fdi.inference import SHIPPED
+    from training.fdi.policy import ClassifierFTC
+    from training.fdi.ship import reproduce
+
+    card = json.loads((SHIPPED / "card.json").read_text())
+    b = load_detector(SHIPPED)
+    assert b.kind == card["kind"] and b.rule.to_dict() == card["rule"]
+    assert card["train_wall_s"] < 20 * 60  # trains within the 20-minute budget
+    p = make_policy("clf-ftc")
+    assert isinstance(p, ClassifierFTC) and policy_label("clf-ftc") == "clf-ftc"
+    assert reproduce(SHIPPED) == card["reproduce"]
+    figs = card["test_split"]["figures"]
+    learned = figs[next(k for k in figs if k != "voting")]
+    assert learned["correct_diagnosis_rate"] >= figs["voting"]["correct_diagnosis_rate"]
+
+
+def test_clf_scheme_errors_are_typed(tmp_path):
+    from maglev_gym.evaluation.registry import PolicyError, make_policy
+
+    with pytest.raises(PolicyError, match="not a detector folder"):
+        make_policy(f"clf-ftc:{tmp_path}")
+
+
+def test_clf_ftc_diagnosis_and_signals_in_the_loop():
+    from training.fdi.policy import ClassifierFTC
+
+    rec = rollout_vector(ClassifierFTC(), "bias-current", [0])[0]
+    assert rec.alarm.any() and rec.isolated[-1] == 2  # the current sensor
+    k = int(np.argmax(rec.alarm))
+    assert rec.t[k] >= 1.0  # not before the fault's onset
+    assert rec.fault_type[-1] in (1, -1)  # bias (code 1), or unknown if rule 0 fired
+    assert "p_fault_current" in rec.signals and rec.signals["p_fault_current"][k] > 0.5
+
+
+@pytest.mark.slow
+def test_train_from_scratch_small(tmp_path):
+    from training.fdi.train import Args, train
+
+    root = tmp_path / "data"
+    generate(root, GenerateConfig({"train": 64, "val": 32, "test": 0}, chunk_size=32),
+             progress=False)
+    a = Args(data=str(root), out=str(tmp_path / "m"), model="mlp", hidden=32, epochs=4,
+             patience=4, mlp_rows_per_epoch=60_000, progress=False, threads=1)
+    cfg = train(a)
+    first = cfg["best_val_loss"]
+    b = load_detector(tmp_path / "m")
+    assert b.kind == "mlp" and cfg["epochs_run"] == 4
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "m" / "progress.csv")))
+    assert float(rows[-1]["val_loss"]) < float(rows[0]["val_loss"])  # it learned
+    assert cfg["tuning"]["val"]["detection_rate"] > 0.5
+    # resume: two more epochs from the checkpoint, same arguments except epochs refused
+    a2 = Args(**{**a.__dict__, "resume": True})
+    cfg2 = train(a2)
+    assert cfg2["best_val_loss"] <= first + 1e-9
+
+
+def test_robustness_table_for_any_policies():
+    from baselines.fdi.robustness import CASES, table_policies
+
+    name = next(n for n in CASES if "nan" in n.lower() or "dropout" in n.lower())
+    text = table_policies(["paper", "paper-ftc"], seeds=2, select=name)
+    lines = text.splitlines()
+    assert lines[0].startswith("| case | paper: survived | paper: false-alarm episodes")
+    assert len(lines) == 3 and f"`{name}`" in lines[2]
+    cells = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert cells[2] == "-" and cells[5] in {"0", "1", "2"}  # paper has no detector

@@ -5,7 +5,9 @@
 * ``train --data DIR --model mlp|tcn|gru --out DIR [...]``: one detector
   (:mod:`training.fdi.train`, every option there);
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
-  learned detector beside the voting FDI (:mod:`training.fdi.evaluate`).
+  learned detector beside the voting FDI (:mod:`training.fdi.evaluate`);
+* ``ship --model DIR --eval JSON``: copy a model into the package with its card
+  (:mod:`training.fdi.ship`).
 """
 
 from __future__ import annotations
@@ -61,7 +63,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     try:
         from training.fdi.evaluate import main as eval_main
+        from training.fdi.ship import main as ship_main
         cmds["evaluate"] = eval_main
+        cmds["ship"] = ship_main
     except ImportError:  # pragma: no cover
         pass
     if not argv or argv[0] not in cmds:

@@ -2,8 +2,10 @@
 
 Per sensor, the fault probability is ``p = 1 - P(healthy)``. A sensor is
 **isolated** (latched until the episode's end, like the voting FDI's) once
-``p > threshold`` for ``persistence`` consecutive samples; its diagnosed
-type is the most probable fault class at that sample. An invalid reading (not
+``p > threshold`` for ``persistence`` consecutive samples, or at once when
+``p > fast_threshold`` (a fast path for confident decisions: abrupt flux
+faults lose the loop within tens of milliseconds); its diagnosed type is the
+most probable fault class at that sample. An invalid reading (not
 finite or outside its range) isolates its sensor at once, as the FDI's rule 0
 does for every method.
 
@@ -19,6 +21,7 @@ looked at.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -38,10 +41,15 @@ class DecisionRule:
 
     threshold: float = 0.9
     persistence: int = 3
+    fast_threshold: float = 1.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.threshold, float) and 0.0 < self.threshold < 1.0):
             raise ValueError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
+        if not (isinstance(self.fast_threshold, float) and
+                self.threshold <= self.fast_threshold <= 1.0):
+            raise ValueError(f"fast_threshold = {self.fast_threshold!r} must be a float in "
+                             f"[threshold = {self.threshold}, 1] (1: no fast path)")
         if isinstance(self.persistence, bool) or not isinstance(self.persistence, int) \
                 or not 1 <= self.persistence <= 1000:
             raise ValueError(f"persistence = {self.persistence!r} must be an integer in "
@@ -65,7 +73,8 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
         ``isolated (T, S)`` bool and ``types (T, S)`` int (0 where not isolated).
     """
     T, S, _ = probs.shape
-    over = (1.0 - probs[..., 0]) > rule.threshold
+    pf = 1.0 - probs[..., 0]
+    over = pf > rule.threshold
     # run length of consecutive samples above threshold, per sensor
     run = np.zeros((T, S), dtype=np.int64)
     if T:
@@ -73,7 +82,7 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
         last_below = np.where(~over, idx, -1)
         last_below = np.maximum.accumulate(last_below, axis=0)
         run = idx - last_below
-    fire = run >= rule.persistence
+    fire = (run >= rule.persistence) | (pf > rule.fast_threshold)
     if invalid is not None:
         fire = fire | np.asarray(invalid, dtype=bool)
     iso = np.logical_or.accumulate(fire, axis=0)
@@ -98,28 +107,30 @@ def _score(episodes: Sequence[dict[str, Any]], rule: DecisionRule) -> dict[str, 
 def tune_rule(episodes: Sequence[dict[str, Any]],
               thresholds: Sequence[float] = (0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995,
                                              0.998, 0.999),
-              persistences: Sequence[int] = (1, 2, 3, 5, 8, 12), margin: float = 0.5
+              persistences: Sequence[int] = (2, 4, 8, 12),
+              fast: Sequence[float] = (1.0, 0.99999, 0.999999), margin: float = 0.5
               ) -> tuple[DecisionRule, dict[str, Any]]:
     """Tune the rule on validation episodes (module docstring).
 
     Args:
         episodes: Dicts with ``t (T,)``, ``probs (T, S, C)``, ``fault_active (T, S)``,
             ``labels (T, S)`` and optionally ``invalid (T, S)``: the **validation** split.
-        thresholds, persistences: The grid.
-        margin: Logit units added to the chosen threshold.
+        thresholds, persistences, fast: The grid (``fast``: fast-path thresholds, 1 = none).
+        margin: Logit units added to the chosen thresholds.
 
     Returns:
         The rule and a report (the grid's figures, the choice).
     """
     grid = []
-    for p in persistences:
-        for th in thresholds:
-            s = _score(episodes, DecisionRule(float(th), int(p)))
-            grid.append({"threshold": th, "persistence": p,
-                         "false_alarm_events": s["false_alarm_events"],
-                         "correct_diagnosis_rate": s["correct_diagnosis_rate"],
-                         "detection_rate": s["detection_rate"],
-                         "detection_delay_median": s["detection_delay_median"]})
+    for p, th, fa in itertools.product(persistences, thresholds, fast):
+        if fa < th:
+            continue
+        s = _score(episodes, DecisionRule(float(th), int(p), float(fa)))
+        grid.append({"threshold": th, "persistence": p, "fast_threshold": fa,
+                     "false_alarm_events": s["false_alarm_events"],
+                     "correct_diagnosis_rate": s["correct_diagnosis_rate"],
+                     "detection_rate": s["detection_rate"],
+                     "detection_delay_median": s["detection_delay_median"]})
     ok = [g for g in grid if g["false_alarm_events"] == 0] or \
         sorted(grid, key=lambda g: g["false_alarm_events"])[:1]
 
@@ -131,9 +142,14 @@ def tune_rule(episodes: Sequence[dict[str, Any]],
         return (-round(right, 3), d if d == d else math.inf)
 
     best = min(ok, key=key)
-    logit = math.log(best["threshold"] / (1 - best["threshold"])) + margin
-    th = 1.0 / (1.0 + math.exp(-logit))
-    rule = DecisionRule(float(min(th, 0.9999)), int(best["persistence"]))
+
+    def moved(p: float) -> float:
+        if p >= 1.0:
+            return 1.0
+        return float(1.0 / (1.0 + math.exp(-(math.log(p / (1 - p)) + margin))))
+
+    th = min(moved(best["threshold"]), 0.9999)
+    rule = DecisionRule(th, int(best["persistence"]), max(th, moved(best["fast_threshold"])))
     final = _score(episodes, rule)
     return rule, {"grid": grid, "chosen_grid_point": best, "margin_logit": margin,
                   "rule": rule.to_dict(),

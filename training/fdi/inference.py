@@ -84,7 +84,9 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
     except (RuntimeError, ValueError, KeyError, EOFError, pickle.UnpicklingError) as exc:
         raise ModelError(f"{w_path}: weights do not load into a {cfg['kind']} model ({exc})"
                          ) from exc
-    rule = DecisionRule(float(cfg["rule"]["threshold"]), int(cfg["rule"]["persistence"]))
+    r = cfg["rule"]
+    rule = DecisionRule(float(r["threshold"]), int(r["persistence"]),
+                        float(r.get("fast_threshold", 1.0)))
     return DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
                           rule, cfg)
 

@@ -114,7 +114,8 @@ class ClassifierFTC:
         self._last_p = 1.0 - probs[..., 0]
         run = np.where(self._last_p > self.rule.threshold, run + 1.0, 0.0)
         mask = self.fdi.isolated_mask(gs)
-        fire = (run >= self.rule.persistence) & ~mask
+        fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)) \
+            & ~mask
         if fire.any():
             best = probs[..., 1:].argmax(axis=-1) + 1
             types = np.where(fire, best, types)

@@ -78,6 +78,11 @@ class Args:
     """Training crops per GRU/TCN epoch (drawn without replacement)."""
     fault_weight: float = 3.0
     """Loss weight of faulty targets against healthy ones."""
+    early_weight: float = 10.0
+    """Extra loss weight (MLP) of a sensor's first ``early_window`` faulty samples
+    (the samples on which the detection delay is decided)."""
+    early_window: int = 50
+    """Samples after each onset weighted by ``early_weight``."""
     max_train_episodes: int | None = None
     """Use only the first N training episodes (quick runs)."""
     max_minutes: float = 15.0
@@ -114,11 +119,29 @@ def _check(a: Args) -> None:
         raise ModelError(f"burn_in = {a.burn_in!r} must be in [0, crop = {a.crop})")
 
 
+def early_weights(labels: np.ndarray, starts: np.ndarray, window: int, weight: float
+                  ) -> np.ndarray:
+    """``(N, S)`` float32: ``weight`` on each sensor's first ``window`` faulty samples of
+    every fault window (label rising from 0), else 1."""
+    w = np.ones(labels.shape, dtype=np.float32)
+    faulty = labels > 0
+    rise = faulty.copy()
+    rise[1:] &= ~faulty[:-1]
+    rise[starts[:-1]] = faulty[starts[:-1]]
+    for r, s in zip(*np.nonzero(rise), strict=True):
+        e = int(starts[np.searchsorted(starts, r, side="right")])
+        seg = slice(r, min(r + window, e))
+        w[seg, s] = np.where(faulty[seg, s], weight, 1.0)
+    return w
+
+
 def _loss(logits: torch.Tensor, y: torch.Tensor, mask: torch.Tensor | None,
-          fault_weight: float) -> torch.Tensor:
+          fault_weight: float, extra: torch.Tensor | None = None) -> torch.Tensor:
     ce = F.cross_entropy(logits.reshape(-1, N_CLASSES), y.reshape(-1), reduction="none")
     ce = ce.reshape(y.shape)
     w = torch.where(y > 0, fault_weight, 1.0)
+    if extra is not None:
+        w = w * extra
     if mask is not None:
         w = w * mask[..., None]
     return (ce * w).sum() / w.sum().clamp_min(1.0)
@@ -195,6 +218,7 @@ def train(a: Args) -> dict[str, Any]:
     wr = csv.writer(csv_f)
     if new_csv:
         wr.writerow(["epoch", "train_loss", "val_loss", "wall_s"])
+    tr_w = early_weights(tr.labels, tr.starts, a.early_window, a.early_weight)
     if a.model == "mlp":
         tr_ds = LagWindows(tr, norm, model.lags)
         va_ds = LagWindows(va, norm, model.lags)
@@ -225,7 +249,8 @@ def train(a: Args) -> dict[str, Any]:
             if a.model == "mlp":
                 x, y = tr_ds.gather(b)
                 logits = model(torch.from_numpy(x))
-                loss = _loss(logits, torch.from_numpy(y), None, a.fault_weight)
+                loss = _loss(logits, torch.from_numpy(y), None, a.fault_weight,
+                             torch.from_numpy(tr_w[b]))
             else:
                 xs, ys, ms = zip(*(tr_ds[int(i)] for i in b), strict=True)
                 logits = model(torch.from_numpy(np.stack(xs)))
