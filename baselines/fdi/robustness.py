@@ -1,12 +1,14 @@
 """Robustness cases of the fault-tolerant controller (issue 8, section 1).
 
-``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING]`` prints the
-README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
+``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING] [--policy P ...]``
+prints the README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
 ``paper`` and ``paper-ftc`` on the benchmark's loop
 (:func:`maglev_gym.evaluation.rollout.rollout_vector`), survived episodes, and
 for ``paper-ftc`` the episodes with a false alarm (an alarm before the first
 onset; on a fault-free case any alarm), the sensors isolated at the end and
-the episodes that end in the fail-safe mode.
+the episodes that end in the fail-safe mode. With ``--policy`` (repeated), the
+same cases for any registered policies side by side (e.g. ``paper-ftc`` and
+``clf-ftc``).
 
 The cases (:data:`CASES`, plain :class:`~maglev_gym.scenarios.Scenario` objects,
 5 s episodes, onset 1 s unless named otherwise):
@@ -149,6 +151,29 @@ def table(seeds: int = 10, select: str = "") -> str:
     return "\n".join(lines)
 
 
+def table_policies(policies: Sequence[str], seeds: int = 10, select: str = "") -> str:
+    """The robustness table for any registered policies, one column group each
+    (survived; for a diagnoser, false-alarm episodes, isolated at the end, fail-safe)."""
+    from maglev_gym.evaluation.registry import make_policy, policy_label
+
+    pols = [(policy_label(p), make_policy(p)) for p in policies]
+    head = ["case"]
+    for lab, _ in pols:
+        head += [f"{lab}: survived", f"{lab}: false-alarm episodes", f"{lab}: isolated at the end"]
+    lines = ["| " + " | ".join(head) + " |", "| --- " + "| ---: | ---: | --- " * len(pols) + "|"]
+    for name, sc in CASES.items():
+        if select and select not in name:
+            continue
+        row = [f"`{name}`"]
+        for _, pol in pols:
+            f = score(pol, sc, range(seeds))
+            iso = ", ".join(f"{k}: {v}" for k, v in sorted(f.get("isolated", {}).items()))
+            row += [f"{f['survived']} / {f['n']}", str(f.get("false_alarm_episodes", "-")),
+                    iso or "-"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (module docstring)."""
     ap = argparse.ArgumentParser(prog="python -m baselines.fdi.robustness",
@@ -156,8 +181,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
     ap.add_argument("--case", default="", help="only cases whose name contains this")
+    ap.add_argument("--policy", action="append", default=None,
+                    help="registered policies to compare (repeat; default: the paper/paper-ftc "
+                         "table)")
     args = ap.parse_args(argv)
-    print(table(args.seeds, args.case))
+    if args.policy:
+        print(table_policies(args.policy, args.seeds, args.case))
+    else:
+        print(table(args.seeds, args.case))
     return 0
 
 
