@@ -372,3 +372,22 @@ def test_robustness_table_for_any_policies():
     assert len(lines) == 3 and f"`{name}`" in lines[2]
     cells = [c.strip() for c in lines[2].strip("|").split("|")]
     assert cells[2] == "-" and cells[5] in {"0", "1", "2"}  # paper has no detector
+
+
+def test_training_never_reads_the_test_split(tiny_data, tmp_path, monkeypatch):
+    """Normalisation and the decision rule are fitted on train/val only."""
+    import training.fdi.train as tr
+
+    root, _, _ = tiny_data
+    asked = []
+    real = tr.load_arrays
+
+    def spy(r, split, *a, **k):
+        asked.append(split)
+        return real(r, split, *a, **k)
+
+    monkeypatch.setattr(tr, "load_arrays", spy)
+    cfg = tr.train(tr.Args(data=str(root), out=str(tmp_path / "m"), model="mlp", hidden=8,
+                           epochs=1, mlp_rows_per_epoch=2000, progress=False, threads=1))
+    assert sorted(set(asked)) == ["train", "val"]
+    assert cfg["tuning"]["val"]["fault_free_hours"] > 0  # the rule was tuned on val

@@ -35,10 +35,18 @@ def _generate(argv: Sequence[str]) -> int:
                          "folder (clf-ftc flies, ground truth as fallback: a DAgger round)")
     ap.add_argument("--oracle-delay", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="oracle (fallback) isolation delay range [s] (default 0 0.05)")
+    ap.add_argument("--exclude-type", default=None,
+                    help="leave this fault type out of every split (a held-out-type study)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
     try:
         ekw = {} if a.oracle_delay is None else {"oracle_delay": tuple(a.oracle_delay)}
+        if a.exclude_type is not None:
+            from maglev_gym.faults import FAULT_TYPES
+
+            if a.exclude_type not in FAULT_TYPES:
+                raise DataError(f"--exclude-type {a.exclude_type!r}; allowed: {FAULT_TYPES}")
+            ekw["fault_types"] = tuple(t for t in FAULT_TYPES if t != a.exclude_type)
         cfg = GenerateConfig({"train": a.train, "val": a.val, "test": a.test}, a.chunk_size,
                              EpisodeConfig(seed=a.seed, **ekw), a.flyer)
         m = generate(a.out, cfg, progress=not a.no_progress)

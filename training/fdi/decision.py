@@ -7,7 +7,8 @@ Per sensor, the fault probability is ``p = 1 - P(healthy)``. A sensor is
 faults lose the loop within tens of milliseconds); its diagnosed type is the
 most probable fault class at that sample. An invalid reading (not
 finite or outside its range) isolates its sensor at once, as the FDI's rule 0
-does for every method.
+does for every method, and the detector isolates nothing after that sample
+(its inputs then hold an invalid reading).
 
 :func:`tune_rule` picks ``(threshold, persistence)`` on the **validation
 split** for the stated false-alarm target: among the grid points with no
@@ -84,7 +85,12 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
         run = idx - last_below
     fire = (run >= rule.persistence) | (pf > rule.fast_threshold)
     if invalid is not None:
-        fire = fire | np.asarray(invalid, dtype=bool)
+        inv = np.asarray(invalid, dtype=bool)
+        # after an invalid reading the detector isolates nothing more (clf-ftc's rule)
+        k_inv = np.flatnonzero(inv.any(axis=1))
+        if k_inv.size:
+            fire[k_inv[0] + 1:] = False
+        fire = fire | inv
     iso = np.logical_or.accumulate(fire, axis=0)
     types = np.zeros((T, S), dtype=np.int64)
     best = probs[..., 1:].argmax(axis=-1) + 1

@@ -9,7 +9,10 @@ reads the FDI's signals (:func:`training.fdi.features.feature_matrix`), its
 decision rule (:class:`~training.fdi.decision.DecisionRule`, tuned on val)
 isolates sensors, and the FDI reconfigures from the next sample on (one
 sample of latency). An invalid reading still isolates its sensor at once
-(rule 0), as in ``paper-ftc``.
+(rule 0), as in ``paper-ftc``; from then on the detector isolates nothing more in
+that episode (its inputs hold an invalid reading, which it was never trained on:
+measured before this rule, NaN or saturated flux/current readings made it
+isolate a second sensor and lost all 10 seeds of those robustness cases).
 
 It is a :class:`~maglev_gym.evaluation.interfaces.Policy`, ``Diagnoser`` (the
 FDI's alarm and isolated set, and the learned fault type of the first
@@ -114,8 +117,11 @@ class ClassifierFTC:
         self._last_p = 1.0 - probs[..., 0]
         run = np.where(self._last_p > self.rule.threshold, run + 1.0, 0.0)
         mask = self.fdi.isolated_mask(gs)
+        # a sensor isolated by rule 0 (an invalid reading) and not by the detector: the
+        # detector's inputs are outside anything it was trained on; it stops isolating
+        rule0 = (mask & (types <= 0)).any(axis=1)
         fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)) \
-            & ~mask
+            & ~mask & ~rule0[:, None]
         if fire.any():
             best = probs[..., 1:].argmax(axis=-1) + 1
             types = np.where(fire, best, types)
