@@ -42,7 +42,7 @@ import numpy as np
 
 from maglev_gym.faults import fault_type_name
 
-__all__ = ["ClassificationCounts", "classify_records"]
+__all__ = ["ClassificationCounts", "classify_records", "count_records"]
 
 _HEALTHY = ("healthy", "-")
 
@@ -56,12 +56,27 @@ class ClassificationCounts:
 
     def __init__(self, sensor_names: Sequence[str]) -> None:
         self.sensor_names = tuple(sensor_names)
-        self.groups: dict[tuple[str, str], dict[str, int]] = defaultdict(
-            lambda: {"faulty_steps": 0, "detected_steps": 0, "isolated_ok": 0,
-                     "healthy_steps": 0, "false_alarm_steps": 0})
-        self.sensor_confusion: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
-        self.type_confusion: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+        self.groups: dict[tuple[str, str], dict[str, int]] = defaultdict(_new_group)
+        self.sensor_confusion: dict[str, dict[str, int]] = defaultdict(_new_row)
+        self.type_confusion: dict[str, dict[str, int]] = defaultdict(_new_row)
         self.delays: list[float] = []
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Plain dicts (picklable: a chunk's counts travel from a sweep's worker)."""
+        return {"sensor_names": self.sensor_names,
+                "groups": {k: dict(g) for k, g in self.groups.items()},
+                "sensor_confusion": {r: dict(c) for r, c in self.sensor_confusion.items()},
+                "type_confusion": {r: dict(c) for r, c in self.type_confusion.items()},
+                "delays": list(self.delays)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["sensor_names"])
+        self.groups.update(state["groups"])
+        for mine, theirs in ((self.sensor_confusion, state["sensor_confusion"]),
+                             (self.type_confusion, state["type_confusion"])):
+            for r, cols in theirs.items():
+                mine[r].update(cols)
+        self.delays = list(state["delays"])
 
     def _sensor(self, i: int) -> str:
         return self.sensor_names[i] if 0 <= i < len(self.sensor_names) else "none"
@@ -153,8 +168,12 @@ class ClassificationCounts:
             "overall": rates(total),
             "per_group": [{"fault_type": t, "sensor": s, **rates(g)}
                           for (t, s), g in sorted(self.groups.items())],
-            "sensor_confusion": {r: dict(c) for r, c in sorted(self.sensor_confusion.items())},
-            "type_confusion": {r: dict(c) for r, c in sorted(self.type_confusion.items())},
+            # rows and columns sorted: the summary does not depend on the order in which
+            # steps or episodes were counted (a sweep's chunks merge to the same JSON)
+            "sensor_confusion": {r: dict(sorted(c.items()))
+                                 for r, c in sorted(self.sensor_confusion.items())},
+            "type_confusion": {r: dict(sorted(c.items()))
+                               for r, c in sorted(self.type_confusion.items())},
             "detection_delay": {
                 "episodes": int(d.size), "detected": int(hit.size),
                 "missed": int(d.size - hit.size),
@@ -164,6 +183,15 @@ class ClassificationCounts:
                 "values": d.tolist(),
             },
         }
+
+
+def _new_group() -> dict[str, int]:
+    return {"faulty_steps": 0, "detected_steps": 0, "isolated_ok": 0,
+            "healthy_steps": 0, "false_alarm_steps": 0}
+
+
+def _new_row() -> defaultdict[str, int]:
+    return defaultdict(int)
 
 
 def _ratio(a: int, b: int) -> float:
@@ -189,6 +217,13 @@ def classify_records(records: Iterable[Any]) -> dict[str, Any] | None:
     ``fault_type``; ``detection_delay`` comes from
     :func:`maglev_gym.evaluation.metrics.detection_delay`.
     """
+    counts = count_records(records)
+    return None if counts is None else counts.summary()
+
+
+def count_records(records: Iterable[Any]) -> ClassificationCounts | None:
+    """The :class:`ClassificationCounts` of recorded episodes (as :func:`classify_records`),
+    ``None`` without a detector (or without recorded fault flags)."""
     counts: ClassificationCounts | None = None
     for rec in records:
         if rec.alarm is None or rec.fault_active is None or rec.fault_label is None:
@@ -196,4 +231,4 @@ def classify_records(records: Iterable[Any]) -> dict[str, Any] | None:
         if counts is None:
             counts = ClassificationCounts(rec.sensor_names)
         counts.add_record(rec)
-    return None if counts is None else counts.summary()
+    return counts

@@ -26,6 +26,12 @@ Usage::
   accumulated step by step, no traces kept (memory independent of the episode
   length, e.g. for N = 1024 long episodes); same figures.
 * ``--noiseless``, ``--transient T``, ``--json PATH``, ``--plots DIR`` as named.
+* ``--backend serial|ray``, ``--address ADDR``, ``--chunk-size N``, ``--work-dir DIR``,
+  ``--no-progress``: the episodes run in chunks of ``N`` (default 32) per task, in this
+  process or on Ray (a local Ray on 127.0.0.1, or the cluster at ``ADDR``; with Ray each
+  chunk runs on the native vector env), resumable from ``DIR``; the output is the same
+  for every backend and chunk size (:mod:`maglev_gym.evaluation.chunks`,
+  :mod:`maglev_gym.sweeps`, ``docs/scaling.md``).
 
 The table (stdout) shows per scenario and policy the means over episodes, with
 units in the column heads; a figure that does not exist (no detector, never
@@ -60,14 +66,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from maglev_gym.evaluation.classification import classify_records
+from maglev_gym.evaluation.chunks import Job, mode_of, result_entry, run_episodes, run_jobs
+from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.interfaces import Policy
 from maglev_gym.evaluation.metrics import (
     METRIC_KEYS,
     METRIC_UNITS,
     TRANSIENT,
-    aggregate,
-    confidence_intervals,
 )
 from maglev_gym.evaluation.registry import (
     PolicyError,
@@ -76,9 +81,11 @@ from maglev_gym.evaluation.registry import (
     registered_policies,
     registered_schemes,
 )
-from maglev_gym.evaluation.rollout import EpisodeRecord, rollout, rollout_stream, rollout_vector
+from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
 from maglev_gym.io import read_json_object, write_json
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
+from maglev_gym.sweeps import SweepError
+from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args
 
 __all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS"]
 
@@ -89,34 +96,8 @@ NOISELESS: dict[str, Any] = {"sensors": {"gap_noise": 0.0, "flux_noise": 0.0,
 """``env_kwargs`` of ``--noiseless``."""
 
 
-def _result(rows: list[dict[str, Any]], seeds: Sequence[int], transient: float | None,
-            classification: dict[str, Any] | None, **meta: Any) -> dict[str, Any]:
-    metric_rows = [{k: r[k] for k in METRIC_KEYS} for r in rows]
-    return {**meta, "seeds": list(seeds),
-            "transient": TRANSIENT if transient is None else transient,
-            "metrics": aggregate(metric_rows), "ci95": confidence_intervals(metric_rows),
-            "classification": classification, "per_seed": rows}
-
-
-def _run(policy: Policy, scenarios: Any, seeds: list[int], *, vector: bool, stream: bool,
-         transient: float | None, env_kwargs: dict[str, Any] | None
-         ) -> tuple[list[dict[str, Any]], dict[str, Any] | None, list[EpisodeRecord]]:
-    """Per-episode rows, classification summary and (unless streaming) the records."""
-    if stream:
-        sums, counts = rollout_stream(policy, scenarios, seeds, env_kwargs,
-                                      transient=transient)
-        rows = [{"seed": e.seed, "scenario": e.scenario, **e.metrics,
-                 "termination_reason": e.termination_reason} for e in sums]
-        return rows, None if counts is None else counts.summary(), []
-    if vector:
-        records = rollout_vector(policy, scenarios, seeds, env_kwargs)
-    else:
-        scs = scenarios if isinstance(scenarios, list) else [scenarios] * len(seeds)
-        records = [rollout(policy, sc, s, env_kwargs) for sc, s in zip(scs, seeds, strict=True)]
-    rows = [{"seed": s, "scenario": rec.scenario, **rec.metrics(transient=transient),
-             "termination_reason": rec.termination_reason}
-            for s, rec in zip(seeds, records, strict=True)]
-    return rows, classify_records(records), records
+def _summary(counts: ClassificationCounts | None) -> dict[str, Any] | None:
+    return None if counts is None else counts.summary()
 
 
 def evaluate(
@@ -155,11 +136,11 @@ def evaluate(
     seeds = list(seeds)
     if stream and keep:
         raise ValueError("stream=True keeps no records: keep must be empty")
-    rows, cls, records = _run(policy, scenario, seeds, vector=vector, stream=stream,
-                              transient=transient, env_kwargs=env_kwargs)
+    rows, counts, records = run_episodes(policy, scenario, seeds, mode=mode_of(vector, stream),
+                                         transient=transient, env_kwargs=env_kwargs)
     name = scenario.name if isinstance(scenario, Scenario) else scenario
-    result = _result(rows, seeds, transient, cls, policy=label, policy_spec=spec,
-                     scenario=name, env_kwargs=env_kwargs or {})
+    result = result_entry(rows, seeds, transient, _summary(counts), policy=label,
+                          policy_spec=spec, scenario=name, env_kwargs=env_kwargs or {})
     kept = {s: r for s, r in zip(seeds, records, strict=False) if s in set(keep)}
     return result, kept
 
@@ -179,10 +160,12 @@ def evaluate_split(policy: Policy, split: str, episodes: int, *, label: str = ""
         when streaming)``.
     """
     seeds = list(range(episodes))
-    rows, cls, records = _run(policy, fixed_split(split, episodes), seeds, vector=vector,
-                              stream=stream, transient=transient, env_kwargs=env_kwargs)
-    return _result(rows, seeds, transient, cls, policy=label, policy_spec=spec,
-                   scenario=f"split:{split}", env_kwargs=env_kwargs or {}), records
+    rows, counts, records = run_episodes(policy, fixed_split(split, episodes), seeds,
+                                         mode=mode_of(vector, stream), transient=transient,
+                                         env_kwargs=env_kwargs)
+    return result_entry(rows, seeds, transient, _summary(counts), policy=label,
+                        policy_spec=spec, scenario=f"split:{split}",
+                        env_kwargs=env_kwargs or {}), records
 
 
 # --------------------------------------------------------------------- output
@@ -263,6 +246,7 @@ def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentPar
                    help="set every sensor's noise std to 0")
     p.add_argument("--transient", type=float, default=None, metavar="T",
                    help=f"start-up transient [s] excluded from RMS figures (default {TRANSIENT})")
+    add_sweep_arguments(p)
     return p
 
 
@@ -324,6 +308,26 @@ def make_policies(specs: Sequence[str], parser: argparse.ArgumentParser
     return policies
 
 
+def _run_jobs(jobs: list[Job], args: Any, parser: argparse.ArgumentParser, backend: Any,
+              env_kwargs: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The result entries of ``jobs``, run in chunks on ``backend`` (closed afterwards)."""
+    vector = args.vector or args.backend == "ray"
+    if args.backend == "ray" and not (args.vector or args.stream):
+        _log("--backend ray: each chunk runs on the native vector env (as --vector; the "
+             "same results)")
+    try:
+        outcomes = run_jobs(jobs, mode=mode_of(vector, args.stream), chunk_size=args.chunk_size,
+                            transient=args.transient, env_kwargs=env_kwargs, backend=backend,
+                            work_dir=args.work_dir, progress=args.progress,
+                            what=f"{parser.prog} {' '.join(sys.argv[1:])}".strip())
+    except SweepError as exc:
+        parser.error(str(exc))
+    finally:
+        backend.close()
+    return [result_entry(o.rows, o.job.seeds, args.transient, _summary(o.counts), **o.job.meta,
+                         env_kwargs=env_kwargs or {}) for o in outcomes]
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.evaluate"
          ) -> list[dict[str, Any]]:
     """Run the CLI (module docstring); returns the result entries.
@@ -352,42 +356,24 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
             parser.error(f"--transient {args.transient:g}: longer than the episode of {name} "
                          f"({length:g} s); must lie in [0, {length:g}] s")
     policies = make_policies(args.policy, parser)
+    backend = backend_from_args(args, parser)
     env_kwargs = NOISELESS if args.noiseless else None
-    results: list[dict[str, Any]] = []
     t_start = time.perf_counter()
     plot_cache: dict[tuple[str, str], EpisodeRecord] = {}
     if args.split:
         n = args.episodes or 20
-        for label, (spec, pol) in policies.items():
-            t0 = time.perf_counter()
-            results.append(evaluate_split(pol, args.split, n, label=label, spec=spec,
-                                          vector=args.vector, stream=args.stream,
-                                          transient=args.transient, env_kwargs=env_kwargs)[0])
-            _log(f"split {args.split} / {label}: {n} episodes in "
-                 f"{time.perf_counter() - t0:.1f} s")
+        split = tuple(fixed_split(args.split, n))
+        jobs = [Job(spec, split, tuple(range(n)), {"policy": label, "policy_spec": spec,
+                                                   "scenario": f"split:{args.split}"})
+                for label, (spec, _) in policies.items()]
         where = f"{n} episodes of the {args.split} split"
     else:
-        from maglev_gym.evaluation.plots import PLOT_SCENARIOS
-
-        seeds = list(range(args.seeds))
-        keep = (0,) if args.plots else ()
-        n_total = len(scenarios) * len(policies)
-        i = 0
-        for sc in scenarios:
-            for label, (spec, pol) in policies.items():
-                i += 1
-                t0 = time.perf_counter()
-                res, kept = evaluate(pol, sc, seeds, label=label, spec=spec,
-                                     vector=args.vector, stream=args.stream,
-                                     transient=args.transient,
-                                     env_kwargs=env_kwargs,
-                                     keep=keep if sc.name in PLOT_SCENARIOS else ())
-                if 0 in kept:
-                    plot_cache[(label, sc.name)] = kept[0]
-                results.append(res)
-                _log(f"[{i}/{n_total}] {sc.name} / {label}: {len(seeds)} seeds in "
-                     f"{time.perf_counter() - t0:.1f} s")
+        seeds = tuple(range(args.seeds))
+        jobs = [Job(spec, (sc,) * len(seeds), seeds, {"policy": label, "policy_spec": spec,
+                                                      "scenario": sc.name})
+                for sc in scenarios for label, (spec, _) in policies.items()]
         where = f"seeds 0..{args.seeds - 1}"
+    results = _run_jobs(jobs, args, parser, backend, env_kwargs)
     print(f"Means over {where} (RMS after "
           f"{TRANSIENT if args.transient is None else args.transient:g} s"
           f"{'; noiseless sensors' if args.noiseless else ''}; '-': does not exist):")

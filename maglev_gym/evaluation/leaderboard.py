@@ -10,6 +10,10 @@ scenarios and seeds:
 * **test split**: the test split's first ``E`` fixed scenarios (``--episodes``),
   episode ``i`` with seed ``i``.
 
+``--backend serial|ray``, ``--address``, ``--chunk-size``, ``--work-dir``, ``--no-progress``
+as ``python -m maglev_gym.evaluate`` (one sweep of chunks over every policy; the same
+board on every backend; ``docs/scaling.md``).
+
 Figures per policy and part, each the mean over the part's episodes with its
 95 % confidence interval across episodes (Wilson for fractions, Student-t for
 means; :func:`maglev_gym.evaluation.metrics.confidence_intervals`):
@@ -32,11 +36,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from maglev_gym.evaluation.chunks import Job, JobOutcome, run_jobs
 from maglev_gym.evaluation.classification import ClassificationCounts
-from maglev_gym.evaluation.evaluate import evaluate, evaluate_split, make_policies
+from maglev_gym.evaluation.evaluate import make_policies
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
-from maglev_gym.scenarios import get_scenario, list_scenarios
+from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
+from maglev_gym.sweeps import Backend, SweepError
+from maglev_gym.sweeps.cli import DEFAULT_CHUNK_SIZE, add_sweep_arguments, backend_from_args
 
 __all__ = ["COLUMNS", "leaderboard", "format_markdown", "main"]
 
@@ -57,20 +64,18 @@ COLUMNS: tuple[tuple[str, str, float], ...] = (
 _STEP_KEYS = ("detection_rate", "false_alarm_rate", "correct_diagnosis_rate")
 
 
-def _part(label: str, runs: list[tuple[dict[str, Any], list[Any]]]) -> dict[str, Any]:
+def _part(label: str, outcomes: list[JobOutcome]) -> dict[str, Any]:
     """Figures with CIs across the part's episodes, and the pooled classification."""
     rows: list[dict[str, Any]] = []
     pooled: ClassificationCounts | None = None
-    for res, records in runs:
-        for rec, ps in zip(records, res["per_seed"], strict=True):
+    for out in outcomes:
+        for one, ps in zip(out.episode_counts, out.rows, strict=True):
             row = {k: ps[k] for k, _, _ in COLUMNS if k in ps}
             row.update({k: None for k in _STEP_KEYS})
-            if rec.alarm is not None and rec.fault_active is not None:
-                one = ClassificationCounts(rec.sensor_names)
-                one.add_record(rec)
+            if one is not None:
                 row.update({k: one.summary()["overall"][k] for k in _STEP_KEYS})
                 if pooled is None:
-                    pooled = ClassificationCounts(rec.sensor_names)
+                    pooled = ClassificationCounts(one.sensor_names)
                 pooled.merge(one)
             rows.append(row)
     # rates where they are undefined (NaN) are left out of their mean, not counted as 0;
@@ -85,30 +90,41 @@ def _part(label: str, runs: list[tuple[dict[str, Any], list[Any]]]) -> dict[str,
 
 
 def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
-                parser: argparse.ArgumentParser | None = None, log=None) -> dict[str, Any]:
-    """Score every policy on the catalogue and the test split (module docstring)."""
+                parser: argparse.ArgumentParser | None = None, log=None, *,
+                backend: str | Backend = "serial", chunk_size: int = DEFAULT_CHUNK_SIZE,
+                work_dir: str | Path | None = None, progress: bool = False) -> dict[str, Any]:
+    """Score every policy on the catalogue and the test split (module docstring).
+
+    All policies' episodes run as one sweep of chunks (``chunk_size`` episodes each) on
+    ``backend`` (:func:`maglev_gym.evaluation.chunks.run_jobs`; resumable from
+    ``work_dir``); the board is the same for every backend and chunk size.
+    """
     parser = parser or argparse.ArgumentParser()
     policies = make_policies(specs, parser)
     log = log or (lambda msg: None)
     seed_list = list(range(seeds))
+    names = list_scenarios()
+    test_split = tuple(fixed_split("test", episodes))
+    jobs: list[Job] = []
+    for label, (spec, _) in policies.items():
+        jobs += [Job(spec, (get_scenario(n),) * seeds, tuple(seed_list), {"label": label})
+                 for n in names]
+        jobs.append(Job(spec, test_split, tuple(range(episodes)), {"label": label}))
+    t0 = time.perf_counter()
+    outcomes = run_jobs(jobs, mode="vector" if vector else "single", chunk_size=chunk_size,
+                        episode_counts=True, backend=backend, work_dir=work_dir,
+                        progress=progress, what=f"leaderboard {list(specs)} {seeds} {episodes}")
+    log(f"{len(policies)} policies x (catalogue {len(names)} x {seeds} seeds + test split "
+        f"{episodes} episodes) in {time.perf_counter() - t0:.1f} s")
     catalogue, test = [], []
-    for label, (spec, pol) in policies.items():
-        t0 = time.perf_counter()
-        runs = []
-        for name in list_scenarios():
-            res, kept = evaluate(pol, get_scenario(name), seed_list, label=label, spec=spec,
-                                 vector=vector, keep=seed_list)
-            runs.append((res, [kept[s] for s in seed_list]))
-        catalogue.append(_part(label, runs))
-        log(f"{label}: catalogue ({len(list_scenarios())} x {seeds} seeds) in "
-            f"{time.perf_counter() - t0:.1f} s")
-        t0 = time.perf_counter()
-        res, recs = evaluate_split(pol, "test", episodes, label=label, spec=spec, vector=vector)
-        test.append(_part(label, [(res, recs)]))
-        log(f"{label}: test split ({episodes} episodes) in {time.perf_counter() - t0:.1f} s")
+    per = len(names) + 1
+    for p, label in enumerate(policies):
+        mine = outcomes[p * per:(p + 1) * per]
+        catalogue.append(_part(label, mine[:-1]))
+        test.append(_part(label, mine[-1:]))
     return {"policies": list(policies), "specs": [s for s, _ in policies.values()],
             "seeds": seed_list, "test_episodes": episodes,
-            "catalogue_scenarios": list_scenarios(), "catalogue": catalogue, "test": test}
+            "catalogue_scenarios": names, "catalogue": catalogue, "test": test}
 
 
 def _cell(fig: dict[str, Any] | None, scale: float) -> str:
@@ -152,11 +168,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", required=True, metavar="DIR", help="write leaderboard.md/.json here")
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="catalogue seeds (5)")
     p.add_argument("--episodes", type=int, default=20, metavar="N", help="test episodes (20)")
+    add_sweep_arguments(p)
     args = p.parse_args(argv)
     if args.seeds < 1 or args.episodes < 1:
         p.error(f"--seeds {args.seeds} / --episodes {args.episodes}: must be >= 1")
-    board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
-                        log=lambda m: print(m, file=sys.stderr, flush=True))
+    backend = backend_from_args(args, p)
+    try:
+        board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
+                            log=lambda m: print(m, file=sys.stderr, flush=True),
+                            backend=backend, chunk_size=args.chunk_size,
+                            work_dir=args.work_dir, progress=args.progress)
+    except SweepError as exc:
+        p.error(str(exc))
+    finally:
+        backend.close()
     md = format_markdown(board)
     out = Path(args.out)
     atomic_write_text(out / "leaderboard.md", md)
