@@ -1,0 +1,119 @@
+"""Serial vs Ray for a 1000-episode evaluation, measured in one run on one machine.
+
+The sweep: ``paper-ftc`` on the test split's first 1000 fixed scenarios (episode
+``i`` with seed ``i``), each shortened to ``--duration`` seconds (default 1 s,
+1000 steps: short episodes, so the per-task overhead shows), in chunks of
+``--chunk-size`` episodes on the native vector env
+(:func:`maglev_gym.evaluation.chunks.run_jobs`). Timed:
+
+* ``serial``: every chunk in this process;
+* ``ray``: the same chunks as Ray tasks on a local Ray with ``--workers`` CPUs,
+  after a warm-up sweep (worker processes started, the package and numba's cached
+  kernels loaded: the cold start is reported apart), for each chunk size;
+* a Ray round trip of no-op tasks (the bare per-task cost).
+
+It checks that every Ray run's per-episode rows equal the serial ones (bit for
+bit, JSON) and prints the speed-up and the per-task overhead
+``(workers * t_ray - t_serial) / tasks`` (the CPU time a task costs beyond its
+episodes, with perfect balancing). Run::
+
+    python benchmarks/ray_scaling.py [--episodes 1000] [--duration 1.0] [--workers 2]
+        [--chunk-size 8 --chunk-size 32 --chunk-size 125] [--json results/ray_scaling.json]
+
+Needs the ``[ray]`` extra. Figures depend on what else runs on the machine; the
+load average before and after is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from typing import Any
+
+from maglev_gym.evaluation.chunks import Job, run_jobs
+from maglev_gym.io import dumps_json, write_json
+from maglev_gym.scenarios import Scenario, fixed_split
+from maglev_gym.sweeps import RayBackend, map_chunks
+
+
+def _noop(x: int) -> int:
+    return x
+
+
+def _jobs(episodes: int, duration: float) -> list[Job]:
+    scs = tuple(Scenario.from_dict(dict(sc.to_dict(), duration=duration))
+                for sc in fixed_split("test", episodes))
+    return [Job("paper-ftc", scs, tuple(range(episodes)))]
+
+
+def _timed(jobs: list[Job], chunk: int, backend: Any) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    (out,) = run_jobs(jobs, mode="vector", chunk_size=chunk, backend=backend, progress=False)
+    return time.perf_counter() - t0, dumps_json(out.rows)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run the benchmark (module docstring); returns the figures."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--duration", type=float, default=1.0, help="episode length [s]")
+    p.add_argument("--workers", type=int, default=2, help="CPUs of the local Ray")
+    p.add_argument("--chunk-size", type=int, action="append", dest="chunks",
+                   help="episodes per task (repeatable; default 8, 32, 125)")
+    p.add_argument("--noop-tasks", type=int, default=200)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    chunks = args.chunks or [8, 32, 125]
+    jobs = _jobs(args.episodes, args.duration)
+    load0 = os.getloadavg()
+    steps = args.episodes * round(args.duration / 1e-3)
+    print(f"{args.episodes} episodes of {args.duration:g} s (paper-ftc, test split), "
+          f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}, {platform.processor() or ''}")
+    _timed(_jobs(4, args.duration), 4, "serial")  # warm up this process (numba, policy)
+    t_serial, ref = _timed(jobs, chunks[0], "serial")
+    print(f"serial: {t_serial:.2f} s ({steps / t_serial:,.0f} env-steps/s)")
+    rows: list[dict[str, Any]] = []
+    with RayBackend(num_cpus=args.workers) as backend:
+        t0 = time.perf_counter()
+        backend.connect()
+        t_init = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _timed(_jobs(2 * args.workers, args.duration), 1, backend)  # start + warm the workers
+        t_warm = time.perf_counter() - t0
+        print(f"ray cold start: init {t_init:.2f} s, first tasks (workers start, import, "
+              f"load kernels) {t_warm:.2f} s")
+        t0 = time.perf_counter()
+        map_chunks(_noop, list(range(args.noop_tasks)), backend=backend, progress=False)
+        t_noop = time.perf_counter() - t0
+        noop = args.workers * t_noop / args.noop_tasks
+        print(f"no-op task round trip: {1e3 * t_noop / args.noop_tasks:.2f} ms per task "
+              f"({args.noop_tasks} tasks), {1e3 * noop:.2f} ms CPU per task on "
+              f"{args.workers} workers")
+        for c in chunks:
+            t_ray, got = _timed(jobs, c, backend)
+            n_tasks = -(-args.episodes // c)
+            same = got == ref
+            over = (args.workers * t_ray - t_serial) / n_tasks
+            rows.append({"chunk_size": c, "tasks": n_tasks, "ray_s": t_ray,
+                         "speedup": t_serial / t_ray, "overhead_per_task_ms": 1e3 * over,
+                         "identical_to_serial": same})
+            print(f"ray, chunk {c:4d} ({n_tasks:4d} tasks): {t_ray:.2f} s, speed-up "
+                  f"{t_serial / t_ray:.2f}x on {args.workers} workers, overhead "
+                  f"{1e3 * over:+.1f} ms per task, identical to serial: {same}")
+            if not same:
+                raise SystemExit("Ray result differs from serial")
+    load1 = os.getloadavg()
+    print(f"load average after: {load1[0]:.2f}")
+    out = {"episodes": args.episodes, "duration": args.duration, "workers": args.workers,
+           "cpus": os.cpu_count(), "serial_s": t_serial, "ray_init_s": t_init,
+           "ray_warmup_s": t_warm, "noop_ms_per_task": 1e3 * t_noop / args.noop_tasks,
+           "runs": rows, "load_before": load0[0], "load_after": load1[0]}
+    if args.json:
+        write_json(out, args.json)
+    return out
+
+
+if __name__ == "__main__":
+    main()
