@@ -6,19 +6,21 @@ The sweep: ``paper-ftc`` on the test split's first 1000 fixed scenarios (episode
 ``--chunk-size`` episodes on the native vector env
 (:func:`maglev_gym.evaluation.chunks.run_jobs`). Timed:
 
-* ``serial``: every chunk in this process;
+* ``serial``: every chunk in this process, for each chunk size (a vector env of 125
+  sub-envs steps faster per episode than one of 8);
 * ``ray``: the same chunks as Ray tasks on a local Ray with ``--workers`` CPUs,
   after a warm-up sweep (worker processes started, the package and numba's cached
   kernels loaded: the cold start is reported apart), for each chunk size;
 * a Ray round trip of no-op tasks (the bare per-task cost).
 
 It checks that every Ray run's per-episode rows equal the serial ones (bit for
-bit, JSON) and prints the speed-up and the per-task overhead
+bit, JSON) and prints the speed-up over serial at the same chunk size and the per-task overhead
 ``(workers * t_ray - t_serial) / tasks`` (the CPU time a task costs beyond its
 episodes, with perfect balancing). Run::
 
     python benchmarks/ray_scaling.py [--episodes 1000] [--duration 1.0] [--workers 2]
-        [--chunk-size 8 --chunk-size 32 --chunk-size 125] [--json results/ray_scaling.json]
+        [--chunk-size 8 --chunk-size 32 --chunk-size 64 --chunk-size 125]
+        [--json results/ray_scaling.json]
 
 Needs the ``[ray]`` extra. Figures depend on what else runs on the machine; the
 load average before and after is printed with them.
@@ -61,19 +63,25 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--duration", type=float, default=1.0, help="episode length [s]")
     p.add_argument("--workers", type=int, default=2, help="CPUs of the local Ray")
     p.add_argument("--chunk-size", type=int, action="append", dest="chunks",
-                   help="episodes per task (repeatable; default 8, 32, 125)")
+                   help="episodes per task (repeatable; default 8, 32, 64, 125)")
     p.add_argument("--noop-tasks", type=int, default=200)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    chunks = args.chunks or [8, 32, 125]
+    chunks = args.chunks or [8, 32, 64, 125]
     jobs = _jobs(args.episodes, args.duration)
     load0 = os.getloadavg()
     steps = args.episodes * round(args.duration / 1e-3)
     print(f"{args.episodes} episodes of {args.duration:g} s (paper-ftc, test split), "
           f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}, {platform.processor() or ''}")
     _timed(_jobs(4, args.duration), 4, "serial")  # warm up this process (numba, policy)
-    t_serial, ref = _timed(jobs, chunks[0], "serial")
-    print(f"serial: {t_serial:.2f} s ({steps / t_serial:,.0f} env-steps/s)")
+    serial: dict[int, float] = {}
+    ref = ""
+    for c in chunks:  # the vector env's speed depends on its size: serial per chunk size
+        serial[c], got = _timed(jobs, c, "serial")
+        if ref and got != ref:
+            raise SystemExit(f"serial result with chunk {c} differs from chunk {chunks[0]}")
+        ref = got
+        print(f"serial, chunk {c:4d}: {serial[c]:.2f} s ({steps / serial[c]:,.0f} env-steps/s)")
     rows: list[dict[str, Any]] = []
     with RayBackend(num_cpus=args.workers) as backend:
         t0 = time.perf_counter()
@@ -92,11 +100,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
               f"({args.noop_tasks} tasks), {1e3 * noop:.2f} ms CPU per task on "
               f"{args.workers} workers")
         for c in chunks:
+            t_serial = serial[c]
             t_ray, got = _timed(jobs, c, backend)
             n_tasks = -(-args.episodes // c)
             same = got == ref
             over = (args.workers * t_ray - t_serial) / n_tasks
-            rows.append({"chunk_size": c, "tasks": n_tasks, "ray_s": t_ray,
+            rows.append({"chunk_size": c, "tasks": n_tasks, "serial_s": t_serial, "ray_s": t_ray,
                          "speedup": t_serial / t_ray, "overhead_per_task_ms": 1e3 * over,
                          "identical_to_serial": same})
             print(f"ray, chunk {c:4d} ({n_tasks:4d} tasks): {t_ray:.2f} s, speed-up "
@@ -107,7 +116,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     load1 = os.getloadavg()
     print(f"load average after: {load1[0]:.2f}")
     out = {"episodes": args.episodes, "duration": args.duration, "workers": args.workers,
-           "cpus": os.cpu_count(), "serial_s": t_serial, "ray_init_s": t_init,
+           "cpus": os.cpu_count(), "ray_init_s": t_init,
            "ray_warmup_s": t_warm, "noop_ms_per_task": 1e3 * t_noop / args.noop_tasks,
            "runs": rows, "load_before": load0[0], "load_after": load1[0]}
     if args.json:

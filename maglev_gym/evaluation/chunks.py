@@ -3,7 +3,7 @@
 A :class:`Job` is what becomes one result entry: a policy spec and its episodes
 (one scenario and seed each). :func:`run_jobs` cuts every job into chunks of at
 most ``chunk_size`` consecutive episodes (:class:`EpisodeChunk`; a chunk never
-mixes jobs), runs :func:`run_chunk` over them with
+mixes jobs; ``None``: a job per chunk), runs :func:`run_chunk` over them with
 :func:`maglev_gym.sweeps.map_chunks` (serial or Ray, resumable from a work dir),
 and joins each job's chunks back in episode order.
 
@@ -218,7 +218,7 @@ def _join(job: Job, parts: list[ChunkResult]) -> JobOutcome:
     return JobOutcome(job, rows, counts, per)
 
 
-def run_jobs(jobs: Sequence[Job], *, mode: str = "vector", chunk_size: int = 32,
+def run_jobs(jobs: Sequence[Job], *, mode: str = "vector", chunk_size: int | None = None,
              transient: float | None = None, env_kwargs: dict[str, Any] | None = None,
              episode_counts: bool = False, backend: str | Backend = "serial",
              work_dir: str | Path | None = None, progress: bool = True,
@@ -228,7 +228,7 @@ def run_jobs(jobs: Sequence[Job], *, mode: str = "vector", chunk_size: int = 32,
     Args:
         jobs: The jobs (each with at least one episode).
         mode: One of :data:`MODES` (Ray runs best with ``vector``/``stream``).
-        chunk_size: Episodes per chunk (integer >= 1).
+        chunk_size: Episodes per chunk (integer >= 1); ``None``: each job in one chunk.
         transient: RMS transient [s] (``None``: the default).
         env_kwargs: Extra env keyword arguments.
         episode_counts: Also return per-episode classification counts.
@@ -243,8 +243,9 @@ def run_jobs(jobs: Sequence[Job], *, mode: str = "vector", chunk_size: int = 32,
     """
     if mode not in MODES:
         raise RolloutError(f"mode {mode!r}: must be one of {list(MODES)}")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise RolloutError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+    if chunk_size is not None and (isinstance(chunk_size, bool)
+                                   or not isinstance(chunk_size, int) or chunk_size < 1):
+        raise RolloutError(f"chunk_size = {chunk_size!r}: must be None or an integer >= 1")
     chunks: list[EpisodeChunk] = []
     owner: list[int] = []
     for j, job in enumerate(jobs):
@@ -252,9 +253,10 @@ def run_jobs(jobs: Sequence[Job], *, mode: str = "vector", chunk_size: int = 32,
         if n == 0 or len(job.scenarios) != n:
             raise RolloutError(f"job {j} ({job.spec!r}) has {n} seeds and "
                                f"{len(job.scenarios)} scenarios: need one each, >= 1")
-        for a in range(0, n, chunk_size):
-            chunks.append(EpisodeChunk(job.spec, tuple(job.scenarios[a:a + chunk_size]),
-                                       tuple(int(s) for s in job.seeds[a:a + chunk_size]),
+        size = n if chunk_size is None else chunk_size
+        for a in range(0, n, size):
+            chunks.append(EpisodeChunk(job.spec, tuple(job.scenarios[a:a + size]),
+                                       tuple(int(s) for s in job.seeds[a:a + size]),
                                        mode, transient, env_kwargs, episode_counts))
             owner.append(j)
     results = map_chunks(run_chunk, chunks, backend=backend, work_dir=work_dir,

@@ -27,11 +27,11 @@ Usage::
   length, e.g. for N = 1024 long episodes); same figures.
 * ``--noiseless``, ``--transient T``, ``--json PATH``, ``--plots DIR`` as named.
 * ``--backend serial|ray``, ``--address ADDR``, ``--chunk-size N``, ``--work-dir DIR``,
-  ``--no-progress``: the episodes run in chunks of ``N`` (default 32) per task, in this
-  process or on Ray (a local Ray on 127.0.0.1, or the cluster at ``ADDR``; with Ray each
-  chunk runs on the native vector env), resumable from ``DIR``; the output is the same
-  for every backend and chunk size (:mod:`maglev_gym.evaluation.chunks`,
-  :mod:`maglev_gym.sweeps`, ``docs/scaling.md``).
+  ``--no-progress``: the episodes run in chunks of ``N`` per task (default 64 on Ray;
+  serial: one chunk per policy and scenario or split), in this process or on Ray (a local
+  Ray on 127.0.0.1, or the cluster at ``ADDR``; with Ray each chunk runs on the native
+  vector env), resumable from ``DIR``; the output is the same for every backend and chunk
+  size (:mod:`maglev_gym.evaluation.chunks`, :mod:`maglev_gym.sweeps`, ``docs/scaling.md``).
 
 The table (stdout) shows per scenario and policy the means over episodes, with
 units in the column heads; a figure that does not exist (no detector, never
@@ -85,7 +85,7 @@ from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
 from maglev_gym.io import read_json_object, write_json
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import SweepError
-from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args
+from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
 __all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS"]
 
@@ -316,7 +316,7 @@ def _run_jobs(jobs: list[Job], args: Any, parser: argparse.ArgumentParser, backe
         _log("--backend ray: each chunk runs on the native vector env (as --vector; the "
              "same results)")
     try:
-        outcomes = run_jobs(jobs, mode=mode_of(vector, args.stream), chunk_size=args.chunk_size,
+        outcomes = run_jobs(jobs, mode=mode_of(vector, args.stream), chunk_size=chunk_size_of(args),
                             transient=args.transient, env_kwargs=env_kwargs, backend=backend,
                             work_dir=args.work_dir, progress=args.progress,
                             what=f"{parser.prog} {' '.join(sys.argv[1:])}".strip())

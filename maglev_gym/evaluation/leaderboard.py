@@ -43,7 +43,7 @@ from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import Backend, SweepError
-from maglev_gym.sweeps.cli import DEFAULT_CHUNK_SIZE, add_sweep_arguments, backend_from_args
+from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
 __all__ = ["COLUMNS", "leaderboard", "format_markdown", "main"]
 
@@ -91,13 +91,14 @@ def _part(label: str, outcomes: list[JobOutcome]) -> dict[str, Any]:
 
 def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
                 parser: argparse.ArgumentParser | None = None, log=None, *,
-                backend: str | Backend = "serial", chunk_size: int = DEFAULT_CHUNK_SIZE,
+                backend: str | Backend = "serial", chunk_size: int | None = None,
                 work_dir: str | Path | None = None, progress: bool = False) -> dict[str, Any]:
     """Score every policy on the catalogue and the test split (module docstring).
 
-    All policies' episodes run as one sweep of chunks (``chunk_size`` episodes each) on
-    ``backend`` (:func:`maglev_gym.evaluation.chunks.run_jobs`; resumable from
-    ``work_dir``); the board is the same for every backend and chunk size.
+    All policies' episodes run as one sweep of chunks (``chunk_size`` episodes each;
+    ``None``: a policy's scenario or split per chunk) on ``backend``
+    (:func:`maglev_gym.evaluation.chunks.run_jobs`; resumable from ``work_dir``); the
+    board is the same for every backend and chunk size.
     """
     parser = parser or argparse.ArgumentParser()
     policies = make_policies(specs, parser)
@@ -176,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     try:
         board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
                             log=lambda m: print(m, file=sys.stderr, flush=True),
-                            backend=backend, chunk_size=args.chunk_size,
+                            backend=backend, chunk_size=chunk_size_of(args),
                             work_dir=args.work_dir, progress=args.progress)
     except SweepError as exc:
         p.error(str(exc))
