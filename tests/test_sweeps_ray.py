@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+PRESET_AUTH = os.environ.get("RAY_AUTH_MODE")
+os.environ.setdefault("RAY_AUTH_MODE", "token")  # before Ray is imported, as the CLIs do
 ray = pytest.importorskip(
     "ray", reason='Ray is not installed: pip install -c constraints.txt -e ".[dev,ray]"')
 
@@ -25,7 +27,6 @@ from maglev_gym.scenarios import fixed_split, get_scenario  # noqa: E402
 from maglev_gym.sweeps import RayBackend, map_chunks, start_local_ray  # noqa: E402
 
 TESTS = str(Path(__file__).resolve().parent)
-PRESET_AUTH = os.environ.get("RAY_AUTH_MODE")
 
 
 @pytest.fixture(scope="session")

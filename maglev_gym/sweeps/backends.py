@@ -104,6 +104,8 @@ def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
     * Token authentication on (``RAY_AUTH_MODE=token`` unless already set; Ray >= 2.52
       has it, >= 2.59 turns it on by default for local instances): ``ray.init``
       generates the token (``~/.ray/auth_token``) and every client must present it.
+      Ray reads the mode when it is imported, so it is set only if Ray is not imported
+      yet (the CLIs import it here); otherwise Ray's own default holds (token from 2.59).
 
     Args:
         num_cpus: CPUs Ray may use (``None``: all of this machine's).
@@ -118,9 +120,10 @@ def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
     if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int)
                                  or num_cpus < 1):
         raise SweepError(f"num_cpus = {num_cpus!r}: must be None or an integer >= 1")
-    os.environ.setdefault("RAY_AUTH_MODE", "token")
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     already = "ray" in sys.modules
+    if not already:  # Ray reads its auth mode when imported: a later setting would split
+        os.environ.setdefault("RAY_AUTH_MODE", "token")  # the driver from the GCS
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     ray = import_ray()
     if already:  # the switch is read when Ray is imported: set it in the loaded module too
         constants = importlib.import_module("ray._private.ray_constants")
