@@ -10,6 +10,8 @@
 * :mod:`~maglev_gym.evaluation.metrics` and
   :mod:`~maglev_gym.evaluation.classification`: the one definition of every
   control, survival and FDI figure, with 95 % confidence intervals;
+* :mod:`~maglev_gym.evaluation.chunks`: evaluation in chunks of episodes on any
+  sweep backend (serial or Ray, :mod:`maglev_gym.sweeps`), identical to one run;
 * :mod:`~maglev_gym.evaluation.evaluate` and
   :mod:`~maglev_gym.evaluation.leaderboard`: the CLIs
   ``python -m maglev_gym.evaluate`` and ``python -m maglev_gym.leaderboard``.

@@ -12,6 +12,8 @@ loads those results and runs only the missing chunks; a chunk is stored under it
 index once, so nothing is counted twice. ``sweep.json`` holds the sweep's
 fingerprint (a hash of the function and of every chunk): a directory written by
 another sweep (other policies, seeds, chunk size, ...) is refused, never mixed in.
+The fingerprint describes the chunks, not the code they run nor the files they read
+(a policy file): after changing those, use a new directory.
 
 The result files are pickles, so the output is bit-for-bit the one of an
 uninterrupted run (floats, NaN, inf and types exactly as returned). Load a work
