@@ -179,3 +179,19 @@ def test_run_jobs_errors():
         ch.run_jobs([ch.Job("paper", (sc,), (0,))], mode="fast")
     with pytest.raises(ValueError, match="2 seeds and 1 scenarios"):
         ch.run_jobs([ch.Job("paper", (sc,), (0, 1))])
+
+
+def test_core_and_clis_do_not_import_ray():
+    """Ray is imported only when the ray backend runs: the core works without it."""
+    import subprocess
+
+    code = ("import sys\n"
+            "import maglev_gym.evaluation.evaluate, maglev_gym.evaluation.leaderboard\n"
+            "import maglev_gym.sweeps, maglev_gym.sweeps.cli\n"
+            "maglev_gym.sweeps.make_backend('serial')\n"
+            "import importlib.util\n"
+            "if importlib.util.find_spec('ray'):\n"
+            "    maglev_gym.sweeps.make_backend('ray')  # connects only when it runs\n"
+            "assert 'ray' not in sys.modules, 'ray imported'\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
