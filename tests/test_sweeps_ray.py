@@ -62,14 +62,22 @@ def test_local_ray_listens_on_this_machine_only(local_ray):
                                 for a in mine), (port, mine)
 
 
-def test_evaluate_on_ray_equals_serial(local_ray, tmp_path):
-    base = ["--policy", "paper", "--policy", "paper-ftc", "--scenario", "nominal-rough",
-            "--scenario", "paper-gap-failure-gradient", "--seeds", "3", "--no-progress"]
-    ev.main(base + ["--json", str(tmp_path / "serial.json")])
-    ev.main(base + ["--backend", "ray", "--chunk-size", "2", "--json", str(tmp_path / "ray.json")])
-    serial = (tmp_path / "serial.json").read_bytes()
-    assert (tmp_path / "ray.json").read_bytes() == serial  # bit for bit
-    assert len(json.loads(serial)) == 4
+EVAL = ["--policy", "paper", "--policy", "paper-ftc", "--scenario", "nominal-rough",
+        "--scenario", "paper-gap-failure-gradient", "--seeds", "3", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def serial_json(tmp_path_factory):
+    """The serial evaluate JSON of ``EVAL`` (the reference of the Ray runs)."""
+    path = tmp_path_factory.mktemp("serial") / "serial.json"
+    ev.main(EVAL + ["--json", str(path)])
+    return path.read_bytes()
+
+
+def test_evaluate_on_ray_equals_serial(local_ray, serial_json, tmp_path):
+    ev.main(EVAL + ["--backend", "ray", "--chunk-size", "2", "--json", str(tmp_path / "ray.json")])
+    assert (tmp_path / "ray.json").read_bytes() == serial_json  # bit for bit
+    assert len(json.loads(serial_json)) == 4
     assert ray.is_initialized()  # the fixture's Ray is used, not shut down
 
 
@@ -118,3 +126,19 @@ def test_interrupted_ray_sweep_resumes_from_work_dir(local_ray, tmp_path):
                      backend=RayBackend(), work_dir=wd, fingerprint="resume", progress=False)
     assert completions(calls) == {i: 1 for i in range(n)}  # the rest ran, nothing twice
     assert [dumps_json(r.rows) for r in got] == [dumps_json(run_chunk(p).rows) for p in payload]
+
+
+def test_address_connects_another_process_to_the_cluster(local_ray, serial_json, tmp_path):
+    """``--address HOST:PORT`` of the (loopback-only) fixture cluster, from a separate client
+    process: the tasks run there, the JSON equals serial, the cluster stays up."""
+    import sys
+
+    address = ray.get_runtime_context().gcs_address
+    assert address.startswith("127.0.0.1:")
+    out = subprocess.run([sys.executable, "-m", "maglev_gym.evaluate", *EVAL, "--backend", "ray",
+                          "--address", address, "--chunk-size", "3",
+                          "--json", str(tmp_path / "client.json")],
+                         capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert (tmp_path / "client.json").read_bytes() == serial_json
+    assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2

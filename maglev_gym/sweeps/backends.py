@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 __all__ = ["BACKENDS", "RAY_INSTALL_HINT", "SweepError", "Backend", "SerialBackend",
-           "RayBackend", "make_backend", "import_ray", "start_local_ray"]
+           "RayBackend", "make_backend", "import_ray", "start_local_ray", "is_loopback"]
 
 BACKENDS: tuple[str, ...] = ("serial", "ray")
 """The backend names of ``--backend``."""
@@ -92,6 +92,37 @@ def import_ray() -> Any:
                          f"the extra: {RAY_INSTALL_HINT}") from exc
 
 
+def is_loopback(address: str) -> bool:
+    """Whether a Ray address (``HOST:PORT``, ``ray://HOST:PORT``) names this machine's
+    loopback interface (``127.x.x.x``, ``localhost``, ``::1``)."""
+    host = address.split("://", 1)[-1].rsplit(":", 1)[0].strip("[]").lower()
+    return host == "localhost" or host.startswith("127.") or host == "::1"
+
+
+def _loopback_ray() -> Any:
+    """The ``ray`` module with its cluster mode off: loopback addresses stay loopback (Ray
+    rewrites them to the machine's outward address on Linux otherwise). The switch is read
+    when Ray is imported, so it is also set in an already imported Ray."""
+    already = "ray" in sys.modules
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    ray = import_ray()
+    if already:
+        constants = importlib.import_module("ray._private.ray_constants")
+        setattr(constants, "ENABLE_RAY_CLUSTER", False)  # noqa: B010 (a module's flag)
+    return ray
+
+
+def _find_auto() -> str | None:
+    """The address ``"auto"`` stands for (``RAY_ADDRESS``, the cluster ``ray start`` or
+    another process runs on this machine), found the way Ray finds it; ``None`` if not."""
+    try:
+        services = importlib.import_module("ray._private.services")
+        found = services.get_ray_address_from_environment("auto", None)
+    except Exception:  # Ray's internals moved: let ray.init look it up
+        return None
+    return found if isinstance(found, str) and found != "auto" else None
+
+
 def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
     """Start a Ray instance on this machine that listens on the loopback address only.
 
@@ -120,14 +151,9 @@ def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
     if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int)
                                  or num_cpus < 1):
         raise SweepError(f"num_cpus = {num_cpus!r}: must be None or an integer >= 1")
-    already = "ray" in sys.modules
-    if not already:  # Ray reads its auth mode when imported: a later setting would split
-        os.environ.setdefault("RAY_AUTH_MODE", "token")  # the driver from the GCS
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-    ray = import_ray()
-    if already:  # the switch is read when Ray is imported: set it in the loaded module too
-        constants = importlib.import_module("ray._private.ray_constants")
-        setattr(constants, "ENABLE_RAY_CLUSTER", False)  # noqa: B010 (a module's flag)
+    if "ray" not in sys.modules:  # Ray reads its auth mode when imported: a later setting
+        os.environ.setdefault("RAY_AUTH_MODE", "token")  # would split driver and GCS
+    ray = _loopback_ray()
     kwargs = {"include_dashboard": None, "dashboard_host": _LOOPBACK,
               "_node_ip_address": _LOOPBACK, "log_to_driver": True, **init_kwargs}
     ray.init(num_cpus=num_cpus, **kwargs)
@@ -186,7 +212,10 @@ class RayBackend:
         if self.address is None:
             start_local_ray(self.num_cpus, **self.init_kwargs)
         else:
-            ray.init(address=self.address, **self.init_kwargs)
+            address = _find_auto() or "auto" if self.address == "auto" else self.address
+            if is_loopback(address):  # a loopback-only cluster (start_local_ray's)
+                ray = _loopback_ray()
+            ray.init(address=address, **self.init_kwargs)
         self.ray, self.owns = ray, True
         return ray
 
