@@ -142,3 +142,14 @@ def test_address_connects_another_process_to_the_cluster(local_ray, serial_json,
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "client.json").read_bytes() == serial_json
     assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2
+
+
+def test_dataset_generation_on_ray_equals_serial(local_ray, tmp_path):
+    """The classifier dataset's chunks on Ray: the same Parquet bytes as serial."""
+    pytest.importorskip("pyarrow")
+    from training.fdi.data import GenerateConfig, generate
+
+    cfg = GenerateConfig({"train": 4, "val": 2, "test": 0}, chunk_size=2)
+    serial = generate(tmp_path / "serial", cfg, progress=False)
+    on_ray = generate(tmp_path / "ray", cfg, progress=False, backend=RayBackend())
+    assert on_ray["files"] == serial["files"] and on_ray["content_hash"] == serial["content_hash"]

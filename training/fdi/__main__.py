@@ -1,7 +1,8 @@
 """``python -m training.fdi {generate,train,evaluate}``: the learned FDI's command line.
 
-* ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]``:
-  the Parquet dataset (:mod:`training.fdi.data`);
+* ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]
+  [--backend serial|ray --address ADDR]``: the Parquet dataset
+  (:mod:`training.fdi.data`), its chunks serial or on Ray;
 * ``train --data DIR --model mlp|tcn|gru --out DIR [...]``: one detector
   (:mod:`training.fdi.train`, every option there);
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
@@ -38,7 +39,19 @@ def _generate(argv: Sequence[str]) -> int:
     ap.add_argument("--exclude-type", default=None,
                     help="leave this fault type out of every split (a held-out-type study)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from maglev_gym.sweeps import BACKENDS, SweepError, make_backend
+
+    ap.add_argument("--backend", default="serial", choices=BACKENDS,
+                    help="where the chunks run: 'serial' (default) or 'ray' (a local Ray on "
+                         "127.0.0.1, or the cluster of --address); the same bytes either way")
+    ap.add_argument("--address", default=None, metavar="ADDR",
+                    help="Ray cluster address ('auto', 'HOST:6379'); anyone who can reach a "
+                         "cluster can run code in it")
     a = ap.parse_args(argv)
+    try:
+        backend = make_backend(a.backend, a.address)
+    except SweepError as exc:
+        ap.error(f"--backend {a.backend}: {exc}")
     try:
         ekw = {} if a.oracle_delay is None else {"oracle_delay": tuple(a.oracle_delay)}
         if a.exclude_type is not None:
@@ -49,10 +62,12 @@ def _generate(argv: Sequence[str]) -> int:
             ekw["fault_types"] = tuple(t for t in FAULT_TYPES if t != a.exclude_type)
         cfg = GenerateConfig({"train": a.train, "val": a.val, "test": a.test}, a.chunk_size,
                              EpisodeConfig(seed=a.seed, **ekw), a.flyer)
-        m = generate(a.out, cfg, progress=not a.no_progress)
+        m = generate(a.out, cfg, progress=not a.no_progress, backend=backend)
     except DataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        backend.close()
     rate = m["generated_steps_this_run"] / max(m["wall_s_this_run"], 1e-9)
     print(f"wrote {a.out}: {m['generated_steps_this_run']} steps in {m['wall_s_this_run']:.1f} s "
           f"({rate:,.0f} labelled env-steps/s incl. writing); content hash "

@@ -248,9 +248,46 @@ def _versions() -> dict[str, str]:
     return out
 
 
+@dataclass(frozen=True)
+class _Part:
+    """One chunk of the dataset: episodes ``a .. b-1`` of ``split`` -> its two part files."""
+
+    split: str
+    a: int
+    b: int
+    index: int
+    out: str
+    episode: EpisodeConfig
+    dt: float
+    flyer: str
+
+
+def write_part(part: _Part) -> int:
+    """Fly and write one part (module level: a Ray worker runs it); returns its rows.
+
+    Files are named by the part and written atomically, the episodes table last (its
+    presence marks the part done), so a re-run task overwrites rather than adds.
+    """
+    stem = Path(part.out) / part.split
+    stem.mkdir(parents=True, exist_ok=True)
+    specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
+    steps_t, eps_t = fly_chunk(specs, part.dt, part.flyer)
+    _write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
+    _write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
+    return int(steps_t.num_rows)
+
+
 def generate(out: str | Path, config: GenerateConfig | None = None, progress: bool = True,
-             dt: float = 1e-3) -> dict[str, Any]:
+             dt: float = 1e-3, backend: Any = "serial") -> dict[str, Any]:
     """Write the dataset to ``out`` (module docstring); resume what a killed run left.
+
+    Args:
+        out: Dataset folder.
+        config: What to write.
+        progress: Progress bar over chunks.
+        dt: Control period [s].
+        backend: Where the chunks run (:func:`maglev_gym.sweeps.map_chunks`: ``"serial"``,
+            ``"ray"`` or a backend object); the files are the same bytes either way.
 
     Returns:
         The manifest (also written to ``out/manifest.json``).
@@ -258,6 +295,8 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
     Raises:
         DataError: ``out`` holds a dataset of another configuration.
     """
+    from maglev_gym.sweeps import map_chunks
+
     cfg = config or GenerateConfig()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -269,30 +308,15 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
                             "use a new folder")
     else:
         write_json(cfg.to_dict(), cfg_path)
-    jobs = [(split, a, min(a + cfg.chunk_size, n)) for split, n in cfg.episodes.items()
-            for a in range(0, n, cfg.chunk_size)]
-    try:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(jobs), desc="chunks", unit="chunk", disable=not progress)
-    except ImportError:  # pragma: no cover - tqdm is in the train extra
-        bar = None
+    parts = [_Part(split, a, min(a + cfg.chunk_size, n), a // cfg.chunk_size, str(out),
+                   cfg.episode, dt, cfg.flyer)
+             for split, n in cfg.episodes.items() for a in range(0, n, cfg.chunk_size)]
+    todo = [p for p in parts
+            if not ((out / p.split / f"steps-{p.index:05d}.parquet").exists()
+                    and (out / p.split / f"episodes-{p.index:05d}.parquet").exists())]
     t0 = time.perf_counter()
-    n_steps = 0
-    for split, a, b in jobs:
-        stem = out / split
-        stem.mkdir(exist_ok=True)
-        steps_path = stem / f"steps-{a // cfg.chunk_size:05d}.parquet"
-        eps_path = stem / f"episodes-{a // cfg.chunk_size:05d}.parquet"
-        if not (steps_path.exists() and eps_path.exists()):
-            specs = [episode_spec(split, i, cfg.episode) for i in range(a, b)]
-            steps_t, eps_t = fly_chunk(specs, dt, cfg.flyer)
-            n_steps += steps_t.num_rows
-            _write_parquet(steps_t, steps_path)
-            _write_parquet(eps_t, eps_path)  # last: its presence marks the chunk done
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+    n_steps = sum(map_chunks(write_part, todo, backend=backend, progress=progress,
+                             desc="dataset chunks")) if todo else 0
     wall = time.perf_counter() - t0
     files = sorted(p for p in out.rglob("*.parquet"))
     hashes = {str(p.relative_to(out)): _sha256(p) for p in files}
