@@ -60,9 +60,10 @@ from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
 from maglev_gym.scenarios import SPLITS
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
+from training.fdi.parquet import load_split
 
-__all__ = ["GenerateConfig", "OracleIsolation", "generate", "fly_chunk", "SIGNALS",
-           "STEP_SCHEMA", "load_split"]
+__all__ = ["GenerateConfig", "OracleIsolation", "generate", "fly_chunk", "write_part",
+           "SIGNALS", "STEP_SCHEMA", "load_split"]
 
 SIGNALS: tuple[str, ...] = (
     "gap_measured", "gap_estimated", "gap_calculated", "gap_used", "flux_used",
@@ -342,25 +343,3 @@ def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
     import json
 
     return json.loads(dumps_json(d))
-
-
-def load_split(root: str | Path, split: str, columns: Sequence[str] | None = None
-               ) -> tuple[Any, Any]:
-    """The steps and episodes tables of one split (``pyarrow.Table``), episodes in order.
-
-    Raises:
-        DataError: no such split in ``root``.
-    """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    d = Path(root) / split
-    steps = sorted(d.glob("steps-*.parquet"))
-    eps = sorted(d.glob("episodes-*.parquet"))
-    if not steps or len(steps) != len(eps):
-        raise DataError(f"no complete split {split!r} under {root} (run `python -m training.fdi "
-                        "generate` first)")
-    st = pa.concat_tables([pq.read_table(p, columns=list(columns) if columns else None)
-                           for p in steps])
-    ep = pa.concat_tables([pq.read_table(p) for p in eps])
-    return st, ep

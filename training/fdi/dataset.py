@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from training.fdi.data import load_split
 from training.fdi.episodes import DataError
 from training.fdi.features import FEATURES, SENSORS, SIGNAL_COLUMNS, feature_matrix
+from training.fdi.parquet import load_split
 
 __all__ = ["SplitArrays", "Normaliser", "load_arrays", "LagWindows", "SequenceCrops"]
 
