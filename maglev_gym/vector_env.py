@@ -55,6 +55,28 @@ def _clip_actions(a, out):
     return -1
 
 
+_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+
+
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    """The :class:`AutoresetMode` for ``mode``: an ``AutoresetMode``, its value
+    (``"NextStep"``, ``"SameStep"``) or its name (``"next_step"``, ``"same_step"``,
+    any case).
+
+    Raises:
+        OptionsError: anything else, or ``DISABLED`` (not supported).
+    """
+    if isinstance(mode, AutoresetMode) and mode in _MODES:
+        return mode
+    if isinstance(mode, str) and not isinstance(mode, AutoresetMode):
+        for m in _MODES:
+            if mode == m.value or mode.lower() == m.name.lower():
+                return m
+    raise OptionsError(f"autoreset_mode = {mode!r} unsupported; allowed: "
+                       f"{[m.name.lower() for m in _MODES]} or AutoresetMode.NEXT_STEP/"
+                       "SAME_STEP")
+
+
 class MaglevEMSVectorEnv(VectorEnv):
     """``num_envs`` independent :class:`~maglev_gym.env.MaglevEMSEnv` in one batch.
 
@@ -64,9 +86,19 @@ class MaglevEMSVectorEnv(VectorEnv):
     seeded with ``seed + i`` that is reset (without a seed) whenever its
     episode ends.
 
-    Autoreset: Gymnasium's ``NEXT_STEP`` mode. The step after a sub-env
-    terminates or is truncated resets it (its action is ignored) and returns
-    its first observation with reward 0 and both flags False. The time limit
+    Autoreset: Gymnasium's ``NEXT_STEP`` mode by default. The step after a
+    sub-env terminates or is truncated resets it (its action is ignored) and
+    returns its first observation with reward 0 and both flags False. With
+    ``autoreset_mode="same_step"`` (or :class:`gymnasium.vector.AutoresetMode`
+    ``SAME_STEP``, chosen at construction; ``metadata["autoreset_mode"]`` of the
+    instance says which) the step that ends a sub-env's episode also resets it:
+    it returns the ended step's reward and flags, the new episode's first
+    observation and info, and the ended step's observation and info in
+    ``info["final_obs"]`` (object array, ``None`` for the other sub-envs) and
+    ``info["final_info"]`` (the batched info of that step), with the masks
+    ``info["_final_obs"]`` / ``info["_final_info"]``, as Gymnasium's
+    ``SyncVectorEnv`` does. Both modes give the same episodes, seed for seed
+    (tested). The time limit
     (``max_episode_steps``, 5000 by default, as registered) is applied here,
     with :class:`gymnasium.wrappers.TimeLimit` semantics, and so is each
     episode's scenario duration, as in the single env: a sub-env is truncated
@@ -113,7 +145,12 @@ class MaglevEMSVectorEnv(VectorEnv):
         initial_state=None,
         reward=None,
         u_span: float = 300.0,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ) -> None:
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        # per instance: the class attribute keeps the default for gym.make_vec's checks
+        self.metadata = dict(type(self).metadata, autoreset_mode=self.autoreset_mode)
+        self._same_step = self.autoreset_mode is AutoresetMode.SAME_STEP
         if (isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer))
                 or num_envs < 1):
             raise OptionsError(f"num_envs = {num_envs!r} must be an integer >= 1")
@@ -270,7 +307,7 @@ class MaglevEMSVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ step
     def step(self, actions):
-        """Step every sub-env (NEXT_STEP autoreset); returns the batched 5-tuple."""
+        """Step every sub-env (autoreset per ``autoreset_mode``); returns the batched 5-tuple."""
         n = self.num_envs
         a = as_action(actions)
         if a.shape not in ((n, 1), (n,)):
@@ -294,7 +331,32 @@ class MaglevEMSVectorEnv(VectorEnv):
             active = self._true
         (obs, rewards, terminated, truncated, self._autoreset, block, self._n_terminated,
          self._n_autoreset) = eng.step_vector(self._action, active, self._steps, self._limits)
+        if self._same_step and self._n_autoreset:
+            return self._same_step_reset(obs, rewards, terminated, truncated, block)
         return obs, rewards, terminated, truncated, self._info(terminated, block)
+
+    def _same_step_reset(self, obs, rewards, terminated, truncated, block):
+        """SAME_STEP: reset the ended sub-envs now; their final obs and info go in ``info``."""
+        ended = self._autoreset
+        final_info = self._info(terminated, block)
+        for k in INFO_KEYS:
+            final_info["_" + k] = ended
+        rows = np.flatnonzero(ended)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in rows.tolist():
+            final_obs[i] = obs[i].copy()
+        self._reset_envs(rows, [None] * len(rows))
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._n_autoreset = 0
+        self._n_terminated = 0
+        info = self._info(None)
+        obs = obs.copy()
+        obs[rows] = self._engine.observation()[rows]
+        info["final_obs"] = final_obs
+        info["_final_obs"] = ended.copy()
+        info["final_info"] = final_info
+        info["_final_info"] = ended.copy()
+        return obs, rewards, terminated, truncated, info
 
     def _info(self, terminated: np.ndarray | None, block: np.ndarray | None = None
               ) -> dict[str, Any]:
