@@ -97,9 +97,9 @@ class SB3Policy:
 
     ``predict`` keeps per-env state in the pipeline (``state`` is that pipeline's
     state token; ``episode_start`` resets rows), like the classical controllers.
-    With a residual on a diagnosing baseline (``paper-ftc``) it is a
-    :class:`~maglev_gym.evaluation.interfaces.Diagnoser` too: :meth:`diagnosis` is
-    the baseline's.
+    The loaders (:func:`load_policy_dir`, :func:`load_sb3_zip`) return, for a residual
+    on a diagnosing baseline (``paper-ftc``), a subclass that is a
+    :class:`~maglev_gym.evaluation.interfaces.Diagnoser` too (the baseline's diagnosis).
     """
 
     def __init__(self, network: Any, config: PipelineConfig, obs_mean: np.ndarray | None = None,
@@ -144,19 +144,16 @@ class SB3Policy:
         act = self.pipeline.act(a)
         return (act[0] if single else act), self.pipeline
 
-    def diagnosis(self, state: Any = None):
-        """The baseline's diagnosis (raises ``AttributeError`` if it has none)."""
-        base = self.pipeline.baseline
-        if base is None or not hasattr(base, "diagnosis"):
-            raise AttributeError(f"{self.name or 'policy'} has no diagnosing baseline")
-        return base.diagnosis(self.pipeline.base_state)
-
     def __repr__(self) -> str:
         return f"SB3Policy({self.name!r}, residual={self.config.residual!r})"
 
 
 class _DiagnosingSB3Policy(SB3Policy):
     """An :class:`SB3Policy` whose baseline diagnoses (so ``isinstance(p, Diagnoser)``)."""
+
+    def diagnosis(self, state: Any = None):
+        """The baseline's diagnosis of the last step."""
+        return self.pipeline.baseline.diagnosis(self.pipeline.base_state)
 
 
 def _make(network, config, norm, params, name) -> SB3Policy:

@@ -107,6 +107,12 @@ class Args:
     """Probability that a training episode has a fault (train split)."""
     termination_penalty: float = 0.0
     """Reward paid (negated) on a terminal step."""
+    w_gap: float = 1.0
+    """Reward weight of the gap term (the env's default 1)."""
+    w_acc: float = 1.0
+    """Reward weight of the ride-acceleration term (the env's default 1)."""
+    w_current: float = 0.1
+    """Reward weight of the current term (the env's default 0.1)."""
     eval_freq: int = 200_000
     """Env steps between val-split evaluations."""
     eval_episodes: int = 20
@@ -165,8 +171,11 @@ def check_args(args: Args) -> Args:
     for name in ("learning_rate", "clip_range", "integral_tau", "authority"):
         if not getattr(args, name) > 0:
             raise TrainError(f"--{name.replace('_', '-')} = {getattr(args, name)!r} must be > 0")
-    if args.max_minutes < 0 or args.termination_penalty < 0 or args.ent_coef < 0:
-        raise TrainError("--max-minutes, --termination-penalty and --ent-coef must be >= 0")
+    for name in ("max_minutes", "termination_penalty", "ent_coef", "w_gap", "w_acc",
+                 "w_current"):
+        if not getattr(args, name) >= 0:
+            raise TrainError(f"--{name.replace('_', '-')} = {getattr(args, name)!r} must be "
+                             ">= 0")
     if args.activation not in ("tanh", "relu", "elu"):
         raise TrainError(f"--activation {args.activation!r}; allowed: ['tanh', 'relu', 'elu']")
     try:
@@ -254,7 +263,8 @@ def make_train_env(args: Args, env_seed: int):
                                 payload=_pair("train_payload", args.train_payload),
                                 fault_prob=args.fault_prob)
     kw = {"scenario_sampler": sampler,
-          "reward": {"termination_penalty": args.termination_penalty}}
+          "reward": {"termination_penalty": args.termination_penalty, "w_gap": args.w_gap,
+                     "w_acc": args.w_acc, "w_current": args.w_current}}
     raw = VecMonitor(make_sb3_vec_env("MaglevEMS-v0", n_envs=args.n_envs, seed=env_seed,
                                       env_kwargs=kw, monitor=False))
     venv = PipelineVecEnv(raw, _pipeline_config(args))
