@@ -18,7 +18,6 @@ torch runs on ``--threads`` threads (default 1); the env kernels are single-thre
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 

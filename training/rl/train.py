@@ -422,10 +422,14 @@ def train(args: Args) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry: ``train`` subcommand."""
+    """CLI entry: ``train`` (this module) and ``ship`` (:mod:`training.rl.ship`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "ship":
+        from training.rl.ship import main as ship_main
+
+        return ship_main(argv[1:])
     if not argv or argv[0] not in ("train",):
-        print("usage: python -m training.rl train [--help] ...", file=sys.stderr)
+        print("usage: python -m training.rl {train,ship} [--help] ...", file=sys.stderr)
         return 2
     try:
         summary = train(parse_args(argv[1:]))
