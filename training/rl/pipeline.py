@@ -141,6 +141,11 @@ class Pipeline:
             from maglev_gym.evaluation.registry import make_policy
 
             self.baseline = make_policy(config.residual, params, config.dt)
+            if not (hasattr(self.baseline, "initial_state")
+                    and self.baseline.initial_state(1).shape[1] > _U_PREV):
+                raise PipelineError(
+                    f"residual = {config.residual!r}: the baseline must be a classical "
+                    "controller (state rows [x_a, x_i, u_prev, ...], baselines.controllers)")
         self._has_signals = hasattr(self.baseline, "signals")
         self._has_diag = hasattr(self.baseline, "diagnosis")
         self._gain = config.authority / config.u_span

@@ -428,8 +428,13 @@ def main(argv: list[str] | None = None) -> int:
         from training.rl.ship import main as ship_main
 
         return ship_main(argv[1:])
+    if argv and argv[0] == "figures":
+        from training.rl.figures import main as figures_main
+
+        return figures_main(argv[1:])
     if not argv or argv[0] not in ("train",):
-        print("usage: python -m training.rl {train,ship} [--help] ...", file=sys.stderr)
+        print("usage: python -m training.rl {train,ship,figures} [--help] ...",
+              file=sys.stderr)
         return 2
     try:
         summary = train(parse_args(argv[1:]))

@@ -1,0 +1,87 @@
+"""The shipped RL models: registered, loaded the safe way, and reproducing their cards; a tiny
+training run that improves its val figure (slow)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from maglev_gym.evaluation.registry import make_policy, registered_policies  # noqa: E402
+from training.rl.registration import MODELS_DIR, shipped_models  # noqa: E402
+from training.rl.ship import CARD_KEYS, reference_figures  # noqa: E402
+from training.rl.train import Args, TrainError, check_args, parse_args, train  # noqa: E402
+
+MODELS = shipped_models()
+
+
+def test_shipped_models_are_registered():
+    assert MODELS, f"no model shipped under {MODELS_DIR}"
+    assert set(MODELS) <= set(registered_policies())
+    assert "ppo-residual" in MODELS
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_shipped_model_reproduces_its_card(name):
+    card = json.loads((MODELS_DIR / name / "card.json").read_text())
+    assert card["name"] == name and card["train_wall_s"] <= 20 * 60  # the issue's budget
+    for key in ("command", "seed", "versions", "val", "test"):
+        assert card[key] not in (None, "", {})
+    got = reference_figures(make_policy(name))
+    assert [(g["scenario"], g["seed"]) for g in got] == [
+        (r["scenario"], r["seed"]) for r in card["reference_episodes"]]
+    for g, r in zip(got, card["reference_episodes"], strict=True):
+        for k in CARD_KEYS:
+            if r[k] is None:  # undefined figure (NaN in the card's JSON)
+                assert g[k] is None or np.isnan(g[k])
+            else:
+                assert g[k] == pytest.approx(r[k], rel=1e-6), (name, r["scenario"], k)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_shipped_model_loads_without_unpickling(name, monkeypatch):
+    import pickle
+
+    def refuse(*a, **k):
+        raise AssertionError("the safe path unpickled something")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    pol = make_policy(name)
+    a, _ = pol.predict(np.array([[0.015, 1.0, 10.0]]), episode_start=np.ones(1, bool))
+    assert a.shape == (1, 1) and -1 <= a[0, 0] <= 1
+
+
+def test_args_errors_name_the_value_and_range():
+    with pytest.raises(TrainError, match=r"--algo 'a2c' unknown; allowed: \['ppo', 'sac'"):
+        check_args(Args(algo="a2c"))
+    with pytest.raises(TrainError, match="--n-envs = 0 must be an integer >= 1"):
+        check_args(Args(n_envs=0))
+    with pytest.raises(TrainError, match=r"--gamma = 1.5 must be in \[0.0, 1.0\]"):
+        check_args(Args(gamma=1.5))
+    with pytest.raises(TrainError, match="--train-payload = 'x' must be 'low,high'"):
+        check_args(Args(train_payload="x"))
+    a = parse_args(["--algo", "sac", "--residual", "none", "--no-progress"])
+    assert a.algo == "sac" and a.residual == "none" and a.progress is False
+
+
+@pytest.mark.slow
+def test_tiny_training_run_improves_its_val_figure(tmp_path):
+    out = tmp_path / "run"
+    summary = train(Args(timesteps=300_000, n_envs=32, n_steps=128, batch_size=2048,
+                         eval_freq=150_000, eval_episodes=8, checkpoint_freq=150_000,
+                         out=str(out), progress=False))
+    ev = json.loads((out / "evaluations.json").read_text())["evaluations"]
+    first = ev[0]["metrics"]
+    assert ev[0]["timesteps"] <= 32  # the untrained residual: paper-ftc itself
+    assert summary["best"]["survived"] >= first["survived"]
+    assert summary["best"]["zddot_rms"] < 0.98 * first["zddot_rms"]
+    # and --resume goes on from the last checkpoint with nothing lost
+    more = train(Args(timesteps=400_000, n_envs=32, n_steps=128, batch_size=2048,
+                      eval_freq=150_000, eval_episodes=8, checkpoint_freq=150_000,
+                      out=str(out), progress=False, resume=True))
+    assert more["timesteps"] >= 400_000 and len(more["parts"]) == 2
+    assert more["parts"][1]["start_timesteps"] == summary["timesteps"]
