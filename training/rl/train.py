@@ -99,6 +99,10 @@ class Args:
     """SAC/TD3: env steps before the first update."""
     gradient_steps: int = 4
     """SAC/TD3: gradient steps per vector step (n_envs transitions)."""
+    sac_ent_coef: str = "auto_0.1"
+    """SAC: entropy coefficient ('auto_<initial>' learns it, or a number)."""
+    tau: float = 0.005
+    """SAC/TD3: target network soft-update rate."""
     train_r_factor: str = "0.9,1.3"
     """Training plant: coil-resistance factor range low,high (coil heating)."""
     train_payload: str = "-0.02,0.02"
@@ -168,6 +172,16 @@ def check_args(args: Args) -> Args:
         v = getattr(args, name)
         if not lo <= v <= hi:
             raise TrainError(f"--{name.replace('_', '-')} = {v!r} must be in [{lo}, {hi}]")
+    ent = args.sac_ent_coef
+    try:
+        ok = float(ent.removeprefix("auto_") if ent.startswith("auto") and ent != "auto"
+                   else ent if ent != "auto" else 1.0) > 0
+    except ValueError:
+        ok = False
+    if not ok:
+        raise TrainError(f"--sac-ent-coef {ent!r} must be 'auto', 'auto_<x>' or a number > 0")
+    if not 0 < args.tau <= 1:
+        raise TrainError(f"--tau = {args.tau!r} must be in (0, 1]")
     for name in ("learning_rate", "clip_range", "integral_tau", "authority"):
         if not getattr(args, name) > 0:
             raise TrainError(f"--{name.replace('_', '-')} = {getattr(args, name)!r} must be > 0")
@@ -349,9 +363,11 @@ def train(args: Args) -> dict[str, Any]:
                         n_epochs=args.n_epochs, gae_lambda=args.gae_lambda,
                         clip_range=args.clip_range, ent_coef=args.ent_coef, **common)
         else:
+            extra = {"ent_coef": args.sac_ent_coef} if args.algo == "sac" else {}
             model = algo_cls("MlpPolicy", vn, buffer_size=args.buffer_size,
                              learning_starts=args.learning_starts, batch_size=args.batch_size,
-                             gradient_steps=args.gradient_steps, train_freq=1, **common)
+                             gradient_steps=args.gradient_steps, train_freq=1, tau=args.tau,
+                             **extra, **common)
         if config.residual is not None:
             _zero_correction(model, args.algo)
     model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
