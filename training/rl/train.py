@@ -125,6 +125,14 @@ class Args:
     """Env steps between checkpoints."""
     max_minutes: float = 0.0
     """Stop this part after this many minutes (0: no limit); a checkpoint is written."""
+    bc_baseline: str = "none"
+    """End-to-end only: controller to imitate before RL (behaviour cloning), or 'none'."""
+    bc_steps: int = 3000
+    """Behaviour cloning: vector steps of baseline data (n_envs samples each)."""
+    bc_noise: float = 0.05
+    """Behaviour cloning: std of the noise on the baseline's applied action."""
+    bc_epochs: int = 20
+    """Behaviour cloning: epochs of the MSE fit."""
     threads: int = 1
     """torch threads."""
     progress: bool = True
@@ -161,7 +169,7 @@ def check_args(args: Args) -> Args:
         raise TrainError(f"--algo {args.algo!r} unknown; allowed: ['ppo', 'sac', 'td3']")
     for name in ("timesteps", "n_envs", "frame_stack", "n_steps", "batch_size", "n_epochs",
                  "buffer_size", "eval_freq", "eval_episodes", "checkpoint_freq", "threads",
-                 "gradient_steps"):
+                 "gradient_steps", "bc_steps", "bc_epochs"):
         v = getattr(args, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise TrainError(f"--{name.replace('_', '-')} = {v!r} must be an integer >= 1")
@@ -198,6 +206,11 @@ def check_args(args: Args) -> Args:
         raise TrainError(f"--net-arch {args.net_arch!r} must be comma-separated ints") from exc
     if not widths or min(widths) < 1:
         raise TrainError(f"--net-arch {args.net_arch!r}: widths must be >= 1")
+    if args.bc_baseline.lower() != "none" and args.residual.lower() != "none":
+        raise TrainError(f"--bc-baseline {args.bc_baseline!r} is for end-to-end policies "
+                         f"(--residual none), got --residual {args.residual!r}")
+    if not args.bc_noise >= 0:
+        raise TrainError(f"--bc-noise = {args.bc_noise!r} must be >= 0")
     _pair("train_r_factor", args.train_r_factor)
     _pair("train_payload", args.train_payload)
     return args
@@ -243,9 +256,10 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _seeds(seed: int) -> tuple[int, int]:
-    env_seed, model_seed = np.random.SeedSequence(seed).generate_state(2)
-    return int(env_seed) % (2**31), int(model_seed) % (2**31)
+def _seeds(seed: int) -> tuple[int, int, int]:
+    """``(env seed, model seed, behaviour-cloning data seed)`` from one SeedSequence."""
+    env_seed, model_seed, bc_seed = np.random.SeedSequence(seed).generate_state(3)
+    return int(env_seed) % (2**31), int(model_seed) % (2**31), int(bc_seed) % (2**31)
 
 
 def _policy_kwargs(args: Args) -> dict[str, Any]:
@@ -265,13 +279,10 @@ def _pipeline_config(args: Args):
                           frame_stack=args.frame_stack, integral_tau=args.integral_tau)
 
 
-def make_train_env(args: Args, env_seed: int):
-    """The training VecEnv: native adapter -> VecMonitor -> pipeline -> VecNormalize."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
+def make_raw_env(args: Args, env_seed: int):
+    """The raw training VecEnv (native adapter over the train split, plant randomised)."""
     from training.rl.sampler import RandomisedSampler
     from training.rl.vec_env import make_sb3_vec_env
-    from training.rl.wrappers import PipelineVecEnv
 
     sampler = RandomisedSampler("train", r_factor=_pair("train_r_factor", args.train_r_factor),
                                 payload=_pair("train_payload", args.train_payload),
@@ -279,9 +290,17 @@ def make_train_env(args: Args, env_seed: int):
     kw = {"scenario_sampler": sampler,
           "reward": {"termination_penalty": args.termination_penalty, "w_gap": args.w_gap,
                      "w_acc": args.w_acc, "w_current": args.w_current}}
-    raw = VecMonitor(make_sb3_vec_env("MaglevEMS-v0", n_envs=args.n_envs, seed=env_seed,
-                                      env_kwargs=kw, monitor=False))
-    venv = PipelineVecEnv(raw, _pipeline_config(args))
+    return make_sb3_vec_env("MaglevEMS-v0", n_envs=args.n_envs, seed=env_seed, env_kwargs=kw,
+                            monitor=False)
+
+
+def make_train_env(args: Args, env_seed: int):
+    """The training VecEnv: native adapter -> VecMonitor -> pipeline -> VecNormalize."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from training.rl.wrappers import PipelineVecEnv
+
+    venv = PipelineVecEnv(VecMonitor(make_raw_env(args, env_seed)), _pipeline_config(args))
     return venv, VecNormalize
 
 
@@ -325,7 +344,8 @@ def train(args: Args) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env_seed, model_seed = _seeds(args.seed)
+    env_seed, model_seed, bc_seed = _seeds(args.seed)
+    t_start = time.perf_counter()
     config = _pipeline_config(args)
     if args.resume:
         old = read_json_object(out / "config.json", "run config", TrainError, key="args")
@@ -335,6 +355,7 @@ def train(args: Args) -> dict[str, Any]:
         if diff:
             raise TrainError(f"--resume with other arguments than the run's: {diff}")
     write_json({"args": dataclasses.asdict(args), "env_seed": env_seed, "model_seed": model_seed,
+                "bc_seed": bc_seed,
                 "pipeline": config.to_dict(), "policy_kwargs": _policy_kwargs(args),
                 "versions": package_versions()}, out / ("config.json" if not args.resume
                                                          else "config_resume.json"))
@@ -370,8 +391,17 @@ def train(args: Args) -> dict[str, Any]:
                              **extra, **common)
         if config.residual is not None:
             _zero_correction(model, args.algo)
+    bc_losses = None
+    if latest is None and args.bc_baseline.lower() != "none":
+        from training.rl.bc import collect, fit
+
+        # the data come from envs seeded apart from the training envs
+        feats, acts = collect(lambda: make_raw_env(args, (env_seed + 7919) % (2**31)), config,
+                              args.bc_baseline, args.bc_steps, args.bc_noise, bc_seed)
+        bc_losses = fit(model, args.algo, vn, feats, acts, args.bc_epochs, bc_seed)
+        print(f"[bc] {len(feats)} samples of {args.bc_baseline}; MSE {bc_losses[0]:.4g} -> "
+              f"{bc_losses[-1]:.4g} in {time.perf_counter() - t_start:.0f} s", flush=True)
     model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
-    t_start = time.perf_counter()
     stop = {"flag": False}
 
     class _Stop(BaseCallback):
@@ -427,7 +457,8 @@ def train(args: Args) -> dict[str, Any]:
     parts = (read_json_object(run_path, "run log", TrainError, key="parts")
              if run_path.is_file() and args.resume else [])
     parts.append({"start_timesteps": int(start_steps), "end_timesteps": int(model.num_timesteps),
-                  "wall_s": wall, "stopped": bool(stop["flag"]), "command": sys.argv})
+                  "wall_s": wall, "stopped": bool(stop["flag"]), "command": sys.argv,
+                  "bc_mse": bc_losses})
     summary = {"parts": parts, "wall_s_total": float(sum(p["wall_s"] for p in parts)),
                "timesteps": int(model.num_timesteps), "finished": bool(finished),
                "best": evalcb.best and {"survived": evalcb.best[0],
@@ -444,12 +475,16 @@ def main(argv: list[str] | None = None) -> int:
         from training.rl.ship import main as ship_main
 
         return ship_main(argv[1:])
+    if argv and argv[0] == "goals":
+        from training.rl.goals import main as goals_main
+
+        return goals_main(argv[1:])
     if argv and argv[0] == "figures":
         from training.rl.figures import main as figures_main
 
         return figures_main(argv[1:])
     if not argv or argv[0] not in ("train",):
-        print("usage: python -m training.rl {train,ship,figures} [--help] ...",
+        print("usage: python -m training.rl {train,ship,goals,figures} [--help] ...",
               file=sys.stderr)
         return 2
     try:
