@@ -166,3 +166,41 @@ def test_randomised_sampler_draws_plant_parameters_from_the_env_generator():
     venv.reset()
     p = [c.params for c in venv.get_attr("configs")]
     assert p[0].R_factor != p[1].R_factor and all(1.1 <= q.R_factor <= 1.2 for q in p)
+
+
+def test_behaviour_cloning_fits_the_baseline_and_clone_data_are_seeded():
+    from training.rl.bc import collect, fit
+
+    cfg = PipelineConfig(residual=None, authority=300.0, frame_stack=2)
+
+    def make():
+        return make_sb3_vec_env(n_envs=4, seed=0, monitor=False,
+                                env_kwargs={"max_episode_steps": 100})
+
+    f1, a1 = collect(make, cfg, "paper", 150, 0.05, seed=1)
+    f2, a2 = collect(make, cfg, "paper", 150, 0.05, seed=1)
+    np.testing.assert_array_equal(f1, f2)
+    np.testing.assert_array_equal(a1, a2)
+    assert f1.shape == (600, cfg.n_features) and a1.shape == (600, 1)
+    model, venv = _model(cfg)
+    losses = fit(model, "ppo", venv, f1, a1, epochs=30, seed=0, batch=256)
+    assert losses[-1] < 0.5 * losses[0]
+    assert venv.obs_rms.count > 600  # the clone's statistics are the policy's
+
+
+def test_goal_robustness_cases_and_figures(tmp_path):
+    import json
+
+    from training.rl.figures import learning_curves
+    from training.rl.goals import robustness_scenarios
+
+    scs = robustness_scenarios()
+    assert [s.params for s in scs] == [{"payload": 100.0, "R_factor": 1.3}] * 3
+    assert [s.track["mode"] for s in scs] == ["stochastic", "deterministic", "both"]
+    run = tmp_path / "run"
+    run.mkdir()
+    ev = [{"timesteps": t, "metrics": {"survived": 1.0, "zddot_rms": z, "gap_peak": 0.008}}
+          for t, z in ((0, 0.39), (10, 0.35))]
+    (run / "evaluations.json").write_text(json.dumps({"evaluations": ev}))
+    png = learning_curves([run], tmp_path / "lc.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
