@@ -347,6 +347,10 @@ def train(args: Args) -> dict[str, Any]:
     env_seed, model_seed, bc_seed = _seeds(args.seed)
     t_start = time.perf_counter()
     config = _pipeline_config(args)
+    if not args.resume and any((out / f).exists() for f in ("evaluations.json", "run.json",
+                                                             "checkpoints", "best")):
+        raise TrainError(f"--out {str(out)!r} holds a run already: pass --resume to continue "
+                         "it, or choose another directory")
     if args.resume:
         old = read_json_object(out / "config.json", "run config", TrainError, key="args")
         diff = {k: (old[k], v) for k, v in dataclasses.asdict(args).items()
