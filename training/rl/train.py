@@ -133,6 +133,8 @@ class Args:
     """Behaviour cloning: std of the noise on the baseline's applied action."""
     bc_epochs: int = 20
     """Behaviour cloning: epochs of the MSE fit."""
+    actor_warmup: int = 0
+    """PPO: env steps at the start during which only the critic learns (the actor is frozen)."""
     threads: int = 1
     """torch threads."""
     progress: bool = True
@@ -209,6 +211,8 @@ def check_args(args: Args) -> Args:
     if args.bc_baseline.lower() != "none" and args.residual.lower() != "none":
         raise TrainError(f"--bc-baseline {args.bc_baseline!r} is for end-to-end policies "
                          f"(--residual none), got --residual {args.residual!r}")
+    if isinstance(args.actor_warmup, bool) or args.actor_warmup < 0:
+        raise TrainError(f"--actor-warmup = {args.actor_warmup!r} must be an integer >= 0")
     if not args.bc_noise >= 0:
         raise TrainError(f"--bc-noise = {args.bc_noise!r} must be >= 0")
     _pair("train_r_factor", args.train_r_factor)
@@ -414,6 +418,26 @@ def train(args: Args) -> dict[str, Any]:
                 stop["flag"] = True
             return not stop["flag"]
 
+    class _ActorWarmup(BaseCallback):
+        """PPO: freeze the actor (pi layers, action net, log std) until ``actor_warmup``."""
+
+        def _params(self):
+            pol = model.policy
+            return [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(),
+                    pol.log_std]
+
+        def _on_training_start(self) -> None:
+            self.frozen = args.algo == "ppo" and model.num_timesteps < args.actor_warmup
+            for p in self._params() if self.frozen else ():
+                p.requires_grad_(False)
+
+        def _on_step(self) -> bool:
+            if self.frozen and self.num_timesteps >= args.actor_warmup:
+                for p in self._params():
+                    p.requires_grad_(True)
+                self.frozen = False
+            return True
+
     class _Checkpoint(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
@@ -444,7 +468,7 @@ def train(args: Args) -> dict[str, Any]:
     remaining = args.timesteps - start_steps
     try:
         if remaining > 0:
-            model.learn(remaining, callback=CallbackList([evalcb, ckpt, _Stop()]),
+            model.learn(remaining, callback=CallbackList([evalcb, ckpt, _Stop(), _ActorWarmup()]),
                         reset_num_timesteps=latest is None, progress_bar=args.progress)
     finally:
         for s, h in old_handlers.items():
