@@ -407,6 +407,9 @@ def train(args: Args) -> dict[str, Any]:
         feats, acts = collect(lambda: make_raw_env(args, (env_seed + 7919) % (2**31)), config,
                               args.bc_baseline, args.bc_steps, args.bc_noise, bc_seed)
         bc_losses = fit(model, args.algo, vn, feats, acts, args.bc_epochs, bc_seed)
+        from training.rl.wrappers import FrozenRunningMeanStd
+
+        vn.obs_rms = FrozenRunningMeanStd.freeze(vn.obs_rms)  # the clone's inputs stay put
         print(f"[bc] {len(feats)} samples of {args.bc_baseline}; MSE {bc_losses[0]:.4g} -> "
               f"{bc_losses[-1]:.4g} in {time.perf_counter() - t_start:.0f} s", flush=True)
     model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))

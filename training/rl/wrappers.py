@@ -11,11 +11,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from training.rl.pipeline import Pipeline, PipelineConfig
 
-__all__ = ["PipelineVecEnv", "PipelineEnv", "feature_space"]
+__all__ = ["PipelineVecEnv", "PipelineEnv", "feature_space", "FrozenRunningMeanStd"]
 
 
 def feature_space(config: PipelineConfig) -> gym.spaces.Box:
@@ -24,6 +25,24 @@ def feature_space(config: PipelineConfig) -> gym.spaces.Box:
 
 
 _ACTION_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+
+class FrozenRunningMeanStd(RunningMeanStd):
+    """``VecNormalize`` observation statistics that no longer update (``update`` is a no-op).
+
+    For a network fitted to fixed statistics (behaviour cloning): had they kept moving
+    with the RL rollouts, the same network would see other inputs.
+    """
+
+    @classmethod
+    def freeze(cls, rms: RunningMeanStd) -> FrozenRunningMeanStd:
+        """A frozen copy of ``rms``."""
+        out = cls(shape=rms.mean.shape)
+        out.mean, out.var, out.count = rms.mean.copy(), rms.var.copy(), rms.count
+        return out
+
+    def update(self, arr: np.ndarray) -> None:
+        """Do nothing."""
 
 
 class PipelineVecEnv(VecEnvWrapper):
