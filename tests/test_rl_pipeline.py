@@ -204,3 +204,20 @@ def test_goal_robustness_cases_and_figures(tmp_path):
     (run / "evaluations.json").write_text(json.dumps({"evaluations": ev}))
     png = learning_curves([run], tmp_path / "lc.png")
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_frozen_statistics_do_not_move_and_a_used_run_directory_is_refused(tmp_path):
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    from training.rl.train import Args, TrainError, train
+    from training.rl.wrappers import FrozenRunningMeanStd
+
+    rms = RunningMeanStd(shape=(2,))
+    rms.update(np.array([[1.0, 2.0], [3.0, 4.0]]))
+    frozen = FrozenRunningMeanStd.freeze(rms)
+    frozen.update(np.full((5, 2), 100.0))
+    np.testing.assert_array_equal(frozen.mean, rms.mean)
+    np.testing.assert_array_equal(frozen.var, rms.var)
+    (tmp_path / "evaluations.json").write_text("{}")
+    with pytest.raises(TrainError, match="holds a run already: pass --resume"):
+        train(Args(out=str(tmp_path), timesteps=10, progress=False))
