@@ -85,6 +85,17 @@ def ship(run: str | Path, name: str, episodes: int = 20, dest: Path | None = Non
             "selection": "val split, survival first, then zddot_rms",
             "val": figs["val"], "test": figs["test"],
             "reference_episodes": reference_figures(load_policy_dir(out))}
+    notes = []
+    if any(p.get("stopped") for p in log["parts"]):
+        notes.append("The run was stopped before --timesteps (SIGTERM/SIGINT or --max-minutes); "
+                     "the best val model up to then ships.")
+    if (meta.get("timesteps") or 0) <= int(cfg["args"]["n_envs"]):
+        notes.append("The best val model is the network before any RL update"
+                     + (f": the behaviour clone of {cfg['args']['bc_baseline']}; RL fine-tuning "
+                        "did not beat it on val within the budget."
+                        if cfg["args"].get("bc_baseline", "none") != "none" else
+                        " (for a residual: the baseline itself)."))
+    card["notes"] = notes
     write_json(card, out / "card.json")
     rows = "\n".join(f"| {s} | " + " | ".join(_fmt(figs[s][k], k) for k in CARD_KEYS) + " |"
                      for s in ("val", "test"))
@@ -111,6 +122,8 @@ RMS after 0.5 s; gap in mm):
 | split | survived | zddot_rms [m/s²] | gap_rms [mm] | gap_peak [mm] | u_peak [V] |
 | --- | ---: | ---: | ---: | ---: | ---: |
 {rows}
+
+{chr(10).join("Note: " + n for n in notes)}
 
 Reproduce: `python -m training.rl ship --run <run dir> --name {name}`; load with
 `make_policy("{name}")` (weights only: `policy.pth` via `torch.load(weights_only=True)`,
