@@ -92,6 +92,16 @@ class ValEvalCallback(BaseCallback):
         if self.num_timesteps < self._next:
             return True
         self._next = self.num_timesteps + self.eval_freq
+        self.evaluate_and_keep()
+        return True
+
+    def final(self, num_timesteps: int) -> None:
+        """Evaluate once more after training ended at ``num_timesteps`` (the last update)."""
+        self.num_timesteps = int(num_timesteps)
+        self.evaluate_and_keep()
+
+    def evaluate_and_keep(self) -> None:
+        """Evaluate now, log, record, and write ``best/`` if this is the best so far."""
         t0 = time.perf_counter()
         m = self.evaluate()
         for k, v in m.items():
@@ -111,4 +121,3 @@ class ValEvalCallback(BaseCallback):
         if self.verbose:
             print(f"[val] {self.num_timesteps} steps: " + ", ".join(
                 f"{k} {v:.4g}" for k, v in m.items()) + (" (best)" if entry["best"] else ""))
-        return True

@@ -138,9 +138,8 @@ class SB3Policy:
         single = obs.ndim == 1
         obs2 = obs[None] if single else obs
         feats = self.pipeline.observe(obs2, episode_start)
-        x = torch.as_tensor(self.normalise(feats), dtype=torch.float32)
-        with torch.no_grad():
-            a = self.network._predict(x, deterministic=deterministic).cpu().numpy()
+        x = self.normalise(feats).astype(np.float32)
+        a, _ = self.network.predict(x, deterministic=deterministic)  # SB3's public predict
         act = self.pipeline.act(a)
         return (act[0] if single else act), self.pipeline
 

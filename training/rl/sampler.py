@@ -55,11 +55,13 @@ class RandomisedSampler:
         self.r_factor = _range("r_factor", r_factor, 0.5, 2.0)
         self.payload = _range("payload", payload, -0.5, 0.5)
         self._mass = EMSParams().mass
+        # own stream for draws without a given generator (the base sampler keeps its own)
+        self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5A3]))
 
     def __call__(self, rng: np.random.Generator | None = None) -> Scenario:
         """A scenario of the split with the drawn plant parameters (``rng``: the env's)."""
         sc = self.base(rng)
-        rng = rng if rng is not None else self.base._rng
+        rng = rng if rng is not None else self._rng
         params = dict(sc.params)
         params["R_factor"] = float(rng.uniform(*self.r_factor))
         params["payload"] = float(rng.uniform(*self.payload)) * self._mass

@@ -479,9 +479,7 @@ def train(args: Args) -> dict[str, Any]:
     ckpt.num_timesteps = model.num_timesteps
     finished = model.num_timesteps >= args.timesteps
     if finished:  # the final figures, after the last update
-        evalcb.num_timesteps = model.num_timesteps
-        evalcb._next = 0
-        evalcb._on_step()
+        evalcb.final(model.num_timesteps)
     ckpt.save()
     wall = time.perf_counter() - t_start
     run_path = out / "run.json"
