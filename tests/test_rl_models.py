@@ -85,3 +85,16 @@ def test_tiny_training_run_improves_its_val_figure(tmp_path):
                       out=str(out), progress=False, resume=True))
     assert more["timesteps"] >= 400_000 and len(more["parts"]) == 2
     assert more["parts"][1]["start_timesteps"] == summary["timesteps"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_off_policy_runs_train_and_load_the_safe_way(algo, tmp_path):
+    out = tmp_path / algo
+    train(Args(algo=algo, timesteps=3000, n_envs=8, batch_size=128, learning_starts=500,
+               gradient_steps=1, eval_freq=100_000, eval_episodes=2, out=str(out),
+               progress=False))
+    pol = make_policy(f"rl:{out / 'best'}")
+    a, _ = pol.predict(np.array([[0.015, 1.0, 10.0]]), episode_start=np.ones(1, bool))
+    assert a.shape == (1, 1) and -1 <= a[0, 0] <= 1
+    assert (out / "checkpoints").is_dir() and any((out / "checkpoints").glob("*replay*"))
