@@ -153,3 +153,20 @@ def test_dataset_generation_on_ray_equals_serial(local_ray, tmp_path):
     serial = generate(tmp_path / "serial", cfg, progress=False)
     on_ray = generate(tmp_path / "ray", cfg, progress=False, backend=RayBackend())
     assert on_ray["files"] == serial["files"] and on_ray["content_hash"] == serial["content_hash"]
+
+
+def test_rl_sweep_on_ray_equals_serial(local_ray, tmp_path):
+    """A training-run sweep on Ray: the same per-trial figures as serial."""
+    pytest.importorskip("stable_baselines3")
+    from training.rl.sweep import sweep, trials_of
+
+    fixed = {"algo": "ppo", "residual": "paper-ftc", "timesteps": "1024", "n_envs": "8",
+             "n_steps": "128", "batch_size": "256", "eval_freq": "1024", "eval_episodes": "1",
+             "checkpoint_freq": "1024"}
+    res = {}
+    for name, backend in (("serial", "serial"), ("ray", RayBackend())):
+        out = tmp_path / name
+        res[name] = sweep(out, trials_of(out, [0], {}, fixed), backend, progress=False)
+    strip = [{k: v for k, v in t.items() if k != "out"} for t in res["serial"]["trials"]]
+    assert strip == [{k: v for k, v in t.items() if k != "out"} for t in res["ray"]["trials"]]
+    assert res["serial"]["by_point"] == res["ray"]["by_point"]

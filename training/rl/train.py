@@ -479,6 +479,8 @@ def train(args: Args) -> dict[str, Any]:
     ckpt.num_timesteps = model.num_timesteps
     finished = model.num_timesteps >= args.timesteps
     if finished:  # the final figures, after the last update
+        if remaining <= 0:  # resumed at the end: learn() never set the callback up
+            evalcb.init_callback(model)
         evalcb.final(model.num_timesteps)
     ckpt.save()
     wall = time.perf_counter() - t_start
@@ -508,12 +510,16 @@ def main(argv: list[str] | None = None) -> int:
         from training.rl.goals import main as goals_main
 
         return goals_main(argv[1:])
+    if argv and argv[0] == "sweep":
+        from training.rl.sweep import main as sweep_main
+
+        return sweep_main(argv[1:])
     if argv and argv[0] == "figures":
         from training.rl.figures import main as figures_main
 
         return figures_main(argv[1:])
     if not argv or argv[0] not in ("train",):
-        print("usage: python -m training.rl {train,ship,goals,figures} [--help] ...",
+        print("usage: python -m training.rl {train,ship,goals,figures,sweep} [--help] ...",
               file=sys.stderr)
         return 2
     try:
