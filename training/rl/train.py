@@ -510,10 +510,6 @@ def main(argv: list[str] | None = None) -> int:
         from training.rl.goals import main as goals_main
 
         return goals_main(argv[1:])
-    if argv and argv[0] == "sweep":
-        from training.rl.sweep import main as sweep_main
-
-        return sweep_main(argv[1:])
     if argv and argv[0] == "figures":
         from training.rl.figures import main as figures_main
 
