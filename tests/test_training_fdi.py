@@ -343,19 +343,34 @@ def test_train_from_scratch_small(tmp_path):
     from training.fdi.train import Args, train
 
     root = tmp_path / "data"
-    generate(root, GenerateConfig({"train": 64, "val": 32, "test": 0}, chunk_size=32),
+    generate(root, GenerateConfig({"train": 160, "val": 64, "test": 0}, chunk_size=64),
              progress=False)
-    a = Args(data=str(root), out=str(tmp_path / "m"), model="mlp", hidden=32, epochs=4,
-             patience=4, mlp_rows_per_epoch=60_000, progress=False, threads=1)
+    a = Args(data=str(root), out=str(tmp_path / "m"), model="mlp", hidden=32, epochs=8,
+             patience=8, mlp_rows_per_epoch=100_000, progress=False, threads=1)
     cfg = train(a)
     first = cfg["best_val_loss"]
     b = load_detector(tmp_path / "m")
-    assert b.kind == "mlp" and cfg["epochs_run"] == 4
+    assert b.kind == "mlp" and cfg["epochs_run"] == 8
     import csv
 
     rows = list(csv.DictReader(open(tmp_path / "m" / "progress.csv")))
-    assert float(rows[-1]["val_loss"]) < float(rows[0]["val_loss"])  # it learned
-    assert cfg["tuning"]["val"]["detection_rate"] > 0.5
+    assert float(rows[-1]["train_loss"]) < float(rows[0]["train_loss"])
+    # it learned: on val, the trained detector (its rule tuned there) finds and isolates
+    # far more faults correctly than the same family untrained, tuned the same way
+    from training.fdi.decision import tune_rule
+    from training.fdi.train import _val_episodes
+
+    va = load_arrays(root, "val")
+    norm = Normaliser.fit(load_arrays(root, "train"))
+    torch.manual_seed(0)
+    _, untrained = tune_rule(_val_episodes(build_model("mlp", hidden=32), va, norm))
+
+    def right(v):
+        return (v["detection_rate"] or 0.0) * (v["correct_diagnosis_rate"] or 0.0)
+
+    trained = cfg["tuning"]["val"]
+    assert right(trained) > 0.5 and right(trained) > right(untrained["val"]) + 0.2, \
+        (trained, untrained["val"])
     # resume: two more epochs from the checkpoint, same arguments except epochs refused
     a2 = Args(**{**a.__dict__, "resume": True})
     cfg2 = train(a2)
