@@ -76,9 +76,9 @@ def tradeoff(out_dir: str | Path, pop_size: int = 60, n_gen: int = 200, seed: in
     t0 = time.perf_counter()
     tp = TradeoffProblem(problem)
     res = minimize(tp, make_algorithm(pop_size, 5), ("n_gen", n_gen), seed=seed, verbose=False)
-    opt = res.opt
-    X = np.asarray(opt.get("X"), dtype=float)
-    F = np.asarray(opt.get("F"), dtype=float)
+    opt = res.opt if res.opt is not None else res.pop  # None: no feasible design found
+    X = np.asarray(opt.get("X"), dtype=float).reshape(len(opt), -1)
+    F = np.asarray(opt.get("F"), dtype=float).reshape(len(opt), -1)
     feas = np.asarray(opt.get("CV"), dtype=float).reshape(-1) <= 0
     X, F = X[feas], F[feas]
     order = np.argsort(F[:, 0])
