@@ -1,4 +1,5 @@
-# rl-zoo3 hyperparameters for MaglevEMS-v0 (rl-zoo3 is not installed here: NOT run yet).
+# rl-zoo3 hyperparameters for MaglevEMS-v0 (pip install -c constraints.txt -e ".[zoo]";
+# run with rl_zoo3 2.9.2, tiny runs tested in tests/test_rl_zoo.py):
 #   python -m rl_zoo3.train --algo sac --env MaglevEMS-v0 --gym-packages maglev_gym \
 #     --conf-file training/rl/hyperparams/sac.yml
 MaglevEMS-v0:
