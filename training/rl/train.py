@@ -500,7 +500,8 @@ def train(args: Args) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry: ``train`` (this module) and ``ship`` (:mod:`training.rl.ship`)."""
+    """CLI entry: ``train`` (this module), ``ship``, ``goals``, ``figures`` (``sweep``, which
+    imports this module, is dispatched by ``training.rl.__main__``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "ship":
         from training.rl.ship import main as ship_main
@@ -510,10 +511,6 @@ def main(argv: list[str] | None = None) -> int:
         from training.rl.goals import main as goals_main
 
         return goals_main(argv[1:])
-    if argv and argv[0] == "sweep":
-        from training.rl.sweep import main as sweep_main
-
-        return sweep_main(argv[1:])
     if argv and argv[0] == "figures":
         from training.rl.figures import main as figures_main
 
