@@ -500,7 +500,8 @@ def train(args: Args) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry: ``train`` (this module) and ``ship`` (:mod:`training.rl.ship`)."""
+    """CLI entry: ``train`` (this module), ``ship``, ``goals``, ``figures`` (``sweep``, which
+    imports this module, is dispatched by ``training.rl.__main__``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "ship":
         from training.rl.ship import main as ship_main
