@@ -41,7 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from maglev_gym.evaluation.detection import episode_detection, roc_auc, summarise_detection
+from maglev_gym.evaluation.detection import (
+    episode_detection,
+    poisson_upper,
+    roc_auc,
+    summarise_detection,
+)
 from maglev_gym.io import write_json
 from maglev_gym.sensors import SensorSpec
 from training.fdi.dataset import SplitArrays, load_arrays
@@ -191,10 +196,7 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
             for s in sums:
                 events += int(s.metrics["false_alarms"])
                 lost += int(not s.metrics["survived"])
-                secs += float(s.metrics.get("duration", dur)) if "duration" in s.metrics \
-                    else dur
-        from maglev_gym.evaluation.detection import poisson_upper
-
+                secs += float(s.metrics["duration"])
         h = secs / 3600.0
         res[name] = {"episodes": n, "hours": h, "false_isolations": events,
                      "per_hour": events / h, "per_hour_upper95": poisson_upper(events, h),

@@ -42,6 +42,7 @@ from training.fdi.episodes import DataError
 from training.fdi.features import N_CLASSES, SENSORS, invalid_readings
 from training.fdi.inference import predict_episodes, save_detector
 from training.fdi.models import MODEL_KINDS, ModelError, build_model
+from training.fields import field_docs
 
 __all__ = ["Args", "train", "main"]
 
@@ -320,7 +321,7 @@ def _manifest_hash(root: str) -> str | None:
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m training.fdi train",
                                  description="Train a learned residual fault classifier.")
-    docs = _field_docs()
+    docs = field_docs(Args)
     for f in dataclasses.fields(Args):
         if f.name == "extra":
             continue
@@ -335,20 +336,6 @@ def _parser() -> argparse.ArgumentParser:
                 typ = int
             ap.add_argument(flag, type=typ or str, default=default, help=docs.get(f.name, ""))
     return ap
-
-
-def _field_docs() -> dict[str, str]:
-    import ast
-    import inspect
-
-    tree = ast.parse(inspect.getsource(Args))
-    body = tree.body[0].body
-    docs = {}
-    for a_, b_ in zip(body, body[1:], strict=False):
-        if isinstance(a_, ast.AnnAssign) and isinstance(b_, ast.Expr) and \
-                isinstance(getattr(b_, "value", None), ast.Constant):
-            docs[a_.target.id] = str(b_.value.value)
-    return docs
 
 
 def main(argv: Sequence[str] | None = None) -> int:

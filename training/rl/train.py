@@ -24,9 +24,7 @@ generator) and the model seed (torch, SB3).
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
 import json
 import platform
 import signal
@@ -39,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from maglev_gym.io import read_json_object, write_json
+from training.fields import field_docs
 
 __all__ = ["Args", "TrainError", "parse_args", "train", "main", "package_versions"]
 
@@ -141,18 +140,6 @@ class Args:
     """Show a progress bar."""
 
 
-def _field_docs() -> dict[str, str]:
-    """Each field's docstring (the string statement after it in the class body)."""
-    tree = ast.parse(inspect.getsource(Args))
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:], strict=False):
-        if (isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr)
-                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str)):
-            docs[a.target.id] = b.value.value
-    return docs
-
-
 def _pair(name: str, text: str) -> tuple[float, float]:
     try:
         a, b = (float(x) for x in text.split(","))
@@ -224,7 +211,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     """:class:`Args` from the command line (``--field-name value``; bools as flags)."""
     import argparse
 
-    docs = _field_docs()
+    docs = field_docs(Args)
     p = argparse.ArgumentParser(prog="python -m training.rl train",
                                 description="Train an SB3 policy on MaglevEMS-v0.")
     for f in dataclasses.fields(Args):
