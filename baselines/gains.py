@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object
 
 __all__ = [
@@ -87,7 +88,7 @@ decades beyond each side of the tuner's search bounds
 t_i 1e-4..1 s, G_p 0.1..100 T/m, k 1..100, tau 1e-3..1 s). The published gains
 (:data:`PAPER_GAINS`) lie well inside; a value outside (e.g. 1e300) is rejected."""
 
-class ControllerError(ValueError):
+class ControllerError(MaglevGymError, ValueError):
     """Invalid controller gains, configuration or controller file."""
 
 

@@ -47,6 +47,7 @@ import numpy as np
 from numba import njit
 
 from baselines.zoh import zoh
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.linear import published_matrices
 from maglev_gym.params import EMSParams
 
@@ -61,7 +62,7 @@ __all__ = [
 ]
 
 
-class KalmanError(ValueError):
+class KalmanError(MaglevGymError, ValueError):
     """Invalid Kalman filter configuration or input."""
 
 

@@ -18,6 +18,7 @@ from maglev_gym.config import (
     resolve_options,
 )
 from maglev_gym.engine import BatchEngine
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.functional import AUX_FIELDS, STATE_FIELDS
 from maglev_gym.info import build_info
 from maglev_gym.params import EMSParams, ParameterError
@@ -38,7 +39,7 @@ _T = AUX_FIELDS.index("t_next")
 _GAP = STATE_FIELDS.index("gap")
 
 
-class ActionError(ValueError):
+class ActionError(MaglevGymError, ValueError):
     """An action has the wrong shape, a non-real type or a non-finite value."""
 
 

@@ -81,6 +81,7 @@ import numpy as np
 
 from maglev_gym import fault_kernel as fk
 from maglev_gym._spec import is_real
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.rng import seed_state
 from maglev_gym.sensors import SENSOR_NAMES
 
@@ -109,7 +110,7 @@ __all__ = [
 ]
 
 
-class FaultError(ValueError):
+class FaultError(MaglevGymError, ValueError):
     """A fault specification is invalid, or a fault is used wrongly."""
 
 

@@ -15,10 +15,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from maglev_gym.errors import MaglevGymError
+
 __all__ = ["EquilibriumError", "flux_ideal", "flux_saturating", "equilibrium_current"]
 
 
-class EquilibriumError(ValueError):
+class EquilibriumError(MaglevGymError, ValueError):
     """The plant has no suspended equilibrium: no current lifts the load."""
 
 

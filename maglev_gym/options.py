@@ -18,11 +18,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from maglev_gym._spec import is_real
+from maglev_gym.errors import MaglevGymError
 
 __all__ = ["OptionsError", "InitialStateError", "INITIAL_STATE_KEYS", "check_initial_state"]
 
 
-class OptionsError(ValueError):
+class OptionsError(MaglevGymError, ValueError):
     """Reset options or env arguments are invalid."""
 
 

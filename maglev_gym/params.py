@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.magnet import equilibrium_current
 
 __all__ = [
@@ -34,7 +35,7 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
+class ParameterError(MaglevGymError, ValueError):
     """A physical parameter is outside its allowed range or unknown."""
 
 

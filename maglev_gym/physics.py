@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from maglev_gym import magnet
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.magnet import EquilibriumError
 from maglev_gym.params import KERNEL_FIELDS, PARAM_INDEX, EMSParams
 
@@ -78,7 +79,7 @@ __all__ = [
 STATE_NAMES = ("current", "velocity", "gap")
 
 
-class PhysicsError(ValueError):
+class PhysicsError(MaglevGymError, ValueError):
     """An argument of the batched physics functions has the wrong shape."""
 
 

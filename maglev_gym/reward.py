@@ -31,12 +31,13 @@ from typing import Any
 import numpy as np
 
 from maglev_gym._spec import spec_from_dict
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.functional import REWARD_FIELDS
 
 __all__ = ["RewardSpec", "RewardError"]
 
 
-class RewardError(ValueError):
+class RewardError(MaglevGymError, ValueError):
     """A reward or termination setting is invalid."""
 
 

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from maglev_gym._spec import spec_from_dict
+from maglev_gym.errors import MaglevGymError
 
 __all__ = ["SENSOR_NAMES", "SENSOR_UNITS", "SensorSpec", "SensorError"]
 
@@ -43,7 +44,7 @@ SENSOR_NAMES: tuple[str, ...] = ("gap", "flux", "current", "accel")
 SENSOR_UNITS: dict[str, str] = {"gap": "m", "flux": "T", "current": "A", "accel": "m/s^2"}
 
 
-class SensorError(ValueError):
+class SensorError(MaglevGymError, ValueError):
     """A sensor specification is invalid."""
 
 

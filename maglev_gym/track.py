@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from maglev_gym._spec import spec_from_dict
+from maglev_gym.errors import MaglevGymError
 
 __all__ = [
     "TrackSpec",
@@ -42,7 +43,7 @@ __all__ = [
 TRACK_MODES = ("none", "stochastic", "deterministic", "both")
 
 
-class TrackError(ValueError):
+class TrackError(MaglevGymError, ValueError):
     """A track specification is invalid."""
 
 

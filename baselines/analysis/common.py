@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.track import TrackSpec
 
 __all__ = [
@@ -21,7 +22,7 @@ DEFAULT_DETERMINISTIC_TRACK = TrackSpec(mode="deterministic")
 TWO_PI = 2.0 * math.pi
 
 
-class AnalysisError(ValueError):
+class AnalysisError(MaglevGymError, ValueError):
     """Bad argument to an analysis function."""
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object
 from maglev_gym.params import EMSParams
 
@@ -34,7 +35,7 @@ THRESHOLDS_PATH = Path(__file__).parent.with_name("data") / "fdi_thresholds.json
 """Default thresholds file (written by :mod:`baselines.calibrate_fdi`)."""
 
 
-class FDIError(ValueError):
+class FDIError(MaglevGymError, ValueError):
     """Invalid FDI configuration, thresholds or thresholds file."""
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
 from maglev_gym.evaluation.metrics import TRANSIENT
 from maglev_gym.evaluation.registry import make_policy
@@ -67,7 +68,7 @@ STOCHASTIC_KEYS: tuple[str, ...] = ("zddot_rms", "i_rms", "gap_rms")
 DETERMINISTIC_KEYS: tuple[str, ...] = ("gap_peak", "u_peak", "settling_time")
 
 
-class ReportError(ValueError):
+class ReportError(MaglevGymError, ValueError):
     """Bad argument to the report generator."""
 
 

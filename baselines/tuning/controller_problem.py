@@ -83,6 +83,7 @@ from pymoo.core.problem import Problem
 from baselines import analysis as an
 from baselines.analysis.requirements import check_noise_voltage
 from baselines.controllers import DISCRETISATIONS, GAIN_FIELDS, PAPER_GAINS, ClassicalGains
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec
@@ -153,7 +154,7 @@ PRESET_FALLBACK: dict[str, str] = {"spec": "no-inner-bandwidth"}
 design (the missed bound is then reported, never dropped silently)."""
 
 
-class TuningError(ValueError):
+class TuningError(MaglevGymError, ValueError):
     """Bad tuning configuration (bounds, preset, budget, checkpoint or output)."""
 
 

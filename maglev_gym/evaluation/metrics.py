@@ -90,6 +90,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
+
 __all__ = [
     "MetricsError",
     "TRANSIENT",
@@ -147,7 +149,7 @@ METRIC_KEYS: tuple[str, ...] = tuple(METRIC_UNITS)
 """Keys of :func:`episode_metrics`, in table order."""
 
 
-class MetricsError(ValueError):
+class MetricsError(MaglevGymError, ValueError):
     """Arrays of an episode have the wrong shape, or a bad metric argument."""
 
 

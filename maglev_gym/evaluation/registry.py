@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.evaluation.interfaces import Policy
 
 __all__ = [
@@ -50,7 +51,7 @@ __all__ = [
 ENTRY_POINT_GROUP = "maglev_gym.policies"
 
 
-class PolicyError(ValueError):
+class PolicyError(MaglevGymError, ValueError):
     """Unknown policy spec, unreadable policy file or a bad registration."""
 
 

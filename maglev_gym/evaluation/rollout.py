@@ -39,6 +39,7 @@ import numpy as np
 
 import maglev_gym  # noqa: F401  (registers MaglevEMS-v0)
 from maglev_gym.config import EpisodeConfig
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.evaluation.interfaces import Diagnoser, Policy, SignalProvider, as_diagnosis
 from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
@@ -49,7 +50,7 @@ __all__ = ["RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rol
 ENV_ID = "MaglevEMS-v0"
 
 
-class RolloutError(ValueError):
+class RolloutError(MaglevGymError, ValueError):
     """Bad rollout argument (seeds, scenario, env kwargs) or a misbehaving policy."""
 
 

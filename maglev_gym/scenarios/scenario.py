@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from maglev_gym._spec import is_real
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.faults import Fault, FaultError, IntermittentFault, check_faults, make_faults
 from maglev_gym.options import INITIAL_STATE_KEYS, InitialStateError, check_initial_state
 from maglev_gym.params import EMSParams, ParameterError
@@ -37,7 +38,7 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(MaglevGymError, ValueError):
     """A scenario is invalid, or an unknown scenario or split was requested."""
 
 

@@ -27,6 +27,8 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
+from maglev_gym.errors import MaglevGymError
+
 __all__ = ["BACKENDS", "RAY_INSTALL_HINT", "SweepError", "Backend", "SerialBackend",
            "RayBackend", "make_backend", "import_ray", "start_local_ray", "is_loopback"]
 
@@ -38,7 +40,7 @@ RAY_INSTALL_HINT = 'pip install -c constraints.txt -e ".[ray]"'
 _LOOPBACK = "127.0.0.1"
 
 
-class SweepError(ValueError):
+class SweepError(MaglevGymError, ValueError):
     """Bad sweep argument (backend, address, chunk size, work dir) or Ray missing."""
 
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
 from maglev_gym.scenarios import SPLIT_SEEDS, SPLITS, Scenario, ScenarioSampler
 from maglev_gym.scenarios.sampler import fault_severity
@@ -46,7 +47,7 @@ SPLIT_OFFSETS: dict[str, int] = {"train": 0, "val": 10_000_000, "test": 20_000_0
 """Env-seed offset of each split (disjoint ranges)."""
 
 
-class DataError(ValueError):
+class DataError(MaglevGymError, ValueError):
     """Bad dataset configuration or files."""
 
 

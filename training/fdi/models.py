@@ -24,6 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from maglev_gym.errors import MaglevGymError
 from training.fdi.features import FEATURES, N_CLASSES, SENSORS
 
 __all__ = ["MLPDetector", "TCNDetector", "GRUDetector", "build_model", "MODEL_KINDS",
@@ -32,7 +33,7 @@ __all__ = ["MLPDetector", "TCNDetector", "GRUDetector", "build_model", "MODEL_KI
 _NS, _NC = len(SENSORS), N_CLASSES
 
 
-class ModelError(ValueError):
+class ModelError(MaglevGymError, ValueError):
     """Bad model kind or hyperparameters."""
 
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
 
 __all__ = ["PipelineConfig", "Pipeline", "PipelineError", "GAP_SCALE", "FLUX_SCALE",
@@ -50,7 +51,7 @@ _CLIP = 5.0
 _U_PREV = 2  # the classical controller's state column of the applied voltage
 
 
-class PipelineError(ValueError):
+class PipelineError(MaglevGymError, ValueError):
     """Bad pipeline configuration or input (the message names the value and the range)."""
 
 

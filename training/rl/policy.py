@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import atomic_path, read_json_object, write_json
 from training.rl.pipeline import Pipeline, PipelineConfig
 
@@ -40,7 +41,7 @@ ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU
 """Activation names usable in ``model.json``."""
 
 
-class PolicyLoadError(ValueError):
+class PolicyLoadError(MaglevGymError, ValueError):
     """A policy directory or zip that cannot be loaded (names the file and the problem)."""
 
 

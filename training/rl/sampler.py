@@ -15,13 +15,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
 from maglev_gym.scenarios import Scenario, ScenarioSampler
 
 __all__ = ["RandomisedSampler", "SamplerError"]
 
 
-class SamplerError(ValueError):
+class SamplerError(MaglevGymError, ValueError):
     """Bad randomisation range."""
 
 

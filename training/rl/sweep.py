@@ -40,12 +40,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object, write_json
 
 __all__ = ["Trial", "trials_of", "run_trial", "sweep", "main", "SweepArgsError"]
 
 
-class SweepArgsError(ValueError):
+class SweepArgsError(MaglevGymError, ValueError):
     """Bad sweep arguments (the message names the value and what is allowed)."""
 
 

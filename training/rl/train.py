@@ -36,13 +36,14 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object, write_json
 from training.fields import field_docs
 
 __all__ = ["Args", "TrainError", "parse_args", "train", "main", "package_versions"]
 
 
-class TrainError(ValueError):
+class TrainError(MaglevGymError, ValueError):
     """A bad training argument (names the value and the allowed range)."""
 
 

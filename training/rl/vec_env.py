@@ -28,6 +28,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices
 
 import maglev_gym  # noqa: F401  (registers MaglevEMS-v0)
+from maglev_gym.errors import MaglevGymError
 
 __all__ = ["MaglevSB3VecEnv", "make_sb3_vec_env", "VecEnvError"]
 
@@ -35,7 +36,7 @@ PER_ENV_ATTRS = ("configs",)
 """Vector-env attributes with one entry per sub-env (``get_attr`` returns entry ``i``)."""
 
 
-class VecEnvError(ValueError):
+class VecEnvError(MaglevGymError, ValueError):
     """Bad argument to the SB3 adapter (env id, n_envs, seed, indices, attribute)."""
 
 
