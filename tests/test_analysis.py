@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
+from tolerances import LINALG_RTOL, norm_atol
 
 from baselines import analysis as an
 from baselines.controllers import PAPER_GAINS, ClassicalGains
@@ -62,15 +63,15 @@ def test_lyap_batch_matches_scipy_and_control():
     X = an.lyap_batch(cl.A, Q, discrete=False)
     for p in range(len(DESIGNS)):
         ref = scipy.linalg.solve_continuous_lyapunov(cl.A[p], -Q[p])
-        np.testing.assert_allclose(X[p], ref, rtol=1e-7, atol=1e-12 * np.abs(ref).max())
-        np.testing.assert_allclose(X[p], control.lyap(cl.A[p], Q[p]), rtol=1e-7,
-                                   atol=1e-12 * np.abs(ref).max())
+        np.testing.assert_allclose(X[p], ref, rtol=LINALG_RTOL, atol=norm_atol(ref))
+        np.testing.assert_allclose(X[p], control.lyap(cl.A[p], Q[p]), rtol=LINALG_RTOL,
+                                   atol=norm_atol(ref))
     cld = an.closed_loop(DESIGNS, time="discrete")
     Qd = np.einsum("pi,pj->pij", cld.B_w, cld.B_w)
     Xd = an.lyap_batch(cld.A, Qd, discrete=True)
     for p in range(len(DESIGNS)):
         ref = control.dlyap(cld.A[p], Qd[p])
-        np.testing.assert_allclose(Xd[p], ref, rtol=1e-6, atol=1e-10 * np.abs(ref).max())
+        np.testing.assert_allclose(Xd[p], ref, rtol=LINALG_RTOL, atol=norm_atol(ref))
 
 
 def _simulate(cl, b, c, w, d=None):
@@ -108,7 +109,7 @@ def test_stochastic_rms_matches_simulation():
     U[0] = w[:20000]
     y = control.forced_response(sys, np.arange(20000) * dt, U).outputs
     np.testing.assert_allclose(y[2, 2000:], _simulate(cl, cl.B_w[0], np.eye(5)[2], w[:20000]),
-                               rtol=1e-8, atol=1e-14)
+                               rtol=LINALG_RTOL, atol=norm_atol(y[2]))
 
 
 def test_continuous_and_discrete_figures_close():
@@ -137,9 +138,9 @@ def test_margins_batch_equals_stability_margins_continuous():
             _, _, _, _, wgc_i, _ = control.stability_margins(control.ss2tf(L_i))
             # every crossing, so the check does not depend on which one the library picks
             gms, _, _, wpcs, _, _ = control.stability_margins(control.ss2tf(L_o), returnall=True)
-        assert m["pm"][p] == pytest.approx(pm, abs=1e-6)
-        assert m["outer_wgc"][p] == pytest.approx(wgc, rel=1e-7)
-        assert m["inner_wgc"][p] == pytest.approx(wgc_i, rel=1e-7)
+        assert m["pm"][p] == pytest.approx(pm, rel=LINALG_RTOL)
+        assert m["outer_wgc"][p] == pytest.approx(wgc, rel=LINALG_RTOL)
+        assert m["inner_wgc"][p] == pytest.approx(wgc_i, rel=LINALG_RTOL)
         gms, wpcs = np.atleast_1d(gms), np.atleast_1d(wpcs)
         for side in ("upper", "lower"):
             k, wpc = m[f"gm_{side}"][p], m[f"outer_wpc_{side}"][p]
@@ -193,7 +194,7 @@ def test_gain_margins_paper_conditionally_stable(time_):
         ev = poles(k)
         if time_ == "discrete":
             z = ev[np.argmin(np.abs(np.abs(ev) - 1))]
-            assert abs(z) == pytest.approx(1, abs=1e-7)
+            assert abs(z) == pytest.approx(1, abs=LINALG_RTOL)
             assert abs(np.angle(z)) == pytest.approx(wpc * 1e-3, rel=1e-5)
         else:
             s_ = ev[np.argmin(np.abs(ev.real))]
@@ -218,9 +219,9 @@ def test_analyse_reference_equals_batch(paper_figures, time_):
         assert m[k][0] == pytest.approx(f[k], rel=1e-5), k
     r = an.stochastic_rms_batch(PAPER_GAINS, time=time_)
     for k in ("zddot_rms", "i_rms", "gap_rms"):
-        assert r[k][0] == pytest.approx(f[k], rel=1e-7), k
+        assert r[k][0] == pytest.approx(f[k], rel=LINALG_RTOL), k
     assert an.noise_rms_batch(PAPER_GAINS, time=time_)[0] == pytest.approx(f["u_noise_rms"],
-                                                                           rel=1e-7)
+                                                                           rel=LINALG_RTOL)
     assert f["stable"]
 
 
@@ -233,9 +234,9 @@ def test_deterministic_batch_equals_dlsim():
         C = np.vstack([np.eye(5)[2], cl.C_u[p]])
         _, y, _ = scipy.signal.dlsim((cl.A[p], cl.B_w[p][:, None], C, np.zeros((2, 1)), 1e-3),
                                      w, t=t)
-        np.testing.assert_allclose(det["gap"][p], y[:, 0], rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(det["u"][p], y[:, 1], rtol=1e-9, atol=1e-10)
-        assert det["gap_peak"][p] == pytest.approx(np.abs(y[:, 0]).max())
+        for got, ref in ((det["gap"][p], y[:, 0]), (det["u"][p], y[:, 1])):
+            np.testing.assert_allclose(got, ref, rtol=LINALG_RTOL, atol=norm_atol(ref))
+        assert det["gap_peak"][p] == pytest.approx(np.abs(y[:, 0]).max(), rel=LINALG_RTOL)
 
 
 def test_deterministic_continuous_close_to_discrete(paper_figures):

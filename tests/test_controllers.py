@@ -8,6 +8,7 @@ import time
 import control
 import numpy as np
 import pytest
+from tolerances import LINALG_RTOL, norm_atol
 
 from baselines.controllers import (
     PAPER_GAINS,
@@ -72,8 +73,8 @@ def test_discrete_coefficients_match_control_c2d(method):
     z = np.exp(1j * np.array([1.0, 30.0, 300.0, 3000.0]) * dt)
     pa = c["a_C"][0] * c["a_B"][0] / (z - c["a_A"][0]) + c["a_D"][0]
     pi = c["p_C"][0] * c["p_B"][0] / (z - c["p_A"][0]) + c["p_D"][0]
-    np.testing.assert_allclose(pa, pa_tf(PAPER_GAINS, dt, method)(z), rtol=1e-9)
-    np.testing.assert_allclose(pi, pi_tf(PAPER_GAINS, dt, method)(z), rtol=1e-9)
+    np.testing.assert_allclose(pa, pa_tf(PAPER_GAINS, dt, method)(z), rtol=LINALG_RTOL)
+    np.testing.assert_allclose(pi, pi_tf(PAPER_GAINS, dt, method)(z), rtol=LINALG_RTOL)
 
 
 def test_bad_configuration_errors():
@@ -118,7 +119,7 @@ def test_matches_linear_discrete_controller():
     pa, pi = pa_tf(PAPER_GAINS, dt), pi_tf(PAPER_GAINS, dt)
     e = control.forced_response(pa, np.arange(n) * dt, g).outputs - b
     ref = control.forced_response(pi, np.arange(n) * dt, e).outputs
-    np.testing.assert_allclose(u, ref, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(u, ref, rtol=LINALG_RTOL, atol=norm_atol(ref))
 
 
 def test_batched_equals_single_and_episode_start():

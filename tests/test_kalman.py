@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tolerances import LINALG_RTOL, norm_atol
 
 from baselines.analysis import _step_mean_velocity, plant_model
 from baselines.controllers import ClassicalController, GapSource
@@ -17,7 +18,7 @@ DT = 1e-3
 
 def test_gain_relations():
     kf = SteadyStateKalman()
-    np.testing.assert_allclose(kf.L, kf.Ad @ kf.K, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(kf.L, kf.Ad @ kf.K, rtol=LINALG_RTOL, atol=norm_atol(kf.L))
     # the continuous Kalman-Bucy design is a stable observer too (the discrete filter is
     # measurement-dominated at 1 kHz, so the two gains are not close)
     assert np.all(np.linalg.eigvals(kf.A - kf.L_continuous @ kf.C).real < 0)

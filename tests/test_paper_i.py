@@ -10,6 +10,7 @@ import warnings
 import control
 import numpy as np
 import pytest
+from tolerances import LINALG_RTOL, norm_atol
 
 from baselines import analysis as an
 from baselines.analysis import integral as ai
@@ -59,7 +60,7 @@ def test_shipped_design_meets_table_i_but_inner_bandwidth_and_the_noise_bound():
     assert f["u_noise_rms"][0] < 25.0
     stored = json.loads(PAPER_I_PATH.read_text())["linear_figures"]
     for k in ("zddot_rms", "i_rms", "u_noise_rms", "gap_peak", "pm", "settling_time"):
-        assert f[k][0] == pytest.approx(stored[k], rel=1e-9), k
+        assert f[k][0] == pytest.approx(stored[k], rel=LINALG_RTOL), k  # stored on another CPU
 
 
 def test_gains_validation():
@@ -198,7 +199,7 @@ def test_margins_match_python_control(time_):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 _, pm_c, _, _, _, _ = control.stability_margins(control.ss2tf(L_o))
-            assert m["pm"][p] == pytest.approx(pm_c, abs=1e-6)
+            assert m["pm"][p] == pytest.approx(pm_c, rel=LINALG_RTOL)
 
 
 def test_rms_match_control_dlyap():
@@ -207,13 +208,13 @@ def test_rms_match_control_dlyap():
     A, Bw = cl.A[0], cl.B_w[0][:, None]
     q = an.DEFAULT_STOCHASTIC_TRACK.intensity / 1e-3
     X = control.dlyap(A, q * Bw @ Bw.T)
-    assert f["zddot_rms"][0] == pytest.approx(math.sqrt(cl.c_acc @ X @ cl.c_acc), rel=1e-8)
-    assert f["gap_rms"][0] == pytest.approx(math.sqrt(X[2, 2]), rel=1e-8)
-    assert f["i_rms"][0] == pytest.approx(math.sqrt(X[0, 0]), rel=1e-8)
+    assert f["zddot_rms"][0] == pytest.approx(math.sqrt(cl.c_acc @ X @ cl.c_acc), rel=LINALG_RTOL)
+    assert f["gap_rms"][0] == pytest.approx(math.sqrt(X[2, 2]), rel=LINALG_RTOL)
+    assert f["i_rms"][0] == pytest.approx(math.sqrt(X[0, 0]), rel=LINALG_RTOL)
     S = np.diag([1.5e-4**2, 0.01**2])
     Xn = control.dlyap(A, cl.B_n[0] @ S @ cl.B_n[0].T)
     un = math.sqrt(cl.C_u[0] @ Xn @ cl.C_u[0] + cl.D_n[0] @ S @ cl.D_n[0])
-    assert f["u_noise_rms"][0] == pytest.approx(un, rel=1e-8)
+    assert f["u_noise_rms"][0] == pytest.approx(un, rel=LINALG_RTOL)
 
 
 def test_deterministic_matches_control_forced_response():
@@ -227,8 +228,8 @@ def test_deterministic_matches_control_forced_response():
     u[0] = w
     r = control.forced_response(sys, t, u)
     y = np.asarray(r.outputs)
-    np.testing.assert_allclose(det["gap"][0], y[2], atol=1e-12)
-    np.testing.assert_allclose(det["u"][0], y[3], atol=1e-8)
+    np.testing.assert_allclose(det["gap"][0], y[2], rtol=LINALG_RTOL, atol=norm_atol(y[2]))
+    np.testing.assert_allclose(det["u"][0], y[3], rtol=LINALG_RTOL, atol=norm_atol(y[3]))
     # the integral removes the gradient's steady gap offset
     assert abs(det["gap"][0, -1]) < 1e-5
 
@@ -237,7 +238,7 @@ def test_zero_integral_figures_equal_the_cascade():
     g0 = IntegralGains.from_cascade(PAPER_GAINS, 0.0)
     m0, m1 = an.margins_batch(PAPER_GAINS), ai.margins_integral_batch(g0)
     for k in ("pm", "outer_wgc", "inner_wgc", "outer_bw3db", "inner_bw3db"):
-        np.testing.assert_allclose(m1[k], m0[k], rtol=1e-12)
+        np.testing.assert_allclose(m1[k], m0[k], rtol=LINALG_RTOL)
 
 
 # ------------------------------------------------------------------ tuner

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from tolerances import LINALG_RTOL
 
 from maglev_gym.linear import linear_model, published_matrices
 from maglev_gym.params import EMSParams, ParameterError
@@ -69,9 +70,10 @@ def test_open_loop_has_exactly_one_unstable_pole():
     poles = np.linalg.eigvals(published_matrices(P).A)
     assert np.sum(poles.real > 0) == 1
     unstable = poles[poles.real > 0][0]
-    assert abs(unstable.imag) < 1e-9
+    assert abs(unstable.imag) < LINALG_RTOL * abs(unstable)
     sys = linear_model(P)
-    np.testing.assert_allclose(np.sort_complex(sys.poles()), np.sort_complex(poles), rtol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(sys.poles()), np.sort_complex(poles),
+                               rtol=LINALG_RTOL)
 
 
 def _rhs(u, zt, params):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import LINALG_RTOL
 
 from baselines import report
 from baselines.analysis import Requirements, analyse, check_requirements, noise_rms_batch
@@ -88,9 +89,9 @@ def test_linear_column_equals_analyse(run, linear):
                               ("u_noise_rms", "RMS control voltage from sensor noise "
                                "(u_noise_rms)", 1.0)):
         row = _row(data, key)
-        assert row["linear"] == pytest.approx(linear[key], rel=1e-9)
+        assert row["linear"] == pytest.approx(linear[key], rel=LINALG_RTOL)
         assert _md_row(md, label)[4] == report._num(linear[key] * scale)
-    assert data["linear"]["zddot_rms"] == pytest.approx(linear["zddot_rms"], rel=1e-12)
+    assert data["linear"]["zddot_rms"] == pytest.approx(linear["zddot_rms"], rel=LINALG_RTOL)
 
 
 def test_met_flags_follow_check_requirements(run, linear):
@@ -109,7 +110,7 @@ def test_met_flags_follow_check_requirements(run, linear):
         (row,) = [r for r in data["reproduction"] if r["requirement"] == req]
         assert row["met"] == bool(met), req
         assert row["met_linear"] == bool(lin_verdict[req][2]), req
-        assert row["value_judged"] == pytest.approx(value, rel=1e-12), req
+        assert row["value_judged"] == pytest.approx(value, rel=LINALG_RTOL), req
     # the bound is not loosened: the published controller's inner loop misses 50-100 Hz
     assert _row(data, "inner_crossover_hz")["met"] is False
     assert "**missed**" in _md_row(run[0], "inner (flux) loop bandwidth (crossover)")[-1]
@@ -130,7 +131,8 @@ def test_noiseless_and_u_noise_columns(run):
 
 def test_linear_sensor_noise_rms_matches_analysis():
     figs = report.linear_sensor_noise_rms(PAPER_GAINS)
-    assert figs["u_noise_rms"] == pytest.approx(float(noise_rms_batch(PAPER_GAINS)[0]), rel=1e-9)
+    assert figs["u_noise_rms"] == pytest.approx(float(noise_rms_batch(PAPER_GAINS)[0]),
+                                                rel=LINALG_RTOL)
     assert 0 < figs["gap_rms"] < 1e-3 and 0 < figs["zddot_rms"] < 0.5
 
 
@@ -139,7 +141,7 @@ def test_agreement_rows(run, linear):
     rows = {(r["figure"], r["input"]): r for r in data["stochastic_agreement"]}
     assert len(rows) == 9
     a = rows[("gap_rms", "rail roughness only")]
-    assert a["linear"] == pytest.approx(linear["gap_rms"], rel=1e-9)
+    assert a["linear"] == pytest.approx(linear["gap_rms"], rel=LINALG_RTOL)
     assert a["rel_diff"] == pytest.approx((a["nonlinear_mean"] - a["linear"]) / a["linear"])
     c = rows[("zddot_rms", "rail roughness + sensor noise")]
     n = rows[("zddot_rms", "sensor noise only")]

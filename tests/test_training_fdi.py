@@ -314,7 +314,16 @@ def test_shipped_model_loads_safely_and_reproduces_its_card():
     assert card["train_wall_s"] < 20 * 60  # trains within the 20-minute budget
     p = make_policy("clf-ftc")
     assert isinstance(p, ClassifierFTC) and policy_label("clf-ftc") == "clf-ftc"
-    assert reproduce(SHIPPED) == card["reproduce"]
+    # torch and the Kalman gains (a Riccati solve) differ in their last digits between CPUs,
+    # which can move a threshold crossing by one sample: the first alarm within one sample,
+    # the isolated sensor and the survival exactly
+    got = reproduce(SHIPPED)
+    assert sorted(got) == sorted(card["reproduce"])
+    for sc, rows in card["reproduce"].items():
+        for (alarm, isolated, survived), (g_alarm, g_isolated, g_survived) in zip(
+                rows, got[sc], strict=True):
+            assert (g_alarm == -1) == (alarm == -1) and abs(g_alarm - alarm) <= 1, sc
+            assert (g_isolated, g_survived) == (isolated, survived), sc
     figs = card["test_split"]["figures"]
     learned = figs[next(k for k in figs if k != "voting")]
     assert learned["correct_diagnosis_rate"] >= figs["voting"]["correct_diagnosis_rate"]

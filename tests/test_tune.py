@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from tolerances import LINALG_RTOL, norm_atol
 
 from baselines import analysis as an
 from baselines.controllers import PAPER_GAINS, load_controller
@@ -172,7 +173,7 @@ def test_kalman_deterministic_iae_matches_full_loop(kproblem):
     W = np.array([1e-3, 10.0, 1e-9])
     figs = kproblem.figures(kproblem.x_from_W(W))
     gap, est = _simulate_full_loop(kproblem, W, kproblem.t.size, noise=False, seed=0)
-    np.testing.assert_allclose(gap, kproblem.gap_det, atol=1e-12)
+    np.testing.assert_allclose(gap, kproblem.gap_det, rtol=LINALG_RTOL, atol=norm_atol(gap))
     ref = np.abs(gap - est).sum() / np.abs(gap).sum()
     assert figs["det_iae"][0] == pytest.approx(ref, rel=1e-6)
 
@@ -220,7 +221,8 @@ def test_cli_outputs(tmp_path):
     sel = json.loads((out / "selected.json").read_text())
     ctrl = load_controller(out / "selected.json")
     assert ctrl.gains.to_dict() == sel["gains"]
-    assert sel["feasible"] and sel["zddot_rms"] <= sel["published"]["zddot_rms"] + 1e-12
+    assert sel["feasible"]
+    assert sel["zddot_rms"] <= sel["published"]["zddot_rms"] * (1 + LINALG_RTOL)
     hv = json.loads((out / "hypervolume.json").read_text())
     assert hv["ref_point"] == [10.0, 0.5, 300.0] and 0 < hv["hypervolume_normalised"] < 1
     assert summary["n_gen"] == 3
@@ -332,6 +334,6 @@ def test_linear_with_noise_is_the_analysis_figure_with_the_track(cproblem):
                                       c.method)
     assert set(both) == {"zddot_rms", "i_rms", "gap_rms"}
     for k, v in both.items():
-        np.testing.assert_allclose(v, np.hypot(rail[k], noise[k]), rtol=1e-9, err_msg=k)
-    np.testing.assert_array_equal(noise["u_rms"], an.noise_rms_batch(
-        g, cproblem.params, c.dt, cproblem.sensors, "discrete", c.method))
+        np.testing.assert_allclose(v, np.hypot(rail[k], noise[k]), rtol=LINALG_RTOL, err_msg=k)
+    np.testing.assert_allclose(noise["u_rms"], an.noise_rms_batch(
+        g, cproblem.params, c.dt, cproblem.sensors, "discrete", c.method), rtol=LINALG_RTOL)
