@@ -163,7 +163,10 @@ def test_cli_json(tmp_path, capsys):
     (data,) = json.loads(path.read_text())  # strict JSON (NaN written as null), a list
     assert data["policy"] == "paper" and data["scenario"] == "nominal-rough"
     assert data["seeds"] == [0, 1]
-    assert set(METRIC_KEYS) | {"n_seeds"} == set(data["metrics"])
+    assert set(METRIC_KEYS) | {"n_seeds", "n_per_figure"} == set(data["metrics"])
+    assert set(data["metrics"]["n_per_figure"]) == set(METRIC_KEYS)
+    n = data["metrics"]["n_per_figure"]
+    assert n["zddot_rms"] == 2 and n["settling_time"] == 0  # no gradient: no settling time
     assert data["metrics"]["n_seeds"] == 2 and data["metrics"]["survived"] == 1.0
     assert data["metrics"]["settling_time"] is None
     assert [r["seed"] for r in data["per_seed"]] == [0, 1]

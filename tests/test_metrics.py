@@ -186,3 +186,88 @@ def test_settling_instants_is_the_one_rule():
     assert inst[2] == np.inf and inst[3] == np.inf
     for row, want in zip(dev, (0.3 - 0.05, 0.0, np.inf, np.inf), strict=True):
         assert m.settling_time(t, row, 0.05) == pytest.approx(want)
+
+
+# ------------------------------------------------------------ not reached
+def _lost_at(t_lost: float, **kw) -> FakeRecord:
+    """An FDI episode terminated at ``t_lost`` that never alarmed or isolated."""
+    t = _t(t_lost)
+    return _record(t=t, alarm=np.zeros(t.size, bool), isolated=np.full(t.size, -1),
+                   truncated=False, terminated=True, **kw)
+
+
+def test_episode_lost_before_the_onset_has_no_fault_figures():
+    """Lost at 0.2 s, fault at 2 s: the fault figures were never reached (not True, not 0)."""
+    out = m.episode_metrics(_lost_at(0.2, fault_onset=2.0, fault_sensors=(0,)))
+    assert out["isolation_correct"] is None and out["false_alarms"] is None
+    assert math.isnan(out["detection_delay"]) and out["survived"] is False
+    assert math.isnan(out["zddot_rms"])  # before the RMS window too
+    # lost after the onset: the figures exist (nothing isolated: wrong, no alarm: missed)
+    after = m.episode_metrics(_lost_at(2.5, fault_onset=2.0, fault_sensors=(0,)))
+    assert after["isolation_correct"] is False and after["false_alarms"] == 0
+    assert math.isnan(after["detection_delay"])
+    # a full-length episode whose fault would start after its end is a fault-free episode
+    full = m.episode_metrics(_record(t=_t(1.0), alarm=np.zeros(1001, bool),
+                                     isolated=np.full(1001, -1), fault_onset=2.0,
+                                     fault_sensors=(0,)))
+    assert full["isolation_correct"] is True and full["false_alarms"] == 0
+    # a fault-free scenario's lost episode: its window is the episode, the figures exist
+    free = m.episode_metrics(_lost_at(0.2))
+    assert free["isolation_correct"] is True and free["false_alarms"] == 0
+
+
+def test_episode_lost_before_the_gradient_has_no_settling_time():
+    assert math.isnan(m.episode_metrics(_lost_at(0.2, gradient_start=0.5))["settling_time"])
+    assert m.episode_metrics(_lost_at(0.8, gradient_start=0.5,
+                                      gap=np.full(801, 0.03)))["settling_time"] == math.inf
+
+
+def test_streaming_agrees_on_not_reached():
+    recs = [_lost_at(0.2, fault_onset=2.0, fault_sensors=(0,), gradient_start=0.5),
+            _lost_at(2.5, fault_onset=2.0, fault_sensors=(0,))]
+    keys = ("G_o", "I_eq", "u_o", "gradient_start", "fault_onset", "fault_sensors")
+    for r in recs:
+        sm = m.StreamingMetrics([{k: getattr(r, k) for k in keys}], diagnoser=True)
+        for k in range(r.t.size):
+            sm.add(np.ones(1, bool), r.t[k:k + 1], r.gap[k:k + 1], r.zddot[k:k + 1],
+                   r.current[k:k + 1], r.voltage[k:k + 1], r.alarm[k:k + 1],
+                   r.isolated[k:k + 1])
+        got, want = sm.result(0, True, False), m.episode_metrics(r)
+        for key in ("isolation_correct", "false_alarms", "detection_delay", "settling_time"):
+            assert (got[key] is None) == (want[key] is None), key
+            if want[key] is not None:
+                assert got[key] == pytest.approx(want[key], nan_ok=True), key
+
+
+def test_aggregate_states_its_denominators():
+    rows = [m.episode_metrics(_lost_at(0.2, fault_onset=2.0, fault_sensors=(0,))),
+            m.episode_metrics(_lost_at(2.5, fault_onset=2.0, fault_sensors=(0,))),
+            m.episode_metrics(_record(t=_t(3.0), alarm=_t(3.0) >= 2.01,
+                                      isolated=np.where(_t(3.0) >= 2.01, 0, -1),
+                                      fault_onset=2.0, fault_sensors=(0,)))]
+    a = m.aggregate(rows)
+    n = a["n_per_figure"]
+    assert a["n_seeds"] == 3 and set(n) == set(m.METRIC_KEYS)
+    # isolation over the two episodes that reached the fault: one right, one wrong
+    assert a["isolation_correct"] == pytest.approx(0.5) and n["isolation_correct"] == 2
+    assert a["false_alarms"] == 0.0 and n["false_alarms"] == 2
+    assert a["detection_delay"] == pytest.approx(0.01) and n["detection_delay"] == 1
+    assert n["zddot_rms"] == 2 and n["survived"] == 3  # RMS over those with a window
+    ci = m.confidence_intervals(rows)
+    assert all(ci[k]["n"] == n[k] for k in ci if ci[k] is not None)
+
+
+def test_tables_print_the_denominator_below_the_episode_count():
+    from maglev_gym.evaluation.evaluate import format_table
+    from maglev_gym.evaluation.leaderboard import _cell
+
+    metrics = {"zddot_rms": 0.25, "survived": 0.5, "isolation_correct": None,
+               "n_seeds": 4,
+               "n_per_figure": {"zddot_rms": 2, "survived": 4, "isolation_correct": 0}}
+    table = format_table([{"scenario": "s", "policy": "p", "metrics": metrics}])
+    row = table.splitlines()[-1].split()
+    assert "0.25" in row and "(2)" in row and row[row.index("0.25") + 1] == "(2)"
+    assert "0.50" in row and row[row.index("0.50") + 1] != "(4)"
+    fig = {"mean": 0.25, "low": 0.2, "high": 0.3, "n": 2}
+    assert _cell(fig, 1.0, 4).endswith(" (2)") and not _cell(fig, 1.0, 2).endswith(")")
+    assert _cell(None, 1.0, 4) == "-"

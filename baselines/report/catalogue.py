@@ -33,9 +33,13 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
         for key, _, sc in _CAT_KEYS:
             v = m.get(key)
             if key in ("survived", "isolation_correct"):
-                cells.append("-" if v is None else f"{v:.2f}")
+                cell = "-" if v is None else f"{v:.2f}"
             else:
-                cells.append(_num(None if v is None else v * sc))
+                cell = _num(None if v is None else v * sc)
+            n_key = m.get("n_per_figure", {}).get(key)
+            if cell != "-" and n_key is not None and n_key < m["n_seeds"]:
+                cell += f" ({n_key})"  # the mean of fewer than all seeds
+            cells.append(cell)
         body.append(cells)
     n = results[0]["metrics"]["n_seeds"] if results else 0
     lines = [
@@ -44,7 +48,8 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
         f"Means over seeds 0..{n - 1} (`baselines.evaluate.evaluate`, definitions in "
         "`maglev_gym.evaluation.metrics`; RMS after the start-up transient; survived and "
         "isolation_correct are fractions of seeds; detection_delay is the mean over the "
-        "seeds where the alarm sounded, '-' when it never did or there is no FDI). "
+        "seeds where the alarm sounded, '-' when it never did or there is no FDI; "
+        "`mean (n)`: only n seeds stand behind the mean, the others lost before its window). "
         "Environment defaults (sensor noise on). Fault-free rows: seeds 0..127 are the FDI's "
         "calibration seeds, so their false-alarm figures are in-sample (see table 3 for "
         "fresh seeds).",

@@ -46,7 +46,8 @@ settled, missed) prints ``-``, as the JSON stores ``null``. Progress goes to std
       "seeds": [0, 1, 2],
       "transient": 0.5,                 # [s]
       "env_kwargs": {},
-      "metrics": {...},                 # means, metrics.aggregate (SI units)
+      "metrics": {...},                 # means, metrics.aggregate (SI units), with "n_seeds"
+                                        # and "n_per_figure": {key: episodes behind its mean}
       "ci95": {"zddot_rms": {"mean", "low", "high", "n"}, ...},   # across episodes
       "classification": {...} | null,   # per-step FDI figures, classification module
       "per_seed": [{"seed": 0, "scenario": ..., ...metrics..., "termination_reason": str}]
@@ -196,11 +197,22 @@ def _fmt(key: str, value: Any) -> str:
     return str(value)
 
 
+def _cell(key: str, metrics: dict[str, Any]) -> str:
+    """``_fmt`` of a mean, with ``(n)`` when fewer than all episodes stand behind it."""
+    text = _fmt(key, metrics.get(key))
+    n = metrics.get("n_per_figure", {}).get(key)
+    if text != "-" and n is not None and n < metrics["n_seeds"]:
+        text += f" ({n})"
+    return text
+
+
 def format_table(results: Sequence[dict[str, Any]]) -> str:
-    """Plain-text table: one row per result, columns scenario, policy, metric means (units)."""
+    """Plain-text table: one row per result, columns scenario, policy, metric means (units);
+    ``mean (n)`` where only ``n`` of the result's episodes stand behind a mean (the rest
+    lost before the figure's window, or without the figure)."""
     head = ["scenario", "policy"] + [_head(k) for k in METRIC_KEYS] + ["n"]
     rows = [[r["scenario"], r["policy"]]
-            + [_fmt(k, r["metrics"].get(k)) for k in METRIC_KEYS]
+            + [_cell(k, r["metrics"]) for k in METRIC_KEYS]
             + [str(r["metrics"]["n_seeds"])] for r in results]
     widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
               for i, h in enumerate(head)]

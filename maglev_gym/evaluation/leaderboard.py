@@ -128,7 +128,9 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
             "catalogue_scenarios": names, "catalogue": catalogue, "test": test}
 
 
-def _cell(fig: dict[str, Any] | None, scale: float) -> str:
+def _cell(fig: dict[str, Any] | None, scale: float, episodes: int) -> str:
+    """``mean [low, high]``, with ``(n)`` when only ``n`` of the part's ``episodes``
+    stand behind the figure; ``-`` where it does not exist."""
     if fig is None or fig["mean"] is None or (isinstance(fig["mean"], float)
                                               and math.isnan(fig["mean"])):
         return "-"
@@ -136,7 +138,9 @@ def _cell(fig: dict[str, Any] | None, scale: float) -> str:
                  for k in ("mean", "low", "high"))
     if not math.isfinite(m):
         return "-"
-    return f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
+    n = fig.get("n")
+    return f"{m:.3g} [{lo:.3g}, {hi:.3g}]" + (f" ({n})" if n is not None and n < episodes
+                                              else "")
 
 
 def format_markdown(board: dict[str, Any]) -> str:
@@ -146,14 +150,17 @@ def format_markdown(board: dict[str, Any]) -> str:
                                       f"scenarios x {len(board['seeds'])} seeds)"),
                         ("test", f"Test split ({board['test_episodes']} episodes)")):
         head = ["policy"] + [h for _, h, _ in COLUMNS] + ["missed detections"]
-        lines = [f"### {title}", "", "Mean [95 % CI] across episodes; `-`: does not exist.", "",
+        lines = [f"### {title}", "", "Mean [95 % CI] across episodes, `(n)` where only n "
+                 "episodes stand behind it (the others never reached the figure's window); "
+                 "`-`: does not exist.", "",
                  "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
         for row in board[part]:
             figs = row["figures"]
             cls = row["classification"]
             missed = "-" if cls is None else (f"{cls['detection_delay']['missed']} / "
                                               f"{cls['detection_delay']['episodes']}")
-            cells = [f"`{row['policy']}`"] + [_cell(figs.get(k), sc) for k, _, sc in COLUMNS]
+            cells = [f"`{row['policy']}`"] + [_cell(figs.get(k), sc, row["episodes"])
+                                              for k, _, sc in COLUMNS]
             lines.append("| " + " | ".join(cells + [missed]) + " |")
         out.append("\n".join(lines))
     return "\n\n".join(out) + "\n"

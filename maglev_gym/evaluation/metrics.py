@@ -79,7 +79,18 @@ end before the window, and so may a short episode under the default transient
 (``transient=None``, :data:`TRANSIENT`): their RMS figures are ``NaN``.
 * ``duration`` [s]: time of the last sample (the episode's length).
 
-:func:`aggregate` averages these over seeds (see there).
+**Not reached.** An episode *lost before its fault's onset* (terminated, with the
+scenario's earliest onset after its last sample) never reached the window the fault
+figures describe: its ``detection_delay`` is ``NaN`` and its ``false_alarms`` and
+``isolation_correct`` are ``None`` (tables print ``-``), never ``0`` or ``True``; they
+leave the aggregates' denominators. Likewise an episode lost before its gradient
+transition starts has ``settling_time`` ``NaN`` (there was no response to settle), and
+an episode that ends before the RMS window has ``NaN`` RMS figures. An episode that ran
+its full length with the onset after its end is a fault-free episode (its window is the
+whole episode).
+
+:func:`aggregate` averages these over seeds and says how many episodes stand behind
+each mean (see there).
 """
 
 from __future__ import annotations
@@ -114,6 +125,7 @@ __all__ = [
     "isolation_correct",
     "isolated_set",
     "faulty_set",
+    "lost_before",
     "check_window",
     "episode_metrics",
     "aggregate",
@@ -422,6 +434,14 @@ def isolation_correct(
     return got == want
 
 
+def lost_before(when: float | None, t_end: float, terminated: bool) -> bool:
+    """Whether an episode ended by termination at ``t_end`` was lost before ``when``
+    (a fault's onset, a gradient's start; ``None`` or ``inf``: never), i.e. never reached
+    the window a figure about ``when`` describes (module docstring, "Not reached")."""
+    return (bool(terminated) and when is not None and math.isfinite(float(when))
+            and float(when) > t_end)
+
+
 def check_window(transient: float, t_end: float, ran_full_length: bool) -> None:
     """Reject a transient that leaves no RMS window in a full-length episode.
 
@@ -459,7 +479,8 @@ def episode_metrics(
 
     Returns:
         Dict with exactly the keys :data:`METRIC_KEYS`: floats, ``survived``
-        bool, ``false_alarms`` int, ``isolation_correct`` bool or ``None``.
+        bool, ``false_alarms`` int or ``None``, ``isolation_correct`` bool or ``None``
+        (``None``: no diagnoser, or not reached).
     """
     t = _vec("t", record.t)
     gap = _vec("gap", record.gap)
@@ -475,26 +496,30 @@ def episode_metrics(
     if strict and t.size:
         check_window(float(transient), float(t[-1]),
                      bool(record.truncated and not record.terminated))
-    if record.alarm is None:  # no detector: neither figure exists ("-", never 0)
+    t_end = float(t[-1]) if t.size else -math.inf
+    unreached = lost_before(onset, t_end, record.terminated)
+    if record.alarm is None or unreached:  # no detector / not reached: "-", never 0
         delay, n_false = math.nan, None
     else:
         delay = detection_delay(t, record.alarm, onset)
         n_false = false_alarms(t, record.alarm, onset if in_ep else math.inf)
     mask = getattr(record, "isolated_mask", None)
-    if record.isolated is None and mask is None:
+    if (record.isolated is None and mask is None) or unreached:
         iso = None
     else:
-        want = faulty_set(record.fault_sensors, float(t[-1]) if t.size else -math.inf, onset,
+        want = faulty_set(record.fault_sensors, t_end, onset,
                           getattr(record, "fault_sensor_onsets", None))
         iso = isolated_set(record.isolated, mask) == want
+    settle = (math.nan if lost_before(record.gradient_start, t_end, record.terminated) else
+              settling_time(t, gap - float(record.G_o), record.gradient_start, settle_frac,
+                            settle_floor))
     return {
         "zddot_rms": zddot_rms(t, zdd, transient),
         "i_rms": i_rms(t, cur, record.I_eq, transient),
         "gap_rms": gap_rms(t, gap, record.G_o, transient),
         "gap_peak": gap_peak(gap, record.G_o),
         "u_peak": u_peak(volt, record.u_o),
-        "settling_time": settling_time(t, gap - float(record.G_o), record.gradient_start,
-                                       settle_frac, settle_floor),
+        "settling_time": settle,
         "survived": bool(record.truncated and not record.terminated),
         "detection_delay": delay,
         "false_alarms": n_false,
@@ -512,7 +537,10 @@ def aggregate(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     * numbers: the mean over the seeds where the value is not NaN
       (``nanmean``: a missed detection does not enter the mean detection
       delay; ``inf`` propagates), ``NaN`` when every value is NaN;
-    * ``n_seeds``: the number of dicts.
+    * ``n_seeds``: the number of dicts;
+    * ``n_per_figure``: per aggregated key, the number of episodes behind its figure (the
+      denominator: the values that are neither ``None`` nor NaN). Where it is below
+      ``n_seeds`` tables print ``mean (n)``.
 
     Keys are those of the first dict (other keys, e.g. ``seed``, are skipped
     when not numeric).
@@ -528,19 +556,23 @@ def aggregate(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         if set(r) != set(keys):
             raise MetricsError(f"metric dicts differ in keys: {sorted(r)} vs {sorted(keys)}")
     out: dict[str, Any] = {}
+    counts: dict[str, int] = {}
     for k in keys:
         vals = [r[k] for r in rows]
         present = [v for v in vals if v is not None]
         if not present:
-            out[k] = None
+            out[k], counts[k] = None, 0
         elif all(isinstance(v, (bool, np.bool_)) for v in present):
             out[k] = float(np.mean(np.asarray(present, dtype=float)))
+            counts[k] = len(present)
         elif all(isinstance(v, (int, float, np.integer, np.floating)) for v in present):
             arr = np.asarray(present, dtype=float)
             finite_or_inf = arr[~np.isnan(arr)]
             out[k] = float(np.mean(finite_or_inf)) if finite_or_inf.size else math.nan
+            counts[k] = int(finite_or_inf.size)
         # non-numeric entries (names) are not aggregated
     out["n_seeds"] = len(rows)
+    out["n_per_figure"] = counts
     return out
 
 
@@ -575,7 +607,7 @@ def confidence_intervals(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any
     agg = aggregate(rows)
     out: dict[str, Any] = {}
     for k in agg:
-        if k == "n_seeds":
+        if k in ("n_seeds", "n_per_figure"):
             continue
         present = [r[k] for r in rows if r.get(k) is not None]
         if agg[k] is None or not present:
@@ -711,7 +743,9 @@ class StreamingMetrics:
         onset = float(self.onset[i])
         in_ep = n_s > 0 and math.isfinite(onset) and onset <= float(self.t_last[i])
         peak = float(self.gap_peak[i]) if n_s else math.nan
-        if math.isnan(self.start[i]) or n_s == 0:
+        t_end = float(self.t_last[i]) if n_s else -math.inf
+        start = None if math.isnan(self.start[i]) else float(self.start[i])
+        if start is None or n_s == 0 or lost_before(start, t_end, terminated):
             settle = math.nan
         elif not math.isfinite(peak) or self.outside[i]:
             settle = math.inf
@@ -719,7 +753,9 @@ class StreamingMetrics:
             settle = 0.0
         else:
             settle = max(float(self.settle_t[i]) - float(self.start[i]), 0.0)
-        if self.diag:
+        if self.diag and lost_before(onset, t_end, terminated):
+            delay, n_false, iso = math.nan, None, None  # not reached
+        elif self.diag:
             delay = float(self.delay[i]) if in_ep else math.nan
             n_false = int(self.false_alarms[i])
             want = faulty_set(self.fault_sensors[i], float(self.t_last[i]) if n_s else -math.inf,
