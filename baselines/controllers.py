@@ -51,6 +51,7 @@ from baselines.gains import (
     as_gains_array,
     check_dt,
     continuous_coefficients,
+    design_trained_by,
     discrete_coefficients,
     load_gains,
     pa_tf,
@@ -393,4 +394,6 @@ def load_controller(name_or_path: str | Path, **kwargs: Any) -> ClassicalControl
     Raises:
         ControllerError: unknown name, missing/unreadable file or bad gains.
     """
-    return ClassicalController(load_gains(name_or_path), **kwargs)
+    ctrl = ClassicalController(load_gains(name_or_path), **kwargs)
+    ctrl.trained_by = design_trained_by(name_or_path)
+    return ctrl

@@ -66,6 +66,9 @@ __all__ = [
     "pa_tf",
     "pi_tf",
     "load_gains",
+    "PAPER_TRAINED_BY",
+    "FDI_TRAINED_BY",
+    "design_trained_by",
 ]
 
 GAIN_FIELDS: tuple[str, ...] = ("G_i", "t_i", "G_p", "k", "tau")
@@ -184,6 +187,28 @@ class ClassicalGains:
 PAPER_GAINS = ClassicalGains(G_i=1164.2, t_i=0.0052, G_p=3.98, k=0.1323 / 0.0244, tau=0.0244)
 """The source's selected controller (eq. 19):
 ``PA = 3.98 (0.1323 s + 1)/(0.0244 s + 1)``, ``PI = 1.1642e3 (0.0052 s + 1)/(0.0052 s)``."""
+
+PAPER_TRAINED_BY = "NSGA-II tuning in the source (published gains, eq. 19)"
+"""What produced :data:`PAPER_GAINS` (the policies' ``trained_by``,
+:func:`maglev_gym.evaluation.interfaces.trained_by`)."""
+FDI_TRAINED_BY = "FDI thresholds calibrated on fault-free seeds (baselines.calibrate_fdi)"
+"""What the fault-tolerant controllers add to their cascade's ``trained_by``."""
+
+
+def design_trained_by(design: Any) -> str:
+    """What produced a controller design: :data:`PAPER_TRAINED_BY` for ``"paper"`` or
+    :data:`PAPER_GAINS`, a controller JSON file's ``"trained_by"`` entry, else
+    ``"not stated"``."""
+    if (isinstance(design, str) and design.lower() == "paper") or design == PAPER_GAINS:
+        return PAPER_TRAINED_BY
+    if isinstance(design, (str, Path)) and Path(design).is_file():
+        try:
+            text = json.loads(Path(design).read_text()).get("trained_by")
+        except (OSError, ValueError, AttributeError):
+            text = None
+        if isinstance(text, str) and text.strip():
+            return text
+    return "not stated"
 
 
 def as_gains_array(gains: Any) -> np.ndarray:

@@ -52,7 +52,14 @@ from baselines.controllers import (
     observation_batch,
 )
 from baselines.fdi.ftc import _GS_KEYS, FaultTolerantGap, FTCController
-from baselines.gains import GAIN_FIELDS, GAIN_UNITS, ClassicalGains, discrete_coefficients
+from baselines.gains import (
+    FDI_TRAINED_BY,
+    GAIN_FIELDS,
+    GAIN_UNITS,
+    ClassicalGains,
+    design_trained_by,
+    discrete_coefficients,
+)
 from baselines.gap_source import GapSource
 from maglev_gym.io import read_json_object
 from maglev_gym.params import EMSParams
@@ -452,9 +459,12 @@ class IntegralFTCController(FTCController, IntegralController):
 def integral_controller(gains: IntegralGains | str | Path = "paper-i", **kwargs: Any
                         ) -> IntegralController:
     """:class:`IntegralController` from gains, ``"paper-i"`` or a JSON file."""
+    design = PAPER_I_PATH if isinstance(gains, str) and gains.lower() == "paper-i" else gains
     if not isinstance(gains, IntegralGains):
         gains = load_integral_gains(gains)
-    return IntegralController(gains, **kwargs)
+    ctrl = IntegralController(gains, **kwargs)
+    ctrl.trained_by = design_trained_by(design)
+    return ctrl
 
 
 def integral_ftc_controller(gains: IntegralGains | str | Path = "paper-i",
@@ -466,8 +476,11 @@ def integral_ftc_controller(gains: IntegralGains | str | Path = "paper-i",
     ``isolate_flux_current``, ``suspect_exclusion``, ``b_min``, ``gap_clip``,
     ``kalman`` go to the FDI, the rest to the controller, e.g. ``b_int_max``).
     """
+    design = PAPER_I_PATH if isinstance(gains, str) and gains.lower() == "paper-i" else gains
     if not isinstance(gains, IntegralGains):
         gains = load_integral_gains(gains)
     gs_kw = {k: kwargs.pop(k) for k in _GS_KEYS if k in kwargs}
     gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
-    return IntegralFTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
+    ctrl = IntegralFTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
+    ctrl.trained_by = f"{design_trained_by(design)}; {FDI_TRAINED_BY}"
+    return ctrl

@@ -196,6 +196,16 @@ def test_leaderboard_writes_both_files(tmp_path):
     assert cat["paper"]["classification"] is None
     survived = {k: v["figures"]["survived"]["mean"] for k, v in cat.items()}
     assert survived["paper-ftc"] > survived["paper"]
+    # each policy's "trained by" from its design, and the denominators below the count
+    from baselines.gains import FDI_TRAINED_BY, PAPER_TRAINED_BY
+
+    assert cat["paper"]["trained_by"] == PAPER_TRAINED_BY
+    assert cat["paper-ftc"]["trained_by"] == f"{PAPER_TRAINED_BY}; {FDI_TRAINED_BY}"
+    assert "| trained by |" in md and f"| `paper` | {PAPER_TRAINED_BY} |" in md
+    iso = cat["paper-ftc"]["figures"]["isolation_correct"]
+    assert iso["n"] <= cat["paper-ftc"]["episodes"]
+    line = next(x for x in md.splitlines() if x.startswith("| `paper-ftc` |"))
+    assert (f"({iso['n']})" in line) == (iso["n"] < cat["paper-ftc"]["episodes"])
 
 
 # ------------------------------------------------------------ structure

@@ -26,7 +26,14 @@ from baselines.fdi.kernel import (
     initial_row,
 )
 from baselines.fdi.thresholds import FDIError, FDIThresholds, check_positive
-from baselines.gains import PAPER_GAINS, ClassicalGains, ControllerError, load_gains
+from baselines.gains import (
+    FDI_TRAINED_BY,
+    PAPER_GAINS,
+    ClassicalGains,
+    ControllerError,
+    design_trained_by,
+    load_gains,
+)
 from baselines.kalman import SteadyStateKalman
 from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
@@ -384,6 +391,7 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
         ControllerError: bad gains or unreadable controller file.
         FDIError: bad FDI configuration or thresholds.
     """
+    design = gains
     if not isinstance(gains, ClassicalGains):
         if not isinstance(gains, (str, Path)):
             raise ControllerError(
@@ -393,7 +401,9 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
         gains = load_gains(gains)
     gs_kw = {k: kwargs.pop(k) for k in _GS_KEYS if k in kwargs}
     gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
-    return FTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
+    ctrl = FTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
+    ctrl.trained_by = f"{design_trained_by(design)}; {FDI_TRAINED_BY}"
+    return ctrl
 
 
 def paper_ftc(params: EMSParams | None = None, dt: float = 1e-3,

@@ -197,6 +197,8 @@ def run_integral(problem: IntegralProblem, pop: int, gen: int, seed: int, out: P
     }
     selected = {
         "gains": _gains_of(sel),
+        "trained_by": f"NSGA-II tuning (baselines.tuning.integral_problem, seed {seed}, "
+                      f"{pop} x {res.n_gen})",
         "units": {"G_i": "V/T", "t_i": "s", "G_p": "T/m", "k": "-", "tau": "s",
                   "G_I": "T/(m s)"},
         "structure": "b_ref - B_o = G_p (k tau s + 1)/(tau s + 1) (G - G_o) + G_I/s (G - G_o); "

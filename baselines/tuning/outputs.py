@@ -133,6 +133,8 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
         req_table = requirement_table(sel, problem.requirements)
         selected = {
             "gains": {n: sel[n] for n in GAIN_FIELDS},
+            "trained_by": f"NSGA-II tuning (baselines.tune controller, {result.n_gen} "
+                          "generations)",
             **{k: v for k, v in sel.items() if k not in GAIN_FIELDS},
             "selection": _controller_selection_text(sel, check),
             "requirements": req_table,

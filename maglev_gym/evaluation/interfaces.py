@@ -21,6 +21,11 @@
   every internal signal worth recording: for the classical FDI the gap
   estimates and all residuals, including the coil-circuit residual that tells
   flux from current faults.
+* **Provenance** (optional, any policy): an attribute ``trained_by`` (str) saying what
+  produced the policy's parameters, e.g. ``"NSGA-II tuning in the source (published
+  gains)"``, ``"behaviour cloning of paper"``, ``"PPO, 1,000,128 env steps"``; read with
+  :func:`trained_by` (:data:`NOT_STATED` without one) and shown in the leaderboard's
+  "trained by" column. A learned policy takes it from its model card.
 """
 
 from __future__ import annotations
@@ -30,12 +35,21 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = ["Policy", "Diagnoser", "SignalProvider", "Diagnosis", "as_diagnosis", "NONE",
-           "UNKNOWN_TYPE"]
+           "UNKNOWN_TYPE", "NOT_STATED", "trained_by"]
 
 NONE = -1
 """``isolated`` value: no sensor isolated."""
 UNKNOWN_TYPE = -1
 """``fault_type`` value: a fault is signalled but its type is not diagnosed."""
+NOT_STATED = "not stated"
+"""What :func:`trained_by` gives for a policy that does not say what produced it."""
+
+
+def trained_by(policy: Any) -> str:
+    """What produced ``policy``'s parameters: its ``trained_by`` attribute when that is a
+    non-empty string, else :data:`NOT_STATED` (module docstring, "Provenance")."""
+    text = getattr(policy, "trained_by", None)
+    return text.strip() if isinstance(text, str) and text.strip() else NOT_STATED
 
 
 @runtime_checkable

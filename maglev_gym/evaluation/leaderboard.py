@@ -23,7 +23,11 @@ detected; how many it missed is listed), ``false_alarms`` per episode,
 ``isolation_correct``, and the per-step ``detection_rate``, ``false_alarm_rate``
 and ``correct_diagnosis_rate`` (:mod:`maglev_gym.evaluation.classification`),
 whose CIs are across episodes of the per-episode rates. ``-`` where a figure
-does not exist (no detector, no faulty episode).
+does not exist (no detector, no faulty episode); ``mean (n)`` where only ``n`` of the
+part's episodes stand behind a figure (the others never reached its window, e.g. lost
+before the fault's onset). The "trained by" column is each policy's ``trained_by``
+(:func:`maglev_gym.evaluation.interfaces.trained_by`: what produced its parameters, from
+its model card or design file).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from typing import Any
 from maglev_gym.evaluation.chunks import Job, JobOutcome, run_jobs
 from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.evaluate import make_policies
+from maglev_gym.evaluation.interfaces import trained_by
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
@@ -119,10 +124,10 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
         f"{episodes} episodes) in {time.perf_counter() - t0:.1f} s")
     catalogue, test = [], []
     per = len(names) + 1
-    for p, label in enumerate(policies):
+    for p, (label, (_, pol)) in enumerate(policies.items()):
         mine = outcomes[p * per:(p + 1) * per]
-        catalogue.append(_part(label, mine[:-1]))
-        test.append(_part(label, mine[-1:]))
+        catalogue.append({**_part(label, mine[:-1]), "trained_by": trained_by(pol)})
+        test.append({**_part(label, mine[-1:]), "trained_by": trained_by(pol)})
     return {"policies": list(policies), "specs": [s for s, _ in policies.values()],
             "seeds": seed_list, "test_episodes": episodes,
             "catalogue_scenarios": names, "catalogue": catalogue, "test": test}
@@ -149,7 +154,7 @@ def format_markdown(board: dict[str, Any]) -> str:
     for part, title in (("catalogue", f"Whole catalogue ({len(board['catalogue_scenarios'])} "
                                       f"scenarios x {len(board['seeds'])} seeds)"),
                         ("test", f"Test split ({board['test_episodes']} episodes)")):
-        head = ["policy"] + [h for _, h, _ in COLUMNS] + ["missed detections"]
+        head = ["policy", "trained by"] + [h for _, h, _ in COLUMNS] + ["missed detections"]
         lines = [f"### {title}", "", "Mean [95 % CI] across episodes, `(n)` where only n "
                  "episodes stand behind it (the others never reached the figure's window); "
                  "`-`: does not exist.", "",
@@ -159,8 +164,8 @@ def format_markdown(board: dict[str, Any]) -> str:
             cls = row["classification"]
             missed = "-" if cls is None else (f"{cls['detection_delay']['missed']} / "
                                               f"{cls['detection_delay']['episodes']}")
-            cells = [f"`{row['policy']}`"] + [_cell(figs.get(k), sc, row["episodes"])
-                                              for k, _, sc in COLUMNS]
+            cells = [f"`{row['policy']}`", row.get("trained_by", "not stated")] + [
+                _cell(figs.get(k), sc, row["episodes"]) for k, _, sc in COLUMNS]
             lines.append("| " + " | ".join(cells + [missed]) + " |")
         out.append("\n".join(lines))
     return "\n\n".join(out) + "\n"

@@ -68,6 +68,9 @@ class ClassifierFTC:
         self.bundle = detector if isinstance(detector, DetectorBundle) else \
             load_detector(detector if detector is not None else SHIPPED)
         self.ctrl = paper_ftc(params, dt, external_isolation=True)
+        self.trained_by = (f"supervised training of the {self.bundle.kind} fault detector "
+                           f"(training.fdi; decision rule on val); cascade: "
+                           f"{self.ctrl.trained_by}")
         self.fdi = self.ctrl.fdi
         self.params = self.ctrl.params
         self.detector = StreamingDetector(self.bundle)

@@ -119,6 +119,7 @@ class SB3Policy:
         self.clip_obs = float(clip_obs)
         self.epsilon = float(epsilon)
         self.name = name
+        self.trained_by = "not stated"  # what produced the weights; the loaders set it
 
     def reset(self) -> None:
         """Forget every env's state (the next batch starts afresh)."""
@@ -244,7 +245,21 @@ def load_policy_dir(path: str | Path, params: Any = None, dt: float = 1e-3) -> S
         net.load_state_dict(state)
     except (RuntimeError, OSError, ValueError, KeyError) as exc:
         raise PolicyLoadError(f"{d / 'policy.pth'}: cannot load the weights ({exc})") from exc
-    return _make(net, config, _read_norm(d / "normalize.json"), params, d.name)
+    pol = _make(net, config, _read_norm(d / "normalize.json"), params, d.name)
+    pol.trained_by = _trained_by(d, meta)
+    return pol
+
+
+def _trained_by(d: Path, meta: dict[str, Any]) -> str:
+    """The card's ``trained_by`` (a shipped model), else the algorithm and the env steps
+    of the kept network from ``model.json`` (a training run's directory)."""
+    card = d / "card.json"
+    if card.is_file():
+        text = read_json_object(card, "model card", PolicyLoadError).get("trained_by")
+        if isinstance(text, str) and text.strip():
+            return text
+    steps = meta.get("timesteps")
+    return f"{str(meta['algo']).upper()}" + (f", {int(steps):,} env steps" if steps else "")
 
 
 def load_sb3_zip(path: str | Path, params: Any = None, dt: float = 1e-3) -> Any:

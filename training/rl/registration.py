@@ -1,6 +1,6 @@
 """The RL policies' entries in the benchmark's policy registry (entry point ``training-rl``).
 
-* names ``ppo-residual``, ``ppo``, ``sac-residual``, ``sac``, ... : the shipped models,
+* names ``ppo-residual``, ``sac-residual``, ``bc-paper``, ... : the shipped models,
   every directory of ``training/rl/models/`` (loaded the safe way,
   :func:`training.rl.policy.load_policy_dir`: weights only, statistics as arrays);
 * scheme ``rl:<policy directory>``: any policy directory written by training

@@ -22,7 +22,7 @@ from maglev_gym.io import atomic_write_text, read_json_object, write_json
 from training.rl.policy import load_policy_dir
 from training.rl.registration import MODELS_DIR
 
-__all__ = ["REFERENCE", "CARD_KEYS", "reference_figures", "ship", "main"]
+__all__ = ["REFERENCE", "CARD_KEYS", "reference_figures", "trained_by", "ship", "main"]
 
 REFERENCE = (("nominal-rough", 0), ("nominal-gradient", 0), ("bias-gap", 1))
 """(scenario, seed) of the episodes a card records exactly (and the tests reproduce)."""
@@ -54,6 +54,25 @@ def _fmt(v: Any, key: str) -> str:
         return "-"
     scale = 1e3 if key in ("gap_rms", "gap_peak") else 1.0
     return f"{v * scale:.4g}"
+
+
+def trained_by(meta: dict[str, Any], cfg: dict[str, Any]) -> str:
+    """What produced a policy directory's weights (the card's ``trained_by``, the
+    leaderboard's "trained by" column): the RL algorithm and the env steps of the kept
+    network, or the behaviour cloning when no RL update was kept. Name a shipped model
+    after it."""
+    algo = str(meta["algo"]).upper()
+    steps = int(meta.get("timesteps") or 0)
+    bc = cfg["args"].get("bc_baseline", "none")
+    residual = cfg["pipeline"].get("residual")
+    if steps <= int(cfg["args"]["n_envs"]):  # the network before any RL update
+        if bc != "none":
+            return f"behaviour cloning of {bc} (no {algo} update kept)"
+        return f"untrained {algo} network" + (f" (residual on {residual})" if residual else "")
+    text = f"{algo}, {steps:,} env steps"
+    if bc != "none":
+        text += f", from a behaviour clone of {bc}"
+    return text + (f" (residual on {residual})" if residual else "")
 
 
 def ship(run: str | Path, name: str, episodes: int = 20, dest: Path | None = None
@@ -96,13 +115,16 @@ def ship(run: str | Path, name: str, episodes: int = 20, dest: Path | None = Non
                         if cfg["args"].get("bc_baseline", "none") != "none" else
                         " (for a residual: the baseline itself)."))
     card["notes"] = notes
+    card["trained_by"] = trained_by(meta, cfg)
     write_json(card, out / "card.json")
     rows = "\n".join(f"| {s} | " + " | ".join(_fmt(figs[s][k], k) for k in CARD_KEYS) + " |"
                      for s in ("val", "test"))
     md = f"""# `{name}` ({meta['algo'].upper()}, {'residual on ' + str(cfg['pipeline']['residual'])
                                              if cfg['pipeline']['residual'] else 'end-to-end'})
 
-Trained with (seed {cfg['args']['seed']}; env seed {cfg['env_seed']}, model seed
+Trained by: {card['trained_by']}.
+
+The run (seed {cfg['args']['seed']}; env seed {cfg['env_seed']}, model seed
 {cfg['model_seed']} from `numpy.random.SeedSequence`):
 
 ```bash
