@@ -58,7 +58,7 @@ from baselines.gains import (
     pi_tf,
 )
 from baselines.gap_source import FluxGapSource, GapSource, MeasuredGap
-from maglev_gym.evaluation.interfaces import Policy
+from maglev_gym.evaluation.interfaces import Policy, as_observation
 from maglev_gym.params import EMSParams
 
 __all__ = [
@@ -131,12 +131,12 @@ def observation_batch(observation: Any, min_dim: int, names: str) -> tuple[np.nd
     """``(obs (n_envs, obs_dim) float64, single)`` from one observation or a batch.
 
     Raises:
+        ObservationError: not real numbers (strings, object arrays;
+            :func:`maglev_gym.evaluation.interfaces.as_observation`).
         ControllerError: not of shape ``(obs_dim,)`` or ``(n_envs, obs_dim)`` with
             ``obs_dim >= min_dim`` (``names`` says what the columns are).
     """
-    obs = observation
-    if not (isinstance(obs, np.ndarray) and obs.dtype == np.float64):
-        obs = np.asarray(obs, dtype=np.float64)
+    obs = as_observation(observation)
     single = obs.ndim == 1
     obs2 = obs.reshape(1, -1) if single else obs
     if obs2.ndim != 2 or obs2.shape[1] < min_dim:

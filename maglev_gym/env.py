@@ -21,6 +21,7 @@ from maglev_gym.engine import BatchEngine
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.functional import AUX_FIELDS, STATE_FIELDS
 from maglev_gym.info import build_info
+from maglev_gym.options import check_initial_current
 from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.reward import RewardSpec
 from maglev_gym.sensors import SensorSpec
@@ -127,7 +128,15 @@ def build_base_config(
         opts["initial_state"] = initial_state
     cfg = resolve_options(base, opts, gap_limits, label=scenario is not None)
     check_plausible(cfg.params, cfg.sensors, gap_limits, u_span)
+    _check_initial_current(cfg, u_span)
     return cfg
+
+
+def _check_initial_current(cfg: EpisodeConfig, u_span: float) -> None:
+    if cfg.initial_state and "current" in cfg.initial_state:
+        p = cfg.params
+        check_initial_current(cfg.initial_state, p.R_eff,
+                              (max(p.u_min, p.u_o - u_span), min(p.u_max, p.u_o + u_span)))
 
 
 def episode_config(base: EpisodeConfig, options: dict[str, Any] | None,
@@ -137,6 +146,8 @@ def episode_config(base: EpisodeConfig, options: dict[str, Any] | None,
     cfg = resolve_options(base, options, gap_limits)
     if cfg.params is not base.params:
         check_plausible(cfg.params, cfg.sensors, gap_limits, u_span)
+    if cfg.initial_state is not base.initial_state or cfg.params is not base.params:
+        _check_initial_current(cfg, u_span)
     return cfg
 
 

@@ -20,7 +20,8 @@ from typing import Any
 from maglev_gym._spec import is_real
 from maglev_gym.errors import MaglevGymError
 
-__all__ = ["OptionsError", "InitialStateError", "INITIAL_STATE_KEYS", "check_initial_state"]
+__all__ = ["OptionsError", "InitialStateError", "INITIAL_STATE_KEYS", "VELOCITY_MAX",
+           "check_initial_state", "check_initial_current"]
 
 
 class OptionsError(MaglevGymError, ValueError):
@@ -33,6 +34,11 @@ class InitialStateError(OptionsError):
 
 INITIAL_STATE_KEYS: tuple[str, ...] = ("gap", "current", "velocity")
 """Allowed initial-state keys: absolute gap [m], coil current [A], carriage velocity [m/s]."""
+
+VELOCITY_MAX: float = 10.0
+"""Largest plausible ``|velocity|`` [m/s] of an initial state: above the ~8 m/s the magnet
+can give the carriage across the whole air-gap range at the amplifier's largest current
+(and 13 times the free-fall speed across it); the env refuses anything faster."""
 
 
 def check_initial_state(state: Any,
@@ -48,8 +54,8 @@ def check_initial_state(state: Any,
 
     Raises:
         InitialStateError: not a dict, an unknown key, a value that is not a
-            finite real number, or a gap outside ``gap_limits`` (the message
-            names the value and the allowed range).
+            finite real number, a ``|velocity|`` above :data:`VELOCITY_MAX` or a gap
+            outside ``gap_limits`` (the message names the value and the allowed range).
     """
     if state is None:
         return {}
@@ -65,9 +71,35 @@ def check_initial_state(state: Any,
         if not is_real(value) or not math.isfinite(value):
             raise InitialStateError(f"initial_state[{key!r}] = {value!r} must be a finite number")
         out[key] = float(value)
+    if "velocity" in out and abs(out["velocity"]) > VELOCITY_MAX:
+        raise InitialStateError(f"initial_state['velocity'] = {out['velocity']!r} m/s is "
+                                f"implausible; allowed: -{VELOCITY_MAX:g} .. {VELOCITY_MAX:g} m/s")
     low, high = gap_limits
     if "gap" in out and not low < out["gap"] < high:
         allowed = f"be > {low:g}" if math.isinf(high) else f"lie in ({low:g}, {high:g})"
         raise InitialStateError(f"initial_state['gap'] = {out['gap']!r} must {allowed} "
                                 "(absolute gap in m)")
     return out
+
+
+def check_initial_current(state: Mapping[str, float], R_eff: float,
+                          voltage_range: tuple[float, float]) -> None:
+    """Reject an initial current the coil amplifier could not have driven.
+
+    With the voltage bounded by ``voltage_range`` the coil current settles within
+    ``voltage_range / R_eff`` and can only decay towards it from outside, so a current
+    outside that range is not a state the suspension reaches (-20 .. 40 A for the
+    nominal plant and the env's +-300 V about u_o = 100 V).
+
+    Raises:
+        InitialStateError: ``state["current"]`` outside the range (named in the message).
+    """
+    if "current" not in state:
+        return
+    lo, hi = (float(v) / float(R_eff) for v in voltage_range)
+    if not lo <= state["current"] <= hi:
+        raise InitialStateError(
+            f"initial_state['current'] = {state['current']!r} A is implausible; allowed: "
+            f"{lo:.6g} .. {hi:.6g} A, the currents the amplifier's voltage range "
+            f"[{voltage_range[0]:.6g}, {voltage_range[1]:.6g}] V holds in a coil of "
+            f"R_eff = {R_eff:.6g} ohm")

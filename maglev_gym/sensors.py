@@ -18,7 +18,8 @@ filter's measurement covariance is "the square of 1 % of that signal's peak in
 the deterministic response" (spec section 8). We use the same rule for the
 sensors themselves, taking 1 % of the nominal operating value (the peaks are
 close to it): 0.01 * G_o, 0.01 * B_o, 0.01 * I_o. Noise is white, Gaussian,
-independent per sensor and per sample. Set any std to 0 for noiseless sensors.
+independent per sensor and per sample. Set any std to 0 for noiseless sensors; a std
+above :data:`NOISE_RANGE_FRACTION` of the sensor's range is refused.
 
 **Range.** Every reading is clipped to its sensor's measuring range (a real
 transducer saturates), so observations always lie in the observation space,
@@ -38,10 +39,17 @@ import numpy as np
 from maglev_gym._spec import spec_from_dict
 from maglev_gym.errors import MaglevGymError
 
-__all__ = ["SENSOR_NAMES", "SENSOR_UNITS", "SensorSpec", "SensorError"]
+__all__ = ["SENSOR_NAMES", "SENSOR_UNITS", "NOISE_RANGE_FRACTION", "SensorSpec", "SensorError"]
 
 SENSOR_NAMES: tuple[str, ...] = ("gap", "flux", "current", "accel")
 SENSOR_UNITS: dict[str, str] = {"gap": "m", "flux": "T", "current": "A", "accel": "m/s^2"}
+
+
+NOISE_RANGE_FRACTION: float = 0.1
+"""Largest plausible noise std as a fraction of the sensor's range ``high - low`` (7 mm for the
+gap sensor, 0.6 T flux, 20 A current, 20 m/s^2 acceleration; the defaults are 1 % of the
+operating values). A noisier sensor reads mostly noise and clipping at its range ends: its
+noise is of the order of the quantity it measures (the gap's 15 mm)."""
 
 
 class SensorError(MaglevGymError, ValueError):
@@ -87,6 +95,13 @@ class SensorSpec:
                     f"sensors.{name}_range = {(lo, hi)!r} must be finite with low < high"
                 )
             object.__setattr__(self, f"{name}_range", (float(lo), float(hi)))
+            high = NOISE_RANGE_FRACTION * (hi - lo)
+            if std > high:
+                raise SensorError(
+                    f"sensors.{name}_noise = {std!r} {SENSOR_UNITS[name]} is implausible; "
+                    f"allowed: 0 .. {high:g} {SENSOR_UNITS[name]} ({NOISE_RANGE_FRACTION:g} x "
+                    f"the sensor's range {(float(lo), float(hi))}; docs/model.md, plausibility "
+                    "bounds)")
         if not isinstance(self.accelerometer, (bool, np.bool_)):
             raise SensorError(f"sensors.accelerometer must be a bool, got {self.accelerometer!r}")
 

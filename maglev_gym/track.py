@@ -33,6 +33,9 @@ __all__ = [
     "TrackSpec",
     "TrackError",
     "TRACK_MODES",
+    "ROUGHNESS_MAX",
+    "SPEED_MAX",
+    "GRADIENT_MAX",
     "roughness_std",
     "gradient_profile",
     "step_mean_velocity",
@@ -41,6 +44,17 @@ __all__ = [
 ]
 
 TRACK_MODES = ("none", "stochastic", "deterministic", "both")
+
+
+ROUGHNESS_MAX: float = 1e-5
+"""Largest plausible track roughness A_r [m]: 100 times the high-quality track (1e-7 m). The
+published controller's linearised gap RMS, 1.6 mm at 1e-7 m, grows as sqrt(A_r) and reaches
+the nominal gap (15 mm) at this bound: no suspension of this gap rides a rougher track."""
+SPEED_MAX: float = 200.0
+"""Largest plausible vehicle speed V_v [m/s], above the fastest maglev run (603 km/h,
+168 m/s)."""
+GRADIENT_MAX: float = 0.2
+"""Largest plausible ``|gradient|`` (20 %), twice the steepest maglev guideways (~10 %)."""
 
 
 class TrackError(MaglevGymError, ValueError):
@@ -53,9 +67,11 @@ class TrackSpec:
 
     Attributes:
         mode: One of ``none``, ``stochastic``, ``deterministic``, ``both``.
-        speed: Vehicle speed V_v [m/s] (> 0).
-        roughness: Track roughness A_r [m] (>= 0); 1e-7 is a high-quality track.
-        gradient: Gradient as a fraction (0.05 = 5 %); may be negative (descent).
+        speed: Vehicle speed V_v [m/s] (> 0, <= :data:`SPEED_MAX`).
+        roughness: Track roughness A_r [m] (0 .. :data:`ROUGHNESS_MAX`); 1e-7 is a
+            high-quality track.
+        gradient: Gradient as a fraction (0.05 = 5 %); may be negative (descent);
+            ``|gradient| <=`` :data:`GRADIENT_MAX`.
         accel_limit: Max |vertical acceleration| of the rail profile [m/s^2] (> 0).
         jerk_limit: Max |vertical jerk| of the rail profile [m/s^3] (> 0).
         start_time: Time the gradient transition starts [s] (>= 0).
@@ -85,6 +101,15 @@ class TrackSpec:
         for name in ("roughness", "start_time"):
             if getattr(self, name) < 0:
                 raise TrackError(f"track.{name} = {getattr(self, name)!r} must be >= 0")
+        for name, high, unit in (("roughness", ROUGHNESS_MAX, "m"), ("speed", SPEED_MAX, "m/s")):
+            if getattr(self, name) > high:
+                raise TrackError(f"track.{name} = {getattr(self, name)!r} {unit} is implausible; "
+                                 f"allowed: {'0' if name == 'roughness' else '> 0'} .. {high:g} "
+                                 f"{unit} (docs/model.md, plausibility bounds)")
+        if abs(self.gradient) > GRADIENT_MAX:
+            raise TrackError(f"track.gradient = {self.gradient!r} is implausible; allowed: "
+                             f"-{GRADIENT_MAX:g} .. {GRADIENT_MAX:g} (a fraction; docs/model.md, "
+                             "plausibility bounds)")
 
     @property
     def stochastic(self) -> bool:

@@ -34,8 +34,10 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
+
 __all__ = ["Policy", "Diagnoser", "SignalProvider", "Diagnosis", "as_diagnosis", "NONE",
-           "UNKNOWN_TYPE", "NOT_STATED", "trained_by"]
+           "UNKNOWN_TYPE", "NOT_STATED", "trained_by", "ObservationError", "as_observation"]
 
 NONE = -1
 """``isolated`` value: no sensor isolated."""
@@ -43,6 +45,36 @@ UNKNOWN_TYPE = -1
 """``fault_type`` value: a fault is signalled but its type is not diagnosed."""
 NOT_STATED = "not stated"
 """What :func:`trained_by` gives for a policy that does not say what produced it."""
+
+
+class ObservationError(MaglevGymError, ValueError):
+    """An observation given to a policy's ``predict`` is not an array of real numbers."""
+
+
+_NUMERIC_KINDS = frozenset("biuf")  # bool, signed / unsigned integer, floating point
+
+
+def as_observation(observation: Any) -> np.ndarray:
+    """``observation`` as a float64 array (any shape), the check every policy's ``predict``
+    makes before reading an observation.
+
+    Raises:
+        ObservationError: strings, object arrays, complex numbers or anything else that is
+            not real numbers (the message names the dtype and what is allowed).
+    """
+    if isinstance(observation, np.ndarray) and observation.dtype == np.float64:
+        return observation
+    try:
+        arr = np.asarray(observation)
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise ObservationError(f"observation {observation!r:.80} is not an array of real "
+                               f"numbers ({exc}); allowed: a float array (obs_dim,) or "
+                               "(n_envs, obs_dim)") from exc
+    if arr.dtype.kind not in _NUMERIC_KINDS:
+        raise ObservationError(f"observation of dtype {arr.dtype} ({observation!r:.80}) is not "
+                               "an array of real numbers; allowed: bool, integer or float "
+                               "arrays, shape (obs_dim,) or (n_envs, obs_dim)")
+    return arr.astype(np.float64, copy=False)
 
 
 def trained_by(policy: Any) -> str:

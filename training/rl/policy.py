@@ -31,6 +31,7 @@ import torch
 from gymnasium import spaces
 
 from maglev_gym.errors import MaglevGymError
+from maglev_gym.evaluation.interfaces import as_observation
 from maglev_gym.io import atomic_path, read_json_object, write_json
 from training.rl.pipeline import Pipeline, PipelineConfig
 
@@ -135,8 +136,13 @@ class SB3Policy:
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None, deterministic: bool = True
                 ) -> tuple[np.ndarray, Any]:
-        """Env action for raw observations ``(n_envs, n_sensors)`` or ``(n_sensors,)``."""
-        obs = np.asarray(observation, dtype=np.float64)
+        """Env action for raw observations ``(n_envs, n_sensors)`` or ``(n_sensors,)``.
+
+        Raises:
+            ObservationError: not real numbers
+                (:func:`maglev_gym.evaluation.interfaces.as_observation`).
+        """
+        obs = as_observation(observation)
         single = obs.ndim == 1
         obs2 = obs[None] if single else obs
         feats = self.pipeline.observe(obs2, episode_start)
