@@ -128,6 +128,13 @@ class MaglevEMSVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
+    SETTABLE_ATTRIBUTES: tuple[str, ...] = ("max_episode_steps", "render_mode",
+                                            "scenario_sampler")
+    """Attributes read again after construction, so setting one takes effect (at the next
+    reset; ``render_mode`` at the next ``render``). Every other setting (``dt``, ``u_span``,
+    ``reward``, the spaces, ...) is compiled into the engine when the env is built: build a
+    new env to change it (adapters such as SB3's ``set_attr`` refuse it)."""
+
     def __init__(
         self,
         num_envs: int,

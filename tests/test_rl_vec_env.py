@@ -96,10 +96,12 @@ def test_attributes_methods_and_errors():
     assert len(venv.env_method("render", indices=[0])) == 1
     with pytest.raises(AttributeError):
         venv.get_attr("no_such_attribute")
-    with pytest.raises(VecEnvError, match=r"indices \[5\] out of range \[0, 1\]"):
+    with pytest.raises(VecEnvError, match=r"indices \[5\] out of range \[-2, 1\]"):
         venv.get_attr("dt", indices=[5])
+    with pytest.raises(VecEnvError, match=r"indices \[-3\] out of range"):
+        venv.get_attr("dt", indices=[-3])
     with pytest.raises(VecEnvError, match="every sub-env at once"):
-        venv.set_attr("dt", 2e-3, indices=[0])
+        venv.set_attr("max_episode_steps", 10, indices=[0])
     with pytest.raises(VecEnvError, match="no method 'nope'"):
         venv.env_method("nope")
     with pytest.raises(VecEnvError, match="n_envs = 0 must be an integer >= 1"):
@@ -141,3 +143,39 @@ def test_vec_normalize_frame_stack_monitor_compose_and_ppo_learns_a_little():
     model.learn(512)
     assert model.num_timesteps >= 512 and len(model.ep_info_buffer) > 0
     assert venv.obs_rms.count > 512  # VecNormalize saw the adapter's observations
+
+
+def test_negative_indices_as_dummy_vec_env():
+    """SB3 indexes sub-envs as a Python list does: -1 is the last one (DummyVecEnv)."""
+    ours = make_sb3_vec_env(n_envs=3, seed=0, monitor=False,
+                            env_kwargs={"scenario": ["nominal-rough", "bias-gap", "drift-flux"],
+                                        "render_mode": "rgb_array"})
+    ref = make_vec_env("MaglevEMS-v0", n_envs=3, seed=0)
+    for idx in ([-1], [-3, -1], -2, [0, -1], None):
+        got = [c.scenario for c in ours.get_attr("configs", indices=idx)]
+        want = ["nominal-rough", "bias-gap", "drift-flux"]
+        pos = ref._get_indices(idx)  # DummyVecEnv's own resolution of the indices
+        assert got == [want[i] for i in pos], idx
+        assert len(ours.env_is_wrapped(VecMonitor, indices=idx)) == len(ref.env_is_wrapped(
+            VecMonitor, indices=idx))
+        ours.reset()
+        frames = ours.env_method("render", indices=idx)
+        assert len(frames) == len(list(pos)) and all(f.ndim == 3 for f in frames)
+    ours.set_attr("max_episode_steps", 7, indices=[-3, -2, -1])  # every sub-env
+    assert ours.get_attr("max_episode_steps", indices=-1) == [7]
+
+
+def test_set_attr_refuses_what_cannot_take_effect():
+    venv = make_sb3_vec_env(n_envs=2, seed=0, monitor=False)
+    for name, value in (("dt", 2e-3), ("u_span", 100.0), ("n_substeps", 2),
+                        ("reward_spec", None), ("num_envs", 5)):
+        with pytest.raises(VecEnvError, match=f"set_attr\\('{name}'\\).*not take effect"):
+            venv.set_attr(name, value)
+    assert venv.get_attr("dt") == [1e-3, 1e-3]  # unchanged
+    with pytest.raises(VecEnvError, match="no attribute 'nope'"):
+        venv.set_attr("nope", 1)
+    # what can be set takes effect: the time limit at the next reset
+    venv.set_attr("max_episode_steps", 5)
+    venv.reset()
+    done_at = [int(venv.step(np.zeros((2, 1), np.float32))[2].all()) for _ in range(6)]
+    assert done_at == [0, 0, 0, 0, 1, 0]  # truncated at step 5, then the next episode

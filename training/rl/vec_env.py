@@ -138,10 +138,12 @@ class MaglevSB3VecEnv(VecEnv):
             idx = [int(i) for i in indices]
         else:
             raise VecEnvError(f"indices = {indices!r} must be None, an int or a list of ints")
-        bad = [i for i in idx if not 0 <= i < self.num_envs]
+        n = self.num_envs
+        bad = [i for i in idx if not -n <= i < n]
         if bad:
-            raise VecEnvError(f"indices {bad} out of range [0, {self.num_envs - 1}]")
-        return idx
+            raise VecEnvError(f"indices {bad} out of range [{-n}, {n - 1}] (negative ones count "
+                              "from the end, as in DummyVecEnv)")
+        return [i % n for i in idx]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """Attribute of each sub-env: the vector env's (shared), or entry ``i`` of a
@@ -161,18 +163,30 @@ class MaglevSB3VecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set a shared attribute of the vector env (all sub-envs at once).
 
+        Only an attribute the vector env declares in ``SETTABLE_ATTRIBUTES`` (those it
+        reads again after construction, e.g. ``max_episode_steps`` at the next reset) is
+        set: any other (``dt``, ``u_span``, the spaces, ...) was consumed when the env was
+        built, and setting it would change what ``get_attr`` says but not what the env does.
+
         Raises:
             VecEnvError: ``indices`` is not every sub-env (the sub-envs share one
-                object), or the attribute does not exist.
+                object), the attribute does not exist, or it cannot take effect (the
+                message lists those that can).
         """
         idx = self._indices(indices)
-        if sorted(idx) != list(range(self.num_envs)):
+        if sorted(set(idx)) != list(range(self.num_envs)):
             raise VecEnvError(f"set_attr({attr_name!r}) sets every sub-env at once (they "
                               f"share one vector env); indices {idx} is not all of "
                               f"0..{self.num_envs - 1}")
         base = self.venv.unwrapped
         if not hasattr(base, attr_name):
             raise VecEnvError(f"the vector env has no attribute {attr_name!r}")
+        settable = tuple(getattr(base, "SETTABLE_ATTRIBUTES", ()))
+        if attr_name not in settable:
+            raise VecEnvError(
+                f"set_attr({attr_name!r}): the vector env does not read {attr_name!r} again "
+                f"after construction, so setting it would not take effect; build a new env "
+                f"instead (settable: {list(settable)})")
         setattr(base, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None,
