@@ -37,7 +37,44 @@ from maglev_gym.reward import RewardSpec
 __all__ = ["MaglevEMSVectorEnv"]
 
 
-_REASONS = np.array(TERMINATION_REASONS)  # fixed-width str: fast fancy indexing
+# object arrays with None where a sub-env has no value, as Gymnasium's Sync/Async vector
+# envs batch the single env's str infos (so gymnasium's data_equivalence compares them)
+_REASONS = np.array([None, *TERMINATION_REASONS[1:]], dtype=object)
+
+
+class _TupleRows:
+    """``(n,)`` object arrays of per-sensor name tuples from ``(n, S)`` integer codes: what
+    Gymnasium's vector envs make of the single env's tuple infos (``fault_type``), without a
+    Python loop over sub-envs: each row's codes index one table of every tuple (filled on
+    first use)."""
+
+    def __init__(self) -> None:
+        self.names: np.ndarray | None = None
+        self.table = np.empty(0, dtype=object)
+        self.filled = np.zeros(0, dtype=bool)
+        self.radix = np.zeros(0, dtype=np.int64)
+
+    def __call__(self, names: np.ndarray, codes: np.ndarray) -> np.ndarray:
+        n_names, n_cols = len(names), codes.shape[1]
+        if self.names is not names or self.radix.size != n_cols:
+            self.names = names
+            self.radix = n_names ** np.arange(n_cols, dtype=np.int64)
+            self.table = np.empty(n_names ** n_cols, dtype=object)
+            self.filled = np.zeros(self.table.size, dtype=bool)
+        key = codes @ self.radix
+        if not self.filled[key].all():
+            for k in np.unique(key[~self.filled[key]]).tolist():  # new combinations only
+                self.table[k] = tuple(str(names[(k // r) % n_names]) for r in self.radix)
+                self.filled[k] = True
+        return self.table[key]
+
+
+def _tuple_column(value: tuple, n: int) -> np.ndarray:
+    """A read-only ``(n,)`` object array holding ``value`` in every row."""
+    out = np.empty(n, dtype=object)
+    out[:] = [value] * n
+    out.flags.writeable = False
+    return out
 _U = AUX_FIELDS.index("u")
 _B = AUX_FIELDS.index("flux")
 _I = STATE_FIELDS.index("current")
@@ -120,9 +157,14 @@ class MaglevEMSVectorEnv(VectorEnv):
 
     ``info`` is a dict of arrays of length ``num_envs`` with the single env's
     keys, built by the same :func:`maglev_gym.info.build_info` (``state`` is
-    (n, 3); per-sensor entries and ``sensor_names`` are (n, n_sensors);
-    ``termination_reason`` is a str array, "" where not terminated), and
-    Gymnasium's boolean ``_key`` masks.
+    (n, 3); numeric per-sensor entries are (n, n_sensors)), and Gymnasium's boolean
+    ``_key`` masks. Its arrays are those Gymnasium's ``SyncVectorEnv`` makes of the
+    single envs' infos, so ``gymnasium.utils.env_checker.data_equivalence`` compares
+    the two (tested): the single env's str and tuple entries are ``(n,)`` object
+    arrays (``sensor_names`` and ``fault_type`` hold one tuple per sub-env,
+    ``termination_reason`` ``None`` where a sub-env did not terminate), and in
+    ``same_step`` mode ``final_info`` holds the ended sub-envs' values only (0 or
+    ``None`` elsewhere, as its masks say).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50,
@@ -207,12 +249,12 @@ class MaglevEMSVectorEnv(VectorEnv):
             np.zeros((n, s.n), dtype=bool),
             np.zeros((n, s.n), dtype=np.int64),
             np.full((n, s.n), np.inf),
-            np.full((n, s.n), "none"),
+            _tuple_column(("none",) * s.n, n),
         )
         for arr in self._healthy:
             arr.flags.writeable = False
-        self._sensor_names = np.array([self.sensor_names] * n, dtype=str).reshape(n, s.n)
-        self._sensor_names.flags.writeable = False
+        self._sensor_names = _tuple_column(tuple(self.sensor_names), n)
+        self._fault_type_rows = _TupleRows()
         self._scenario_names = np.array([c.scenario for c in self.base_configs], dtype=object)
         self._scenario_names.flags.writeable = False
         mask = np.ones(n, dtype=bool)
@@ -346,8 +388,16 @@ class MaglevEMSVectorEnv(VectorEnv):
         """SAME_STEP: reset the ended sub-envs now; their final obs and info go in ``info``."""
         ended = self._autoreset
         final_info = self._info(terminated, block)
-        for k in INFO_KEYS:
+        keep = ~ended
+        for k in INFO_KEYS:  # as Gymnasium's: only the ended sub-envs' values (0 / None else)
+            v = final_info[k]
+            final_info[k] = v = v.copy()
+            v[keep] = None if v.dtype == object else 0
             final_info["_" + k] = ended
+        if "termination_reason" in final_info:
+            final_info["termination_reason"] = r = final_info["termination_reason"].copy()
+            r[keep] = None
+            final_info["_termination_reason"] = final_info["_termination_reason"] & ended
         rows = np.flatnonzero(ended)
         final_obs = np.full(self.num_envs, None, dtype=object)
         for i in rows.tolist():
@@ -375,7 +425,7 @@ class MaglevEMSVectorEnv(VectorEnv):
             fault_active = eng.fault_active.copy()
             fault_label = eng.fault_label.copy()
             fault_onset = eng.fault_onset.copy()
-            fault_type = fault_type_names()[fault_label]
+            fault_type = self._fault_type_rows(fault_type_names(), fault_label)
         else:  # read-only constants: nothing can change them
             fault_active, fault_label, fault_onset, fault_type = self._healthy
         info = build_info(block, block[STATE_ROWS].T, fault_active, fault_label, fault_type,

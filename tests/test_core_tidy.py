@@ -109,9 +109,9 @@ def test_single_and_vector_info_have_the_same_keys_from_one_builder():
     for key in INFO_KEYS:
         v = vinfo[key][0]
         if key == "sensor_names":
-            assert tuple(v.tolist()) == sinfo[key] == ("gap", "flux", "current", "accel")
+            assert v == sinfo[key] == ("gap", "flux", "current", "accel")
         elif key == "fault_type":
-            assert tuple(v.tolist()) == sinfo[key]
+            assert v == sinfo[key]
         else:
             np.testing.assert_array_equal(v, sinfo[key])
 
@@ -121,13 +121,13 @@ def test_vector_info_sensor_names_are_per_env_and_read_only():
 
     venv = MaglevEMSVectorEnv(4)
     _, info = venv.reset(seed=0)
-    names = info["sensor_names"]
-    assert names.shape == (4, 3) and names.tolist() == [["gap", "flux", "current"]] * 4
+    names = info["sensor_names"]  # one tuple per sub-env, as SyncVectorEnv gives
+    assert names.shape == (4,) and names.tolist() == [("gap", "flux", "current")] * 4
     assert info["_sensor_names"].all()
     with pytest.raises(ValueError):
-        names[0, 0] = "accel"
+        names[0] = ("accel",)
     _, _, _, _, info = venv.step(np.zeros((4, 1)))
-    assert info["sensor_names"].tolist() == [["gap", "flux", "current"]] * 4
+    assert info["sensor_names"].tolist() == [("gap", "flux", "current")] * 4
 
 
 # ------------------------------------------- 4. one rule, validated once

@@ -83,3 +83,77 @@ def test_vector_env_per_env_options_and_errors():
         venv.step(np.zeros((2, 1)))
     with pytest.raises(OptionsError, match="scenario list"):
         MaglevEMSVectorEnv(2, scenario=SCENARIOS)
+
+
+# ------------------------------------------------ infos as Gymnasium's vector envs give them
+def _early(name: str):
+    """A catalogue scenario with its faults from 20 ms: faults within a short episode."""
+    from maglev_gym.scenarios import Scenario, get_scenario
+
+    sc = get_scenario(name)
+    return Scenario(sc.name, sc.version, sc.description, dict(sc.track),
+                    tuple({**f, "onset": 0.02} for f in sc.faults), duration=sc.duration)
+
+
+EARLY = [_early(s) for s in SCENARIOS]
+
+
+def _sync(mode: gym.vector.AutoresetMode, limit: int):
+    from gymnasium.vector import SyncVectorEnv
+
+    return SyncVectorEnv([lambda s=s: gym.wrappers.TimeLimit(MaglevEMSEnv(scenario=s), limit)
+                          for s in EARLY], autoreset_mode=mode)
+
+
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP,
+                                  gym.vector.AutoresetMode.SAME_STEP])
+def test_infos_equal_sync_vector_env_by_gymnasiums_data_equivalence(mode):
+    """Step by step, the native env's whole step tuple, infos included (object arrays of
+    str and tuples, None where a sub-env has no value, same-step final infos), is what
+    SyncVectorEnv of single envs gives, by Gymnasium's own comparison (exact and not)."""
+    from gymnasium.utils.env_checker import data_equivalence
+
+    n = len(EARLY)
+    ref = _sync(mode, 250)
+    venv = MaglevEMSVectorEnv(n, scenario=EARLY, max_episode_steps=250, autoreset_mode=mode)
+    got, want = venv.reset(seed=3), ref.reset(seed=3)
+    assert data_equivalence(got, want) and data_equivalence(got, want, exact=True)
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(600):  # open loop: lost within a few hundred steps, or truncated at 250
+        a = rng.uniform(-0.3, 0.3, (n, 1)).astype(np.float32)
+        got, want = venv.step(a), ref.step(a)
+        assert data_equivalence(got, want), sorted(
+            k for k in set(got[4]) | set(want[4])
+            if not data_equivalence(got[4].get(k), want[4].get(k)))
+        seen |= {k for k in ("termination_reason", "final_info") if k in got[4]}
+        if "termination_reason" in got[4].get("final_info", {}):  # same step: only there
+            seen.add("termination_reason")
+        seen |= {"fault" for f in got[4]["fault_active"] if f.any()}
+    assert "termination_reason" in seen and "fault" in seen  # the cases were exercised
+    if mode is gym.vector.AutoresetMode.SAME_STEP:
+        assert "final_info" in seen
+    info = got[4]
+    assert info["sensor_names"].dtype == object and info["sensor_names"][0] == (
+        "gap", "flux", "current")
+
+
+def test_copied_and_pickled_envs_compare_with_data_equivalence():
+    """A deep copy or a pickle of the env steps on the same: Gymnasium's non-exact
+    comparison of their step tuples (allclose on numbers) works on every info entry."""
+    import copy
+    import pickle
+
+    from gymnasium.utils.env_checker import data_equivalence
+
+    venv = MaglevEMSVectorEnv(3, scenario=SCENARIOS[1:], max_episode_steps=100)
+    venv.reset(seed=0)
+    a = np.zeros((3, 1), np.float32)
+    for _ in range(60):
+        venv.step(a)
+    twins = [copy.deepcopy(venv), pickle.loads(pickle.dumps(venv))]
+    for _ in range(120):
+        out = venv.step(a)
+        for twin in twins:
+            other = twin.step(a)
+            assert data_equivalence(out, other) and data_equivalence(out, other, exact=True)

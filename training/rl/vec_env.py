@@ -113,7 +113,8 @@ class MaglevSB3VecEnv(VecEnv):
             reasons = final.get("termination_reason")
             for i in np.flatnonzero(dones).tolist():
                 infos[i]["terminal_observation"] = final_obs[i]
-                infos[i]["termination_reason"] = "" if reasons is None else str(reasons[i])
+                why = None if reasons is None else reasons[i]  # None: not terminated
+                infos[i]["termination_reason"] = "" if why is None else str(why)
                 for k in self.info_keys:  # the ended step's values, not the new episode's
                     infos[i][k] = final[k][i]
         return obs, np.asarray(rew, dtype=np.float32), dones, infos
