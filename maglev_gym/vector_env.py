@@ -203,12 +203,7 @@ class MaglevEMSVectorEnv(VectorEnv):
         if (isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer))
                 or num_envs < 1):
             raise OptionsError(f"num_envs = {num_envs!r} must be an integer >= 1")
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, (int, np.integer))
-            or max_episode_steps < 1
-        ):
-            raise OptionsError(f"max_episode_steps = {max_episode_steps!r} must be None or >= 1")
+        self.max_episode_steps = max_episode_steps  # validated by the property
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise OptionsError(
                 f"render_mode {render_mode!r} unsupported; allowed: {self.metadata['render_modes']}"
@@ -216,7 +211,6 @@ class MaglevEMSVectorEnv(VectorEnv):
         check_dt(dt, n_substeps, u_span)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.max_episode_steps = max_episode_steps
         self.dt = float(dt)
         self.n_substeps = int(n_substeps)
         self.u_span = float(u_span)
@@ -270,6 +264,19 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._action = np.zeros(n)
         self.configs = list(self.base_configs)
         self._true = np.ones(n, dtype=bool)
+
+    @property
+    def max_episode_steps(self) -> int | None:
+        """Time limit of an episode in steps (``None``: the scenario's duration only);
+        settable, from the next reset (:attr:`SETTABLE_ATTRIBUTES`)."""
+        return self._max_episode_steps
+
+    @max_episode_steps.setter
+    def max_episode_steps(self, value: int | None) -> None:
+        if value is not None and (isinstance(value, bool)
+                                  or not isinstance(value, (int, np.integer)) or value < 1):
+            raise OptionsError(f"max_episode_steps = {value!r} must be None or an integer >= 1")
+        self._max_episode_steps = None if value is None else int(value)
 
     # ----------------------------------------------------------------- reset
     def _episode_config(self, i: int, options: dict | None):

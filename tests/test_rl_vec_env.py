@@ -17,6 +17,7 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
     VecNormalize,
 )
 
+from maglev_gym.errors import MaglevGymError  # noqa: E402
 from training import make_sb3_vec_env  # noqa: E402
 from training.rl.vec_env import MaglevSB3VecEnv, VecEnvError  # noqa: E402
 
@@ -174,6 +175,8 @@ def test_set_attr_refuses_what_cannot_take_effect():
     assert venv.get_attr("dt") == [1e-3, 1e-3]  # unchanged
     with pytest.raises(VecEnvError, match="no attribute 'nope'"):
         venv.set_attr("nope", 1)
+    with pytest.raises(MaglevGymError, match="max_episode_steps = 0 must be None or"):
+        venv.set_attr("max_episode_steps", 0)  # checked as the constructor checks it
     # what can be set takes effect: the time limit at the next reset
     venv.set_attr("max_episode_steps", 5)
     venv.reset()
