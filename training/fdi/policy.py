@@ -36,8 +36,10 @@ from baselines.controllers import observation_batch
 from baselines.fdi import paper_ftc
 from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
+from training.fdi.compiled import CompiledMLPDetector
 from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
+from training.fdi.models import MLPDetector
 
 __all__ = ["ClassifierFTC", "clf_ftc"]
 
@@ -56,11 +58,15 @@ class ClassifierFTC:
         threads: torch CPU threads to set (default 1: a network this small runs
             fastest on one thread, and several spin-waiting threads slow down
             badly on a loaded machine); ``None`` leaves torch's setting alone.
+        compiled: Run an MLP detector's sample (features, network, rule, isolation)
+            in one compiled step (:class:`~training.fdi.compiled.CompiledMLPDetector`,
+            default True; the same decisions as the torch path, tested); False, or
+            another family: the torch path (:class:`StreamingDetector`).
     """
 
     def __init__(self, detector: DetectorBundle | str | Path | None = None,
                  params: EMSParams | None = None, dt: float = 1e-3,
-                 threads: int | None = 1) -> None:
+                 threads: int | None = 1, compiled: bool = True) -> None:
         if threads is not None:
             import torch
 
@@ -76,12 +82,18 @@ class ClassifierFTC:
         self.n_states = self._nc + 2 * _S  # controller rows, run lengths, types
         self._state: np.ndarray | None = None
         self._last_p: np.ndarray | None = None
+        self.compiled: CompiledMLPDetector | None = None
+        if compiled and isinstance(self.bundle.model, MLPDetector):
+            self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
+                                                self.bundle.norm.std, self.rule, self.params)
 
     def reset(self) -> None:
         """Forget the stored state."""
         self._state = None
         self.ctrl.reset()
         self.detector.state = None
+        if self.compiled is not None:
+            self.compiled.n = 0
 
     def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
                 episode_start: np.ndarray | None = None, deterministic: bool = True
@@ -97,6 +109,8 @@ class ClassifierFTC:
         else:
             start = (np.zeros(n, dtype=bool) if episode_start is None
                      else np.asarray(episode_start, dtype=bool).reshape(-1))
+        if self.compiled is not None:
+            return self._predict_compiled(obs2, single, st, start)
         if self.detector.state is None or self.detector.n != n:
             self.detector.reset(n)
             start = np.ones(n, dtype=bool)
@@ -128,6 +142,27 @@ class ClassifierFTC:
             self.fdi.isolate(gs, fire)
         new[:, self._nc:self._nc + _S] = run
         new[:, self._nc + _S:] = types
+        self._state = new
+        return (action[0] if single else action), new
+
+    def _predict_compiled(self, obs2: np.ndarray, single: bool, st: np.ndarray,
+                          start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict`'s torch path's sample with the detector compiled (equal, tested)."""
+        cd = self.compiled
+        n = obs2.shape[0]
+        if cd.n != n:
+            cd.reset(n)
+            start = np.ones(n, dtype=bool)
+        action, cs = self.ctrl.predict(obs2, st[:, : self._nc], start)
+        new = np.empty((n, self.n_states))
+        new[:, : self._nc] = cs
+        p = self._last_p
+        if p is None or p.shape[0] != n or p.dtype != np.float32:
+            p = np.empty((n, _S), dtype=np.float32)
+        if not obs2.flags.c_contiguous:
+            obs2 = np.ascontiguousarray(obs2)
+        cd.step(obs2, st, start, new, _U_PREV, _N_CTRL, self._nc, p)
+        self._last_p = p
         self._state = new
         return (action[0] if single else action), new
 

@@ -1,0 +1,129 @@
+"""The compiled detector step against the torch reference path (features, MLP, rule, loop)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from baselines.fdi import STATE_FIELDS  # noqa: E402
+from maglev_gym.evaluation.rollout import rollout_vector  # noqa: E402
+from maglev_gym.params import EMSParams  # noqa: E402
+from training.fdi.compiled import CompiledMLPDetector, _features  # noqa: E402
+from training.fdi.decision import DecisionRule  # noqa: E402
+from training.fdi.features import FEATURES, N_CLASSES, SENSORS, feature_matrix  # noqa: E402
+from training.fdi.models import build_model  # noqa: E402
+from training.fdi.policy import ClassifierFTC  # noqa: E402
+
+_IDX = {n: i for i, n in enumerate(STATE_FIELDS)}
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
+def test_features_equal_feature_matrix_bit_for_bit_incl_non_finite():
+    p = EMSParams()
+    rng = np.random.default_rng(0)
+    n = 200
+    rows = rng.normal(0.0, 1.0, (n, len(STATE_FIELDS)))
+    rows[:, _IDX["gap_measured"]] = p.G_o + rng.normal(0, 2e-3, n)
+    rows[:, _IDX["R_hat"]] = p.R_eff + rng.normal(0, 0.1, n)
+    flux = p.B_o + rng.normal(0, 0.05, n)
+    cur = p.I_o + rng.normal(0, 1.0, n)
+    u = p.u_o + rng.normal(0, 50.0, n)
+    rows[:5, _IDX["s_u"]] = [np.nan, np.inf, -np.inf, 1e5, -3e38]  # -> 0, 0, 0, clip, clip
+    rows[5, _IDX["s_ub"]] = 1e300  # finite in float64, inf in float32 -> 0
+    flux[6], cur[7] = np.nan, np.inf
+    sig = {"gap_measured": rows[:, _IDX["gap_measured"]],
+           "gap_estimated": rows[:, _IDX["gap_estimated"]],
+           "gap_calculated": rows[:, _IDX["gap_calculated"]],
+           "residual_me": rows[:, _IDX["s_me"]], "residual_mc": rows[:, _IDX["s_mc"]],
+           "residual_ec": rows[:, _IDX["s_ec"]], "residual_circuit": rows[:, _IDX["s_u"]],
+           "residual_circuit_flux_free": rows[:, _IDX["s_ub"]],
+           "residual_circuit_current_free": rows[:, _IDX["s_ui"]],
+           "R_estimate": rows[:, _IDX["R_hat"]], "flux_reading": flux,
+           "current_reading": cur, "u_prev": u}
+    ref = feature_matrix(sig, p)
+    kc = np.array([p.G_o, p.B_o, p.I_o, p.u_o, p.R_eff])
+    got = np.empty((n, len(FEATURES)), dtype=np.float32)
+    for j in range(n):
+        _features(rows[j], flux[j], cur[j], u[j], kc, got[j])
+    assert np.array_equal(got, ref)
+    assert got[0, 6] == 0.0 and got[3, 6] == 1e4 and got[4, 6] == -1e4 and got[5, 7] == 0.0
+
+
+def test_compiled_mlp_stream_equals_torch_stream_step_within_1e_5():
+    torch.manual_seed(0)
+    m = build_model("mlp", lags=(0, 1, 3, 7), hidden=16).eval()
+    n, T = 5, 30
+    x = np.random.default_rng(1).normal(0.0, 2.0, (T, n, len(FEATURES))).astype(np.float32)
+    cd = CompiledMLPDetector(m, np.zeros(len(FEATURES)), np.ones(len(FEATURES)),
+                             DecisionRule())
+    cd.reset(n)
+    buf = m.stream_init(n)
+    worst = 0.0
+    with torch.no_grad():
+        for k in range(T):
+            if k == 12:  # env 2 starts a new episode: its buffer refills
+                cd.fresh[2] = True
+                buf = buf.clone()
+                buf[2] = float("nan")
+            logits, buf = m.stream_step(torch.from_numpy(x[k]), buf)
+            ref = torch.softmax(logits, -1).numpy()
+            got = cd.stream_probs(x[k])
+            assert got.shape == (n, len(SENSORS), N_CLASSES)
+            worst = max(worst, float(np.abs(got - ref).max()))
+    assert worst < 1e-5
+
+
+def _loop_pair(scenarios, seeds, batch_at=None):
+    ref = ClassifierFTC(compiled=False)
+    fast = ClassifierFTC()
+    assert fast.compiled is not None and ref.compiled is None
+    if batch_at is not None:
+        fast.compiled.BATCH = batch_at
+    return rollout_vector(ref, scenarios, seeds), rollout_vector(fast, scenarios, seeds)
+
+
+@pytest.mark.parametrize("batch_at", [None, 1])  # one fused call; torch's products batched
+def test_compiled_loop_takes_the_torch_paths_decisions(batch_at):
+    scen = ["bias-flux", "drift-gap", "dropout-current", "nominal-rough"]
+    ref, fast = _loop_pair(scen, [0, 1, 2, 3], batch_at)
+    isolated_any = False
+    for a, b in zip(ref, fast, strict=True):
+        assert np.array_equal(a.action, b.action)
+        assert np.array_equal(a.alarm, b.alarm)
+        assert np.array_equal(a.isolated, b.isolated)
+        assert np.array_equal(a.isolated_mask, b.isolated_mask)
+        assert np.array_equal(a.fault_type, b.fault_type)
+        assert np.array_equal(a.gap, b.gap)
+        for s in SENSORS:
+            assert np.allclose(a.signals[f"p_fault_{s}"], b.signals[f"p_fault_{s}"],
+                               atol=1e-5, rtol=0.0)
+        isolated_any |= bool((b.isolated >= 0).any())
+    assert isolated_any  # the episodes exercise the isolation, not only the healthy path
+
+
+def test_compiled_predict_state_equals_torch_with_episode_starts():
+    rec = rollout_vector(ClassifierFTC(compiled=False), "bias-current", [0])[0]
+    obs = np.repeat(rec.obs[:, None, :], 3, axis=1)  # (T, 3 envs, 3)
+    obs[:, 1] *= 1.0 + 1e-3  # different rows per env
+    ref, fast = ClassifierFTC(compiled=False), ClassifierFTC()
+    sr = sf = None
+    T = min(len(obs), 1600)
+    for k in range(T):
+        es = np.array([k == 1200, False, k == 900])
+        ar, sr = ref.predict(obs[k], sr, es)
+        af, sf = fast.predict(obs[k], sf, es)
+        assert np.array_equal(ar, af) and np.array_equal(sr, sf), k
+    assert ref.diagnosis().isolated.tolist() == fast.diagnosis().isolated.tolist()
+    assert (fast.diagnosis().isolated >= 0).any()
+
+
+def test_other_families_keep_the_torch_path(tmp_path):
+    from training.fdi.dataset import Normaliser
+    from training.fdi.inference import save_detector
+
+    m = build_model("gru", hidden=4)
+    norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
+    save_detector(tmp_path, m, "gru", {"hidden": 4}, norm, DecisionRule(), {})
+    assert ClassifierFTC(tmp_path).compiled is None

@@ -1,0 +1,399 @@
+"""The shipped detector family in the loop, compiled: features, MLP, decision rule in one step.
+
+:class:`CompiledMLPDetector` runs, per env and sample, what ``clf-ftc``
+(:class:`training.fdi.policy.ClassifierFTC`) does after the FDI's step, in one
+numba call without torch: the features of the FDI's signals
+(:func:`training.fdi.features.feature_matrix`, the same formulas, float32), the
+normalisation, the lag-window ring buffer of :class:`~training.fdi.models.MLPDetector`'s
+streaming, the three layers (float32, weights copied from the torch model), the
+softmax, the decision rule (:class:`~training.fdi.decision.DecisionRule`: run
+lengths, fast path, rule 0's stop) and the isolation
+(:meth:`baselines.fdi.FaultTolerantGap.isolate`'s bookkeeping). torch stays the
+training path and the reference: the tests check this step against
+:meth:`MLPDetector.stream_step` (probabilities within 1e-5) and the loop's
+isolations and actions against the torch path's on stored rollouts.
+
+The kernel reads the FDI's state rows through :data:`baselines.fdi.kernel.STATE_INDEX`
+and the decision state (run lengths, types) from the ``clf-ftc`` state row's
+columns after the controller's and the FDI's.
+
+Only the MLP family is compiled; the GRU and TCN run through torch
+(:class:`~training.fdi.inference.StreamingDetector`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+from baselines.fdi.kernel import STATE_INDEX
+from maglev_gym.params import EMSParams
+from training.fdi.decision import DecisionRule
+from training.fdi.features import FEATURES, N_CLASSES, SENSORS
+from training.fdi.models import MLPDetector
+
+__all__ = ["CompiledMLPDetector", "mlp_stream_step"]
+
+_S = len(SENSORS)
+_C = N_CLASSES
+_F = len(FEATURES)
+
+# FDI state columns the features and the isolation read (baselines.fdi.kernel layout)
+_GM = STATE_INDEX["gap_measured"]
+_GE = STATE_INDEX["gap_estimated"]
+_GC = STATE_INDEX["gap_calculated"]
+_SME = STATE_INDEX["s_me"]
+_SMC = STATE_INDEX["s_mc"]
+_SEC = STATE_INDEX["s_ec"]
+_SU = STATE_INDEX["s_u"]
+_SUB = STATE_INDEX["s_ub"]
+_SUI = STATE_INDEX["s_ui"]
+_RHAT = STATE_INDEX["R_hat"]
+_MASK = STATE_INDEX["isolated_mask"]
+_ISOLATED = STATE_INDEX["isolated"]
+_FAILSAFE = STATE_INDEX["failsafe"]
+_ALARM = STATE_INDEX["alarm"]
+_ALARM_STEP = STATE_INDEX["alarm_step"]
+_STEP = STATE_INDEX["step"]
+
+# feature coefficient vector (operating point and nominal resistance)
+_K_GO, _K_BO, _K_IO, _K_UO, _K_R = range(5)
+
+assert FEATURES == ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u", "s_ub", "s_ui",
+                    "gap", "flux", "current", "u", "dR")  # the order _features writes
+
+
+@njit(cache=True)
+def _f32(v):  # pragma: no cover - numba
+    """feature_matrix's cast: float32, non-finite -> 0, clipped to +-1e4."""
+    x = np.float32(v)
+    if x != x or x == np.inf or x == -np.inf:
+        return np.float32(0.0)
+    if x > np.float32(1e4):
+        return np.float32(1e4)
+    if x < np.float32(-1e4):
+        return np.float32(-1e4)
+    return x
+
+
+@njit(cache=True)
+def _features(gs, flux, current, u_prev, kc, out):  # pragma: no cover - numba
+    """The :data:`FEATURES` of one env from its FDI row ``gs`` (feature_matrix's formulas)."""
+    mm = 1e3
+    gm = gs[_GM]
+    ge = gs[_GE]
+    gc = gs[_GC]
+    out[0] = _f32((gm - ge) * mm)
+    out[1] = _f32((gm - gc) * mm)
+    out[2] = _f32((ge - gc) * mm)
+    out[3] = _f32(gs[_SME] * mm)
+    out[4] = _f32(gs[_SMC] * mm)
+    out[5] = _f32(gs[_SEC] * mm)
+    out[6] = _f32(gs[_SU])
+    out[7] = _f32(gs[_SUB])
+    out[8] = _f32(gs[_SUI])
+    out[9] = _f32((gm - kc[_K_GO]) * mm)
+    out[10] = _f32(flux - kc[_K_BO])
+    out[11] = _f32(current - kc[_K_IO])
+    out[12] = _f32((u_prev - kc[_K_UO]) / 10.0)
+    out[13] = _f32(gs[_RHAT] - kc[_K_R])
+
+
+@njit(cache=True)
+def _mlp_row(x, w1, b1, w2, b2, w3, b3, h1, h2, logits):  # pragma: no cover - numba
+    """The MLP's logits for one lag window ``x`` (flattened ``(n_lags * F,)``)."""
+    H1 = b1.shape[0]
+    H2 = b2.shape[0]
+    NO = b3.shape[0]
+    for o in range(H1):
+        h1[o] = b1[o]
+    for i in range(x.shape[0]):
+        xv = x[i]
+        for o in range(H1):
+            h1[o] += xv * w1[i, o]
+    for o in range(H2):
+        h2[o] = b2[o]
+    for i in range(H1):
+        v = h1[i]
+        if v > 0.0:  # ReLU: a zero unit adds nothing
+            for o in range(H2):
+                h2[o] += v * w2[i, o]
+    for o in range(NO):
+        logits[o] = b3[o]
+    for i in range(H2):
+        v = h2[i]
+        if v > 0.0:
+            for o in range(NO):
+                logits[o] += v * w3[i, o]
+
+
+@njit(cache=True)
+def _softmax(logits, s, nc, probs):  # pragma: no cover - numba
+    """Softmax of sensor ``s``'s ``nc`` logits into ``probs`` (float32)."""
+    m = logits[s * nc]
+    for c in range(1, nc):
+        if logits[s * nc + c] > m:
+            m = logits[s * nc + c]
+    tot = np.float32(0.0)
+    for c in range(nc):
+        z = np.float32(np.exp(logits[s * nc + c] - m))
+        probs[c] = z
+        tot += z
+    for c in range(nc):
+        probs[c] = probs[c] / tot
+
+
+@njit(cache=True)
+def _push_window(x, refill, buf, k, fresh, lags, j, window):  # pragma: no cover - numba
+    """Write env ``j``'s features ``x`` into its ring buffer at row ``k`` (the whole buffer
+    where it is empty: the stream's clamping at an episode's start) and gather its lag
+    window into ``window`` (``(n_lags * F,)``, lag-major as the MLP's input).
+
+    ``buf`` is ``(L, n, F)``: a sample's rows of all envs lie together, so a step reads
+    ``n_lags`` contiguous blocks instead of ``n_lags`` scattered rows per env."""
+    nf = buf.shape[2]
+    L = buf.shape[0]
+    if refill or fresh[j]:
+        for r in range(L):
+            for f in range(nf):
+                buf[r, j, f] = x[f]
+        fresh[j] = False
+    else:
+        for f in range(nf):
+            buf[k, j, f] = x[f]
+    for li in range(lags.shape[0]):
+        slot = (k - lags[li]) % L
+        for f in range(nf):
+            window[li * nf + f] = buf[slot, j, f]
+
+
+@njit(cache=True)
+def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  # pragma: no cover
+    """:meth:`MLPDetector.stream_step` and the softmax for normalised features ``x (n, F)``.
+
+    ``buf (L, n, F)`` float32 ring buffers, ``kpos`` ``(1,)`` int64 the newest row (shared
+    by all envs), ``fresh (n,)`` bool envs whose buffer is empty; writes ``probs (n, S, C)``.
+    """
+    L = buf.shape[0]
+    k = (kpos[0] + 1) % L
+    kpos[0] = k
+    window = np.empty(w1.shape[0], dtype=np.float32)
+    h1 = np.empty(b1.shape[0], dtype=np.float32)
+    h2 = np.empty(b2.shape[0], dtype=np.float32)
+    logits = np.empty(b3.shape[0], dtype=np.float32)
+    nc = probs.shape[2]
+    for j in range(x.shape[0]):
+        _push_window(x[j], False, buf, k, fresh, lags, j, window)
+        _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
+        for s in range(probs.shape[1]):
+            _softmax(logits, s, nc, probs[j, s])
+
+
+@njit(cache=True)
+def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
+               feat, window):  # pragma: no cover - numba
+    """Env ``j``'s normalised features into its ring buffer, its lag window into ``window``."""
+    u_prev = kc[_K_UO] if start[j] else prev[j, ucol]
+    _features(new[j, gs0:], obs[j, 1], obs[j, 2], u_prev, kc, feat)
+    for f in range(feat.shape[0]):
+        feat[f] = (feat[f] - mean[f]) / std[f]
+    _push_window(feat, start[j], buf, k, fresh, lags, j, window)
+
+
+@njit(cache=True)
+def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
+                p_out):  # pragma: no cover - numba
+    """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``."""
+    S = p_out.shape[1]
+    nc = probs.shape[1]
+    st = start[j]
+    mask = int(np.rint(new[j, gs0 + _MASK]))
+    rule0 = False
+    for s in range(S):
+        _softmax(logits, s, nc, probs[s])
+        p = np.float32(1.0) - probs[s, 0]
+        p_out[j, s] = p
+        run = 0.0 if st else prev[j, run0 + s]
+        run = run + 1.0 if p > thr[0] else 0.0
+        new[j, run0 + s] = run
+        ty = 0.0 if st else prev[j, run0 + S + s]
+        new[j, run0 + S + s] = ty
+        if (mask >> s) & 1 and ty <= 0.0:
+            rule0 = True  # rule 0 isolated this sensor: the detector isolates nothing more
+        b = 1
+        for c in range(2, nc):
+            if probs[s, c] > probs[s, b]:
+                b = c
+        best[s] = b
+    if rule0:
+        return
+    bits = 0
+    for s in range(S):
+        if (mask >> s) & 1:
+            continue
+        if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1]:
+            bits |= 1 << s
+            new[j, run0 + S + s] = float(best[s])
+    if bits == 0:
+        return
+    # FaultTolerantGap.isolate's bookkeeping
+    nm = mask | bits
+    g = new[j, gs0:]
+    if g[_ISOLATED] < -0.5:
+        added = nm & ~mask
+        low = 0
+        while not (added >> low) & 1:
+            low += 1
+        g[_ISOLATED] = float(low)
+    g[_MASK] = float(nm)
+    if (nm & 1) + ((nm >> 1) & 1) + ((nm >> 2) & 1) >= 2:
+        g[_FAILSAFE] = 1.0
+    if g[_ALARM] < 0.5:
+        g[_ALARM] = 1.0
+        g[_ALARM_STEP] = g[_STEP] - 1.0
+
+
+@njit(cache=True)
+def _clf_step(obs, prev, start, new, ucol, gs0, run0, mean, std, kc, buf, kpos, fresh, lags,
+              w1, b1, w2, b2, w3, b3, thr, persistence, p_out):  # pragma: no cover - numba
+    """The detector's sample for every env, after the controller's and the FDI's step.
+
+    ``obs (n, >= 3)`` readings; ``prev (n, m)`` the state rows before this sample
+    (the voltage applied over the last period at column ``ucol`` and the run lengths
+    then the types at ``run0``; ignored where ``start``); ``new (n, m)`` the rows after
+    the FDI's step, whose FDI columns (from ``gs0``) the isolation updates and whose run
+    lengths / types this writes. ``thr`` float32 ``[threshold, fast_threshold]``;
+    ``p_out (n, S)`` float32 fault probabilities ``1 - P(healthy)``.
+    """
+    L = buf.shape[0]
+    S = p_out.shape[1]
+    k = (kpos[0] + 1) % L
+    kpos[0] = k
+    feat = np.empty(mean.shape[0], dtype=np.float32)
+    window = np.empty(w1.shape[0], dtype=np.float32)
+    h1 = np.empty(b1.shape[0], dtype=np.float32)
+    h2 = np.empty(b2.shape[0], dtype=np.float32)
+    logits = np.empty(b3.shape[0], dtype=np.float32)
+    probs = np.empty((S, b3.shape[0] // S), dtype=np.float32)
+    best = np.empty(S, dtype=np.int64)
+    for j in range(obs.shape[0]):
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
+                   feat, window)
+        _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
+        _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
+                    p_out)
+
+
+@njit(cache=True)
+def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, kpos, fresh, lags,
+                windows):  # pragma: no cover - numba
+    """The batched path's first half: every env's lag window into ``windows (n, n_lags * F)``."""
+    k = (kpos[0] + 1) % buf.shape[0]
+    kpos[0] = k
+    feat = np.empty(mean.shape[0], dtype=np.float32)
+    for j in range(obs.shape[0]):
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
+                   feat, windows[j])
+
+
+@njit(cache=True)
+def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, p_out
+                ):  # pragma: no cover - numba
+    """The batched path's second half: the rule and the isolation from ``logits (n, S * C)``."""
+    S = p_out.shape[1]
+    probs = np.empty((S, logits.shape[1] // S), dtype=np.float32)
+    best = np.empty(S, dtype=np.int64)
+    for j in range(logits.shape[0]):
+        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, j, probs, best,
+                    p_out)
+
+
+def _mlp_weights(model: MLPDetector) -> tuple[np.ndarray, ...]:
+    lin = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+    if len(lin) != 3:
+        raise ValueError(f"the compiled MLP has three linear layers, this model {len(lin)}")
+    out: list[np.ndarray] = []
+    for m in lin:
+        out.append(np.ascontiguousarray(m.weight.detach().numpy().T, dtype=np.float32))
+        out.append(np.ascontiguousarray(m.bias.detach().numpy(), dtype=np.float32))
+    return tuple(out)
+
+
+class CompiledMLPDetector:
+    """``clf-ftc``'s per-sample detector for an :class:`MLPDetector`, compiled (module docstring).
+
+    From :attr:`BATCH` envs on, the network's three products run batched through torch
+    (the same ``addmm`` calls as the torch path), the rest compiled.
+
+    Args:
+        model: The trained MLP (its weights are copied).
+        mean, std: The training split's normalisation (:class:`~training.fdi.dataset.Normaliser`).
+        rule: The decision rule.
+        params: Nominal plant parameters (the features' operating point).
+    """
+
+    BATCH: int = 32
+    """Envs from which the products run batched through torch."""
+
+    def __init__(self, model: MLPDetector, mean: np.ndarray, std: np.ndarray,
+                 rule: DecisionRule, params: EMSParams | None = None) -> None:
+        p = params or EMSParams()
+        self.lags = np.asarray(model.lags, dtype=np.int64)
+        self.L = int(self.lags.max()) + 1
+        self.weights = _mlp_weights(model)
+        self.n_features = self.weights[0].shape[0] // len(self.lags)
+        self.mean = np.ascontiguousarray(mean, dtype=np.float32)
+        self.std = np.ascontiguousarray(std, dtype=np.float32)
+        self.kc = np.array([p.G_o, p.B_o, p.I_o, p.u_o, p.R_eff], dtype=np.float64)
+        # the torch path compares float32 probabilities with the thresholds cast to float32
+        self.thr = np.array([rule.threshold, rule.fast_threshold], dtype=np.float32)
+        self.persistence = float(rule.persistence)
+        self.n = 0
+        self.buf = np.zeros((self.L, 0, self.n_features), dtype=np.float32)
+        self.kpos = np.zeros(1, dtype=np.int64)
+        self.fresh = np.ones(0, dtype=bool)
+        self._windows = np.empty((0, self.weights[0].shape[0]), dtype=np.float32)
+        self._torch = tuple(torch.from_numpy(w) for w in self.weights)
+
+    def reset(self, n: int) -> None:
+        """Empty buffers for ``n`` envs."""
+        self.n = int(n)
+        self.buf = np.zeros((self.L, self.n, self.n_features), dtype=np.float32)
+        self.kpos[0] = 0
+        self.fresh = np.ones(self.n, dtype=bool)
+
+    def stream_probs(self, x: np.ndarray) -> np.ndarray:
+        """Probabilities ``(n, S, C)`` for normalised features ``x (n, F)`` (one sample)."""
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if x.shape[0] != self.n:
+            self.reset(x.shape[0])
+        probs = np.empty((self.n, _S, _C), dtype=np.float32)
+        mlp_stream_step(x, self.buf, self.kpos, self.fresh, self.lags, *self.weights, probs)
+        return probs
+
+    def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
+             ucol: int, gs0: int, run0: int, p_out: np.ndarray) -> None:
+        """One sample for every env in place on ``new`` (see :func:`_clf_step`); unchecked.
+
+        Below :attr:`BATCH` envs one compiled call does it all; from there on the three
+        matrix products run batched through torch (its BLAS beats a per-env loop), between
+        two compiled calls that build the lag windows and apply the rule.
+        """
+        if obs.shape[0] < self.BATCH:
+            _clf_step(obs, prev, start, new, ucol, gs0, run0, self.mean, self.std, self.kc,
+                      self.buf, self.kpos, self.fresh, self.lags, *self.weights, self.thr,
+                      self.persistence, p_out)
+            return
+        win = self._windows
+        if win.shape[0] != obs.shape[0]:
+            win = self._windows = np.empty((obs.shape[0], self.weights[0].shape[0]),
+                                           dtype=np.float32)
+        _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.buf,
+                    self.kpos, self.fresh, self.lags, win)
+        w1, b1, w2, b2, w3, b3 = self._torch
+        with torch.inference_mode():
+            h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))
+            h = torch.relu(torch.addmm(b2, h, w2))
+            logits = torch.addmm(b3, h, w3).numpy()
+        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence, p_out)
