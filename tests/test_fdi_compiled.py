@@ -127,3 +127,67 @@ def test_other_families_keep_the_torch_path(tmp_path):
     norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
     save_detector(tmp_path, m, "gru", {"hidden": 4}, norm, DecisionRule(), {})
     assert ClassifierFTC(tmp_path).compiled is None
+
+
+# ------------------------------------------------------------------ the data loop
+class _ReferenceCollector:
+    """The data loop's columns through rollout_vector's observers, in plain numpy."""
+
+    def __init__(self, ctrl, n, steps, delays, dt):
+        from training.fdi.data import _FLOATS, SIGNALS
+
+        self.ctrl, self.floats, self.signals = ctrl, _FLOATS, SIGNALS
+        self.cols = {c: np.zeros((n, steps), dtype=np.float32) for c in _FLOATS}
+        self.active = np.zeros((n, steps, 3), dtype=bool)
+        self.label = np.zeros((n, steps, 3), dtype=np.int8)
+        self.u_last = np.full(n, ctrl.params.u_o)
+        self.delays, self.dt = np.asarray(delays)[:, None], dt
+
+    def __call__(self, s):
+        k, c = s.k, self.cols
+        if k < c["time"].shape[1]:
+            c["time"][:, k] = s.info["time"]
+            for j, name in enumerate(("gap_reading", "flux_reading", "current_reading")):
+                c[name][:, k] = s.obs[:, j]
+            c["u_prev"][:, k] = self.u_last
+            c["voltage"][:, k] = s.info["voltage"]
+            c["true_gap"][:, k] = s.info["true_gap"]
+            for name in self.signals:
+                c[name][:, k] = s.signals[name]
+            self.active[:, k] = np.asarray(s.info["fault_active"])[:, :3]
+            self.label[:, k] = np.asarray(s.info["fault_label"])[:, :3]
+        self.u_last = self.ctrl.params.u_o + self.ctrl.u_span * s.action[:, 0]
+        onset = np.asarray(s.info["fault_onset"], dtype=np.float64)[:, :3]
+        due = np.asarray(s.info["fault_active"], dtype=bool)[:, :3] & (
+            s.k * self.dt >= onset + self.delays)
+        if due.any():
+            self.ctrl.fdi.isolate(self.ctrl.gap_source_state(), due)
+
+
+def test_compiled_data_loop_equals_the_observer_loop():
+    from baselines.fdi import paper_ftc
+    from training.fdi.data import _FLOATS, fly_chunk
+    from training.fdi.episodes import EpisodeConfig, episode_spec
+
+    specs = [episode_spec("train", i, EpisodeConfig()) for i in range(6)]
+    steps_t, eps_t = fly_chunk(specs)
+    ctrl = paper_ftc(external_isolation=True)
+    steps = max(int(round(s.scenario.duration / 1e-3)) for s in specs) + 1
+    col = _ReferenceCollector(ctrl, len(specs), steps, [s.oracle_delay for s in specs], 1e-3)
+    recs = rollout_vector(ctrl, [s.scenario for s in specs], [s.env_seed for s in specs],
+                          env_kwargs={"dt": 1e-3}, record_signals=False, observers=(col,))
+    lengths = np.array([len(r.t) for r in recs])
+    keep = np.arange(steps)[None, :] < lengths[:, None]
+    assert steps_t.num_rows == lengths.sum()
+    assert eps_t.column("lost").to_pylist() == [bool(r.terminated) for r in recs]
+    for name in _FLOATS:
+        assert np.array_equal(steps_t.column(name).to_numpy(), col.cols[name][keep],
+                              equal_nan=True), name
+    for j, s in enumerate(SENSORS):
+        assert np.array_equal(steps_t.column(f"fault_active_{s}").to_numpy(),
+                              col.active[..., j][keep])
+        assert np.array_equal(steps_t.column(f"fault_label_{s}").to_numpy(),
+                              col.label[..., j][keep])
+    assert steps_t.column("fault_active_gap").to_numpy().any() or \
+        steps_t.column("fault_active_flux").to_numpy().any() or \
+        steps_t.column("fault_active_current").to_numpy().any()

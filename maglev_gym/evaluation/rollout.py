@@ -45,7 +45,7 @@ from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
 
 __all__ = ["RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rollout",
-           "rollout_vector", "rollout_stream", "resolve_scenario"]
+           "rollout_vector", "rollout_stream", "run_vector", "resolve_scenario"]
 
 ENV_ID = "MaglevEMS-v0"
 
@@ -591,6 +591,26 @@ def rollout_vector(
     rec = holder["rec"]
     return [rec.record(i, int(run.ends[i]) + 1, **run.outcome(i), **run.meta(i))
             for i in range(run.n)]
+
+
+def run_vector(policy: Policy, scenario: str | Scenario | Sequence[str | Scenario],
+               seeds: Sequence[int], on_sample: Any,
+               env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """:func:`rollout_vector`'s loop alone, recording nothing: the caller's ``on_sample``.
+
+    ``on_sample(k, obs, info, action, state, valid)`` is called at every sample ``k``
+    with the batch's ``(n_envs, obs_dim)`` float64 observation, the env's info, the
+    policy's ``(n_envs, 1)`` action and state, and ``valid`` (bool ``(n_envs,)``: the
+    sub-envs whose episode the sample belongs to); it may change the policy's state
+    in place (e.g. an external isolation).
+
+    Returns:
+        Per seed ``{"length": samples, "terminated", "truncated", "termination_reason"}``
+        (``length``: as ``len(record.t)`` of :func:`rollout_vector`).
+    """
+    run = _VectorRun(policy, scenario, seeds, env_kwargs)
+    run.run(on_sample)
+    return [{"length": int(run.ends[i]) + 1, **run.outcome(i)} for i in range(run.n)]
 
 
 @dataclass

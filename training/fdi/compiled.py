@@ -33,7 +33,7 @@ from training.fdi.decision import DecisionRule
 from training.fdi.features import FEATURES, N_CLASSES, SENSORS
 from training.fdi.models import MLPDetector
 
-__all__ = ["CompiledMLPDetector", "mlp_stream_step"]
+__all__ = ["CompiledMLPDetector", "mlp_stream_step", "isolate_row"]
 
 _S = len(SENSORS)
 _C = N_CLASSES
@@ -202,6 +202,28 @@ def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, l
 
 
 @njit(cache=True)
+def isolate_row(g, bits):  # pragma: no cover - numba
+    """:meth:`baselines.fdi.FaultTolerantGap.isolate` for one FDI row ``g`` (in place):
+    add the sensors of the bit set ``bits`` (bit ``k``: ``SENSORS[k]``)."""
+    mask = int(np.rint(g[_MASK]))
+    nm = mask | bits
+    if nm == mask:
+        return
+    if g[_ISOLATED] < -0.5:
+        added = nm & ~mask
+        low = 0
+        while not (added >> low) & 1:
+            low += 1
+        g[_ISOLATED] = float(low)
+    g[_MASK] = float(nm)
+    if (nm & 1) + ((nm >> 1) & 1) + ((nm >> 2) & 1) >= 2:
+        g[_FAILSAFE] = 1.0
+    if g[_ALARM] < 0.5:
+        g[_ALARM] = 1.0
+        g[_ALARM_STEP] = g[_STEP] - 1.0
+
+
+@njit(cache=True)
 def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
                 p_out):  # pragma: no cover - numba
     """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``."""
@@ -235,23 +257,8 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
         if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1]:
             bits |= 1 << s
             new[j, run0 + S + s] = float(best[s])
-    if bits == 0:
-        return
-    # FaultTolerantGap.isolate's bookkeeping
-    nm = mask | bits
-    g = new[j, gs0:]
-    if g[_ISOLATED] < -0.5:
-        added = nm & ~mask
-        low = 0
-        while not (added >> low) & 1:
-            low += 1
-        g[_ISOLATED] = float(low)
-    g[_MASK] = float(nm)
-    if (nm & 1) + ((nm >> 1) & 1) + ((nm >> 2) & 1) >= 2:
-        g[_FAILSAFE] = 1.0
-    if g[_ALARM] < 0.5:
-        g[_ALARM] = 1.0
-        g[_ALARM_STEP] = g[_STEP] - 1.0
+    if bits:
+        isolate_row(new[j, gs0:], bits)
 
 
 @njit(cache=True)

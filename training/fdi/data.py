@@ -4,12 +4,13 @@
 
 **The data loop.** Every chunk of episodes (:mod:`training.fdi.episodes`) is
 flown at once on the native vector env through the benchmark's own loop
-(:func:`maglev_gym.evaluation.rollout.rollout_vector`) by the published
+(:func:`maglev_gym.evaluation.rollout.run_vector`, the loop of
+:func:`~maglev_gym.evaluation.rollout.rollout_vector`) by the published
 fault-tolerant controller whose FDI runs with ``external_isolation``
 (:class:`baselines.fdi.FaultTolerantGap`): its residuals, Kalman estimate and
 vote are the deployed ones, but the isolated set comes from the **ground
 truth**, each faulty sensor added ``oracle_delay`` (0-50 ms, per episode) after
-its fault's onset (a step observer, :class:`OracleIsolation`). Why: with the
+its fault's onset (collected and isolated in one compiled call per sample). Why: with the
 voting FDI in the loop a drift-flux episode is lost within about 0.3 s of a
 wrong isolation, so its residuals after that would be those of a crashing
 loop, which no deployed detector sees; with the oracle the faulty episodes
@@ -54,15 +55,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from maglev_gym.evaluation.rollout import StepSample, rollout_vector
+from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
+from baselines.fdi.kernel import STATE_INDEX
+from maglev_gym.evaluation.rollout import run_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
 from maglev_gym.scenarios import SPLITS
+from training.fdi.compiled import isolate_row
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
 
-__all__ = ["GenerateConfig", "OracleIsolation", "generate", "fly_chunk", "write_part",
+__all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part",
            "SIGNALS", "STEP_SCHEMA", "load_split"]
 
 SIGNALS: tuple[str, ...] = (
@@ -122,54 +127,86 @@ class GenerateConfig:
                 "episode": self.episode.to_dict(), "flyer": self.flyer}
 
 
-class OracleIsolation:
-    """Step observer: isolates each faulty sensor ``delay`` after its onset (ground truth).
+_SIGNAL_COLUMN = {"gap_measured": "gap_measured", "gap_estimated": "gap_estimated",
+                  "gap_calculated": "gap_calculated", "gap_used": "gap_used",
+                  "flux_used": "flux_used", "residual_me": "s_me", "residual_mc": "s_mc",
+                  "residual_ec": "s_ec", "residual_circuit": "s_u",
+                  "residual_circuit_flux_free": "s_ub",
+                  "residual_circuit_current_free": "s_ui", "R_estimate": "R_hat"}
+# the FDI state column of each stored signal (FaultTolerantGap.signals' names)
+_SIG_COLS = np.array([STATE_INDEX[_SIGNAL_COLUMN[n]] for n in SIGNALS], dtype=np.int64)
+_C_TIME, _C_GAP, _C_FLUX, _C_CUR, _C_UPREV, _C_VOLT = (_FLOATS.index(c) for c in (
+    "time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage"))
+_C_SIG0 = _FLOATS.index(SIGNALS[0])
+_C_TRUE_GAP = _FLOATS.index("true_gap")
+assert _FLOATS[_C_SIG0:_C_SIG0 + len(SIGNALS)] == SIGNALS
 
-    Args:
-        controller: The :class:`~baselines.fdi.FTCController` flying the loop, its FDI
-            with ``external_isolation=True``.
-        delays: ``(n_envs,)`` oracle delay per env [s].
-        dt: Control period [s].
+
+@njit(cache=True)
+def _collect_step(k, obs, t, voltage, true_gap, active, label, onset, state, gs0, sig_cols,
+                  action, u_last, u_o, u_span, delays, dt, cols, act_out, lab_out
+                  ):  # pragma: no cover - numba
+    """One sample of every env into the columnar buffers, then the oracle's isolation.
+
+    ``cols (len(_FLOATS), n, steps)`` float32, ``act_out`` / ``lab_out (n, steps, S)``;
+    ``state`` the flying policy's rows (the FDI's columns from ``gs0``), isolated in
+    place where a faulty sensor's oracle delay has passed.
     """
-
-    def __init__(self, controller: Any, delays: np.ndarray, dt: float) -> None:
-        self.controller = controller
-        self.delays = np.asarray(delays, dtype=np.float64)[:, None]
-        self.dt = float(dt)
-
-    def __call__(self, sample: StepSample) -> None:
-        onset = np.asarray(sample.info["fault_onset"], dtype=np.float64)[:, : len(SENSORS)]
-        active = np.asarray(sample.info["fault_active"], dtype=bool)[:, : len(SENSORS)]
-        due = active & (sample.k * self.dt >= onset + self.delays)
-        if due.any():
-            self.controller.fdi.isolate(self.controller.gap_source_state(), due)
+    n = obs.shape[0]
+    S = act_out.shape[2]
+    keep = k < cols.shape[2]
+    tk = k * dt
+    for j in range(n):
+        if keep:
+            cols[_C_TIME, j, k] = t[j]
+            cols[_C_GAP, j, k] = obs[j, 0]
+            cols[_C_FLUX, j, k] = obs[j, 1]
+            cols[_C_CUR, j, k] = obs[j, 2]
+            cols[_C_UPREV, j, k] = u_last[j]
+            cols[_C_VOLT, j, k] = voltage[j]
+            cols[_C_TRUE_GAP, j, k] = true_gap[j]
+            for i in range(sig_cols.shape[0]):
+                cols[_C_SIG0 + i, j, k] = state[j, gs0 + sig_cols[i]]
+            for s in range(S):
+                act_out[j, k, s] = active[j, s]
+                lab_out[j, k, s] = label[j, s]
+        u_last[j] = u_o + u_span * action[j, 0]
+        bits = 0
+        for s in range(S):
+            if active[j, s] and tk >= onset[j, s] + delays[j]:
+                bits |= 1 << s
+        if bits:
+            isolate_row(state[j, gs0:], bits)
 
 
 class _Collector:
-    """Step observer: every stored column of every env and sample."""
+    """``on_sample`` of :func:`~maglev_gym.evaluation.rollout.run_vector`: every stored
+    column of every env and sample into preallocated columnar buffers, and the oracle
+    isolation (a faulty sensor isolated ``oracle_delay`` after its onset), in one
+    compiled call per sample."""
 
-    def __init__(self, n: int, steps: int, u_o: float, u_span: float) -> None:
-        self.cols = {c: np.zeros((n, steps), dtype=np.float32) for c in _FLOATS}
+    def __init__(self, n: int, steps: int, u_o: float, u_span: float, delays: np.ndarray,
+                 dt: float, gs0: int) -> None:
+        self.cols = np.zeros((len(_FLOATS), n, steps), dtype=np.float32)
         self.active = np.zeros((n, steps, len(SENSORS)), dtype=bool)
         self.label = np.zeros((n, steps, len(SENSORS)), dtype=np.int8)
         self.u_last = np.full(n, u_o)
-        self.u_o, self.u_span = u_o, u_span
+        self.u_o, self.u_span = float(u_o), float(u_span)
+        self.delays = np.ascontiguousarray(delays, dtype=np.float64)
+        self.dt, self.gs0 = float(dt), int(gs0)
 
-    def __call__(self, s: StepSample) -> None:
-        k, c = s.k, self.cols
-        if k >= c["time"].shape[1]:
-            return
-        c["time"][:, k] = np.asarray(s.info["time"])
-        for j, name in enumerate(("gap_reading", "flux_reading", "current_reading")):
-            c[name][:, k] = s.obs[:, j]
-        c["u_prev"][:, k] = self.u_last
-        c["voltage"][:, k] = np.asarray(s.info["voltage"])
-        c["true_gap"][:, k] = np.asarray(s.info["true_gap"])
-        for name in SIGNALS:
-            c[name][:, k] = s.signals[name]
-        self.active[:, k] = np.asarray(s.info["fault_active"])[:, : len(SENSORS)]
-        self.label[:, k] = np.asarray(s.info["fault_label"])[:, : len(SENSORS)]
-        self.u_last = self.u_o + self.u_span * s.action[:, 0]
+    def __call__(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
+                 state: np.ndarray, valid: np.ndarray) -> None:
+        S = len(SENSORS)
+        f64 = np.float64
+        _collect_step(k, np.ascontiguousarray(obs), np.asarray(info["time"], dtype=f64),
+                      np.asarray(info["voltage"], dtype=f64),
+                      np.asarray(info["true_gap"], dtype=f64),
+                      np.ascontiguousarray(np.asarray(info["fault_active"], dtype=bool)[:, :S]),
+                      np.ascontiguousarray(np.asarray(info["fault_label"])[:, :S]),
+                      np.ascontiguousarray(np.asarray(info["fault_onset"], dtype=f64)[:, :S]),
+                      state, self.gs0, _SIG_COLS, action, self.u_last, self.u_o, self.u_span,
+                      self.delays, self.dt, self.cols, self.active, self.label)
 
 
 def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle"
@@ -199,18 +236,20 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         ctrl = ClassifierFTC(flyer, dt=dt)
     steps = max(int(round(s.scenario.duration / dt)) for s in specs) + 1
     u_span = ctrl.u_span if flyer == "oracle" else ctrl.ctrl.u_span
-    col = _Collector(len(specs), steps, ctrl.params.u_o, u_span)
-    oracle = OracleIsolation(ctrl, np.array([s.oracle_delay for s in specs]), dt)
-    recs = rollout_vector(ctrl, [s.scenario for s in specs], seeds, env_kwargs={"dt": dt},
-                          record_signals=False, observers=(col, oracle))
-    lengths = np.array([len(r.t) for r in recs])
+    # the FDI's columns of the flyer's state rows (the controller's own columns first)
+    gs0 = len(CTRL_FIELDS)
+    col = _Collector(len(specs), steps, ctrl.params.u_o, u_span,
+                     np.array([s.oracle_delay for s in specs]), dt, gs0)
+    outcome = run_vector(ctrl, [s.scenario for s in specs], seeds, col,
+                         env_kwargs={"dt": dt})
+    lengths = np.array([o["length"] for o in outcome])
     keep = np.arange(steps)[None, :] < lengths[:, None]
     ep_ids = np.repeat(np.array([s.index for s in specs], dtype=np.int32), lengths)
     data: dict[str, Any] = {"episode": ep_ids,
                             "step": np.concatenate([np.arange(n, dtype=np.int32)
                                                     for n in lengths])}
-    for name in _FLOATS:
-        data[name] = col.cols[name][keep]
+    for i, name in enumerate(_FLOATS):
+        data[name] = col.cols[i][keep]
     for j, sname in enumerate(SENSORS):
         data[f"fault_active_{sname}"] = col.active[..., j][keep]
     for j, sname in enumerate(SENSORS):
@@ -218,8 +257,8 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     schema = pa.schema([(n, pa.bool_() if t == "bool" else getattr(pa, t)())
                         for n, t in STEP_SCHEMA])
     step_table = pa.table(data, schema=schema)
-    rows = [s.row() | {"steps": int(n), "lost": bool(r.terminated)}
-            for s, n, r in zip(specs, lengths, recs, strict=True)]
+    rows = [s.row() | {"steps": int(n), "lost": bool(o["terminated"])}
+            for s, n, o in zip(specs, lengths, outcome, strict=True)]
     ep_table = pa.Table.from_pylist(rows)
     return step_table, ep_table
 
@@ -227,8 +266,11 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
 def _write_parquet(table: Any, path: Path) -> None:
     import pyarrow.parquet as pq
 
+    # no dictionary encoding: on noisy float columns it costs about 90 % of the write
+    # and makes the file larger (measured on a 64-episode part: 17.1 MB, 10.9 MB without)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", row_group_size=1 << 20)
+        pq.write_table(table, tmp, compression="zstd", row_group_size=1 << 20,
+                       use_dictionary=False)
 
 
 def _sha256(path: Path) -> str:
@@ -269,13 +311,55 @@ def write_part(part: _Part) -> int:
     Files are named by the part and written atomically, the episodes table last (its
     presence marks the part done), so a re-run task overwrites rather than adds.
     """
+    tables = _fly_part(part)
+    _write_tables(part, *tables)
+    return int(tables[0].num_rows)
+
+
+def _fly_part(part: _Part) -> tuple[Any, Any]:
+    specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
+    return fly_chunk(specs, part.dt, part.flyer)
+
+
+def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> None:
     stem = Path(part.out) / part.split
     stem.mkdir(parents=True, exist_ok=True)
-    specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
-    steps_t, eps_t = fly_chunk(specs, part.dt, part.flyer)
     _write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
     _write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
-    return int(steps_t.num_rows)
+
+
+class _WriteBehind:
+    """:func:`write_part` for the serial backend with the writing off the stepping thread.
+
+    Each part is flown on the caller's thread and handed to one writer thread (pyarrow
+    releases the GIL while it encodes and compresses), which writes it while the next
+    part is flown; at most one part waits to be written. :meth:`close` waits for the
+    last one (and raises what the writer raised). The files are those of
+    :func:`write_part`.
+    """
+
+    def __init__(self) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
+        self._pending: Any = None
+
+    def __call__(self, part: _Part) -> int:
+        tables = _fly_part(part)
+        self._wait()
+        self._pending = self._pool.submit(_write_tables, part, *tables)
+        return int(tables[0].num_rows)
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def close(self) -> None:
+        try:
+            self._wait()
+        finally:
+            self._pool.shutdown(wait=True)
 
 
 def generate(out: str | Path, config: GenerateConfig | None = None, progress: bool = True,
@@ -316,8 +400,13 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
             if not ((out / p.split / f"steps-{p.index:05d}.parquet").exists()
                     and (out / p.split / f"episodes-{p.index:05d}.parquet").exists())]
     t0 = time.perf_counter()
-    n_steps = sum(map_chunks(write_part, todo, backend=backend, progress=progress,
-                             desc="dataset chunks")) if todo else 0
+    fn: Any = _WriteBehind() if backend == "serial" else write_part
+    try:
+        n_steps = sum(map_chunks(fn, todo, backend=backend, progress=progress,
+                                 desc="dataset chunks")) if todo else 0
+    finally:
+        if isinstance(fn, _WriteBehind):
+            fn.close()
     wall = time.perf_counter() - t0
     files = sorted(p for p in out.rglob("*.parquet"))
     hashes = {str(p.relative_to(out)): _sha256(p) for p in files}
