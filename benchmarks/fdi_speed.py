@@ -1,81 +1,129 @@
 """Speed of the learned FDI: data generation and inference, each beside its anchor.
 
-``python benchmarks/fdi_speed.py [--model shipped|DIR] [--episodes 256]``
+``python benchmarks/fdi_speed.py [--model shipped|DIR] [--episodes 256] [--chunks 4]``
 
-* **Data generation**: labelled env-steps/s of :func:`training.fdi.data.fly_chunk`
-  plus the Parquet write (one chunk of ``--episodes`` 3 s training episodes on
-  the native vector env), beside the anchor: the same episodes flown by the same
-  controller through the same loop without collecting or writing anything
-  (:func:`maglev_gym.evaluation.rollout.rollout_vector`, ``record_signals=False``).
+* **Data generation**: labelled env-steps/s of :func:`training.fdi.data.generate`
+  (``--chunks`` parts of ``--episodes`` 3 s training episodes each, serial: every part
+  flown on the native vector env with its columns collected in the compiled step, and
+  written to Parquet on a writer thread while the next one flies), beside the anchor:
+  the same episodes flown by the same controller through the same loop
+  (:func:`maglev_gym.evaluation.rollout.run_vector`) keeping nothing. Goal: >= 1 M
+  labelled env-steps/s including the write. Also one part flown and written on one
+  thread (``fly_chunk`` then the write), the figure before writing moved off the
+  stepping thread.
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
-  1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run.
+  1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run, best
+  of interleaved rounds. Goals: <= 3x ``paper-ftc`` at one env, <= 1 us per env-step
+  at 1024 envs. The torch path (``compiled=False``) is printed beside for reference.
 
-Each line prints both figures and their ratio. Timings depend on the machine and
-its load; rerun both in one run to compare.
+Each line prints the figure, its anchor and their ratio; the figures go to
+``benchmarks/results/fdi_speed.json`` (:mod:`speed_results`, which renders
+``docs/speed.md``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+import speed_results as sr
 
-def _gen(episodes: int) -> tuple[float, float]:
+
+def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
     from baselines.fdi import paper_ftc
-    from maglev_gym.evaluation.rollout import rollout_vector
-    from training.fdi.data import _write_parquet, fly_chunk
+    from maglev_gym.evaluation.rollout import run_vector
+    from training.fdi.data import GenerateConfig, _write_parquet, fly_chunk, generate
     from training.fdi.episodes import EpisodeConfig, episode_spec
 
-    specs = [episode_spec("train", i, EpisodeConfig()) for i in range(episodes)]
+    n_ep = episodes * chunks
+    specs = [episode_spec("train", i, EpisodeConfig()) for i in range(n_ep)]
     fly_chunk(specs[:2])  # compile
     t = time.perf_counter()
-    rollout_vector(paper_ftc(dt=1e-3, external_isolation=True), [s.scenario for s in specs],
-                   [s.env_seed for s in specs], record_signals=False)
-    anchor = time.perf_counter() - t
-    t = time.perf_counter()
-    steps, eps = fly_chunk(specs)
+    steps = 0
+    for a in range(0, n_ep, episodes):
+        part = specs[a:a + episodes]
+        out = run_vector(paper_ftc(dt=1e-3, external_isolation=True),
+                         [s.scenario for s in part], [s.env_seed for s in part],
+                         lambda *_: None, env_kwargs={"dt": 1e-3})
+        steps += sum(o["length"] for o in out)
+    anchor = steps / (time.perf_counter() - t)
     with tempfile.TemporaryDirectory() as d:
-        _write_parquet(steps, Path(d) / "s.parquet")
-        _write_parquet(eps, Path(d) / "e.parquet")
-    gen = time.perf_counter() - t
-    n = steps.num_rows
-    return n / gen, n / anchor
+        t = time.perf_counter()
+        m = generate(Path(d) / "data", GenerateConfig({"train": n_ep}, chunk_size=episodes),
+                     progress=False)
+        gen = m["generated_steps_this_run"] / (time.perf_counter() - t)
+        t = time.perf_counter()
+        st, ep = fly_chunk(specs[:episodes])
+        _write_parquet(st, Path(d) / "s.parquet")
+        _write_parquet(ep, Path(d) / "e.parquet")
+        one = st.num_rows / (time.perf_counter() - t)
+    return gen, anchor, one
 
 
-def _predict_us(policy, n: int, reps: int) -> float:
+def _predict_s(policy, n: int, reps: int):
     obs = np.tile([0.015, 1.0, 10.0], (n, 1))
     policy.reset()
-    _, s = policy.predict(obs)
-    t = time.perf_counter()
-    for _ in range(reps):
-        _, s = policy.predict(obs, s)
-    return (time.perf_counter() - t) / reps * 1e6
+    _, s0 = policy.predict(obs)
+
+    def run() -> float:
+        s = s0
+        t = time.perf_counter()
+        for _ in range(reps):
+            _, s = policy.predict(obs, s)
+        return (time.perf_counter() - t) / reps / n
+
+    return run
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="shipped")
-    ap.add_argument("--episodes", type=int, default=256)
+    ap.add_argument("--episodes", type=int, default=256, help="episodes per part")
+    ap.add_argument("--chunks", type=int, default=4, help="parts generated")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds")
+    sr.add_result_arg(ap, "fdi_speed")
     a = ap.parse_args()
+    load0 = os.getloadavg()[0]
     from baselines.fdi import paper_ftc
     from training.fdi.inference import SHIPPED
     from training.fdi.policy import ClassifierFTC
 
     model = SHIPPED if a.model == "shipped" else Path(a.model)
-    g, anchor = _gen(a.episodes)
-    print(f"data generation ({a.episodes} episodes): {g:,.0f} labelled env-steps/s incl. "
-          f"writing; anchor (same loop, nothing kept) {anchor:,.0f} steps/s; "
-          f"ratio {g / anchor:.2f}")
-    for n, reps in ((1, 3000), (1024, 100)):
-        clf = _predict_us(ClassifierFTC(model), n, reps)
-        ftc = _predict_us(paper_ftc(), n, reps)
-        unit = "us per call" if n == 1 else f"us per env-step ({n} envs)"
-        print(f"predict() at {n} env(s): clf-ftc {clf / n:.2f} {unit}, paper-ftc "
-              f"{ftc / n:.2f}; ratio {clf / ftc:.1f}")
+    figs = []
+    g, anchor, one = _gen(a.episodes, a.chunks)
+    print(f"data generation ({a.chunks} x {a.episodes} episodes): {g:,.0f} labelled "
+          f"env-steps/s incl. writing; anchor (same loop, nothing kept) {anchor:,.0f}; "
+          f"ratio {g / anchor:.2f}; goal >= 1,000,000: {'met' if g >= 1e6 else 'missed'}")
+    print(f"  one part flown then written on one thread: {one:,.0f} env-steps/s")
+    figs.append(sr.figure("labelled FDI data incl. Parquet write", g, "env-steps/s",
+                          "the same loop keeping nothing", anchor, g / anchor,
+                          "speed / anchor's", ">= 1,000,000 env-steps/s", g >= 1e6))
+    figs.append(sr.figure("labelled FDI data, one part, write on the stepping thread", one,
+                          "env-steps/s", "the same loop keeping nothing", anchor,
+                          one / anchor, "speed / anchor's"))
+    for n, reps, goal in ((1, 2000, "<= 3x paper-ftc"), (1024, 20, "<= 1 us per env-step")):
+        t = sr.best_of({"clf": _predict_s(ClassifierFTC(model), n, reps),
+                        "torch": _predict_s(ClassifierFTC(model, compiled=False), n,
+                                            max(reps // 4, 5)),
+                        "ftc": _predict_s(paper_ftc(), n, reps)}, a.rounds)
+        clf, ftc, tor = t["clf"] * 1e6, t["ftc"] * 1e6, t["torch"] * 1e6
+        met = clf <= 3 * ftc if n == 1 else clf <= 1.0
+        unit = "us per call" if n == 1 else "us per env-step"
+        print(f"predict() at {n} env(s): clf-ftc {clf:.2f} {unit} (torch path {tor:.2f}), "
+              f"paper-ftc {ftc:.2f}; ratio {clf / ftc:.1f}; goal {goal}: "
+              f"{'met' if met else 'missed'}")
+        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s)", clf, unit, "paper-ftc", ftc,
+                              clf / ftc, "cost / anchor's", goal, met))
+        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s), torch path", tor, unit,
+                              "paper-ftc", ftc, tor / ftc, "cost / anchor's"))
+    path = sr.write("fdi_speed", figs, a.result, load0)
+    if path:
+        print(f"figures: {path}")
 
 
 if __name__ == "__main__":

@@ -148,28 +148,29 @@ def _collect_step(k, obs, t, voltage, true_gap, active, label, onset, state, gs0
                   ):  # pragma: no cover - numba
     """One sample of every env into the columnar buffers, then the oracle's isolation.
 
-    ``cols (len(_FLOATS), n, steps)`` float32, ``act_out`` / ``lab_out (n, steps, S)``;
+    ``cols (len(_FLOATS), steps, n)`` float32, ``act_out`` / ``lab_out (steps, n, S)``
+    (a sample's values of all envs side by side);
     ``state`` the flying policy's rows (the FDI's columns from ``gs0``), isolated in
     place where a faulty sensor's oracle delay has passed.
     """
     n = obs.shape[0]
     S = act_out.shape[2]
-    keep = k < cols.shape[2]
+    keep = k < cols.shape[1]
     tk = k * dt
     for j in range(n):
         if keep:
-            cols[_C_TIME, j, k] = t[j]
-            cols[_C_GAP, j, k] = obs[j, 0]
-            cols[_C_FLUX, j, k] = obs[j, 1]
-            cols[_C_CUR, j, k] = obs[j, 2]
-            cols[_C_UPREV, j, k] = u_last[j]
-            cols[_C_VOLT, j, k] = voltage[j]
-            cols[_C_TRUE_GAP, j, k] = true_gap[j]
+            cols[_C_TIME, k, j] = t[j]
+            cols[_C_GAP, k, j] = obs[j, 0]
+            cols[_C_FLUX, k, j] = obs[j, 1]
+            cols[_C_CUR, k, j] = obs[j, 2]
+            cols[_C_UPREV, k, j] = u_last[j]
+            cols[_C_VOLT, k, j] = voltage[j]
+            cols[_C_TRUE_GAP, k, j] = true_gap[j]
             for i in range(sig_cols.shape[0]):
-                cols[_C_SIG0 + i, j, k] = state[j, gs0 + sig_cols[i]]
+                cols[_C_SIG0 + i, k, j] = state[j, gs0 + sig_cols[i]]
             for s in range(S):
-                act_out[j, k, s] = active[j, s]
-                lab_out[j, k, s] = label[j, s]
+                act_out[k, j, s] = active[j, s]
+                lab_out[k, j, s] = label[j, s]
         u_last[j] = u_o + u_span * action[j, 0]
         bits = 0
         for s in range(S):
@@ -179,6 +180,61 @@ def _collect_step(k, obs, t, voltage, true_gap, active, label, onset, state, gs0
             isolate_row(state[j, gs0:], bits)
 
 
+@njit(cache=True)
+def _compact(cols, act, lab, offsets, floats, active, label):  # pragma: no cover - numba
+    """The ``(steps, n)`` buffers into rows in episode order, then step: env ``i``'s
+    first ``offsets[i + 1] - offsets[i]`` samples at ``offsets[i]``."""
+    n = cols.shape[2]
+    for c in range(cols.shape[0]):  # one column at a time: n write streams, not n x cols
+        for k in range(cols.shape[1]):
+            for i in range(n):
+                r = offsets[i] + k
+                if r < offsets[i + 1]:
+                    floats[c, r] = cols[c, k, i]
+    for s in range(act.shape[2]):
+        for k in range(act.shape[0]):
+            for i in range(n):
+                r = offsets[i] + k
+                if r < offsets[i + 1]:
+                    active[s, r] = act[k, i, s]
+                    label[s, r] = lab[k, i, s]
+
+
+class _Buffers:
+    """Columnar buffers reused from part to part: fresh memory costs a page fault per page
+    on first touch, which measured up to 1 s per 50 MB on a loaded virtual machine.
+
+    One set of the collector's ``(steps, n)`` buffers, and two sets of the tables'
+    columns used in turn: the writer thread still reads the previous part's table
+    (zero-copy views of them) while the next part is flown (:class:`_WriteBehind`
+    waits for it before handing over another part).
+    """
+
+    def __init__(self) -> None:
+        self._col: tuple[np.ndarray, ...] | None = None
+        self._out: list[tuple[np.ndarray, ...] | None] = [None, None]
+        self._turn = 0
+
+    def collector(self, n: int, steps: int) -> tuple[np.ndarray, ...]:
+        c = self._col
+        if c is None or c[0].shape != (len(_FLOATS), steps, n):
+            c = self._col = (np.empty((len(_FLOATS), steps, n), dtype=np.float32),
+                             np.empty((steps, n, len(SENSORS)), dtype=bool),
+                             np.empty((steps, n, len(SENSORS)), dtype=np.int8))
+        return c
+
+    def output(self, rows: int, capacity: int) -> tuple[np.ndarray, ...]:
+        """Column buffers of ``rows`` rows (allocated for ``capacity``, at least ``rows``)."""
+        self._turn ^= 1
+        o = self._out[self._turn]
+        if o is None or o[0].shape[1] < rows:
+            cap = max(rows, capacity)
+            o = self._out[self._turn] = (np.empty((len(_FLOATS), cap), dtype=np.float32),
+                                         np.empty((len(SENSORS), cap), dtype=bool),
+                                         np.empty((len(SENSORS), cap), dtype=np.int8))
+        return tuple(x[:, :rows] for x in o)
+
+
 class _Collector:
     """``on_sample`` of :func:`~maglev_gym.evaluation.rollout.run_vector`: every stored
     column of every env and sample into preallocated columnar buffers, and the oracle
@@ -186,10 +242,9 @@ class _Collector:
     compiled call per sample."""
 
     def __init__(self, n: int, steps: int, u_o: float, u_span: float, delays: np.ndarray,
-                 dt: float, gs0: int) -> None:
-        self.cols = np.zeros((len(_FLOATS), n, steps), dtype=np.float32)
-        self.active = np.zeros((n, steps, len(SENSORS)), dtype=bool)
-        self.label = np.zeros((n, steps, len(SENSORS)), dtype=np.int8)
+                 dt: float, gs0: int, buffers: _Buffers | None = None) -> None:
+        # every env's samples up to its episode's end are written (the rest is never read)
+        self.cols, self.active, self.label = (buffers or _Buffers()).collector(n, steps)
         self.u_last = np.full(n, u_o)
         self.u_o, self.u_span = float(u_o), float(u_span)
         self.delays = np.ascontiguousarray(delays, dtype=np.float64)
@@ -209,14 +264,16 @@ class _Collector:
                       self.delays, self.dt, self.cols, self.active, self.label)
 
 
-def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle"
-              ) -> tuple[Any, Any]:
+def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
+              buffers: _Buffers | None = None) -> tuple[Any, Any]:
     """Fly one chunk of episodes (consecutive env seeds) and build its two tables.
 
     Args:
         specs: The episodes.
         dt: Control period [s].
         flyer: See :class:`GenerateConfig`.
+        buffers: Reused columnar buffers (:class:`_Buffers`; the steps table is a view
+            of them, valid until the second call after this one); ``None``: fresh ones.
 
     Returns:
         ``(steps, episodes)`` as :class:`pyarrow.Table`.
@@ -239,21 +296,25 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     # the FDI's columns of the flyer's state rows (the controller's own columns first)
     gs0 = len(CTRL_FIELDS)
     col = _Collector(len(specs), steps, ctrl.params.u_o, u_span,
-                     np.array([s.oracle_delay for s in specs]), dt, gs0)
+                     np.array([s.oracle_delay for s in specs]), dt, gs0, buffers)
     outcome = run_vector(ctrl, [s.scenario for s in specs], seeds, col,
                          env_kwargs={"dt": dt})
     lengths = np.array([o["length"] for o in outcome])
-    keep = np.arange(steps)[None, :] < lengths[:, None]
     ep_ids = np.repeat(np.array([s.index for s in specs], dtype=np.int32), lengths)
     data: dict[str, Any] = {"episode": ep_ids,
                             "step": np.concatenate([np.arange(n, dtype=np.int32)
                                                     for n in lengths])}
+    # rows in episode order, then step, from the (steps, n) buffers
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    floats, active, label = (buffers or _Buffers()).output(int(offsets[-1]),
+                                                           len(specs) * steps)
+    _compact(col.cols, col.active, col.label, offsets, floats, active, label)
     for i, name in enumerate(_FLOATS):
-        data[name] = col.cols[i][keep]
+        data[name] = floats[i]
     for j, sname in enumerate(SENSORS):
-        data[f"fault_active_{sname}"] = col.active[..., j][keep]
+        data[f"fault_active_{sname}"] = active[j]
     for j, sname in enumerate(SENSORS):
-        data[f"fault_label_{sname}"] = col.label[..., j][keep]
+        data[f"fault_label_{sname}"] = label[j]
     schema = pa.schema([(n, pa.bool_() if t == "bool" else getattr(pa, t)())
                         for n, t in STEP_SCHEMA])
     step_table = pa.table(data, schema=schema)
@@ -316,9 +377,9 @@ def write_part(part: _Part) -> int:
     return int(tables[0].num_rows)
 
 
-def _fly_part(part: _Part) -> tuple[Any, Any]:
+def _fly_part(part: _Part, buffers: _Buffers | None = None) -> tuple[Any, Any]:
     specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
-    return fly_chunk(specs, part.dt, part.flyer)
+    return fly_chunk(specs, part.dt, part.flyer, buffers)
 
 
 def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> None:
@@ -343,9 +404,10 @@ class _WriteBehind:
 
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
         self._pending: Any = None
+        self._buffers = _Buffers()
 
     def __call__(self, part: _Part) -> int:
-        tables = _fly_part(part)
+        tables = _fly_part(part, self._buffers)
         self._wait()
         self._pending = self._pool.submit(_write_tables, part, *tables)
         return int(tables[0].num_rows)
