@@ -305,6 +305,9 @@ class MaglevEMSEnv(gym.Env):
                                    s.low, s.high)
         self._action = np.zeros(1)
         self._active = np.ones(1, dtype=bool)
+        n = self._engine.n_sensors  # a healthy step's fault fields (copied into each info)
+        self._healthy = (np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64),
+                         np.full(n, np.inf), ("none",) * n)
         self._done = True
         self._steps = 0
         self._max_steps: int | None = None
@@ -354,12 +357,15 @@ class MaglevEMSEnv(gym.Env):
 
     def step(self, action):
         """Apply one control period of coil voltage; returns the Gymnasium 5-tuple."""
-        a = as_action(action)
-        if a.size != 1 or a.ndim > 1:
-            raise ActionError(
-                f"action must have shape (1,) (or be a scalar), got shape {a.shape}"
-            )
-        v = float(a.reshape(()))
+        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+            v = float(action[0])  # the common case, without a float64 copy
+        else:
+            a = as_action(action)
+            if a.size != 1 or a.ndim > 1:
+                raise ActionError(
+                    f"action must have shape (1,) (or be a scalar), got shape {a.shape}"
+                )
+            v = float(a.reshape(()))
         if not math.isfinite(v):
             raise ActionError(f"action {v!r} is not finite; allowed range [-1, 1]")
         if self._done:
@@ -388,11 +394,8 @@ class MaglevEMSEnv(gym.Env):
         # its last row (t_next, the time), G - G_o.
         block = [aux[_T], *x, *aux[:-1], x[_GAP] - self.config.params.G_o]
         if not eng.faulty[0]:
-            n = eng.n_sensors
-            active = np.zeros(n, dtype=bool)
-            label = np.zeros(n, dtype=np.int64)
-            onset = np.full(n, np.inf)
-            types = ("none",) * n
+            active, label, onset, types = self._healthy
+            active, label, onset = active.copy(), label.copy(), onset.copy()
         else:
             active = eng.fault_active[0].copy()
             label = eng.fault_label[0].copy()
