@@ -13,8 +13,10 @@
   stepping thread.
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
   1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run, best
-  of interleaved rounds. Goals: <= 3x ``paper-ftc`` at one env, <= 1 us per env-step
-  at 1024 envs. The torch path (``compiled=False``) is printed beside for reference.
+  of interleaved rounds, in CPU time of this process (torch runs on one thread), so
+  that time the other processes of a shared machine take is not counted. Goals: <= 3x
+  ``paper-ftc`` at one env, <= 1 us per env-step at 1024 envs. The torch path
+  (``compiled=False``) is printed beside for reference.
 
 Each line prints the figure, its anchor and their ratio; the figures go to
 ``benchmarks/results/fdi_speed.json`` (:mod:`speed_results`, which renders
@@ -30,7 +32,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 import speed_results as sr
 
 
@@ -70,12 +71,12 @@ def _predict_s(policy, n: int, reps: int):
     policy.reset()
     _, s0 = policy.predict(obs)
 
-    def run() -> float:
+    def run() -> float:  # CPU time of this process: what a call costs, not what others took
         s = s0
-        t = time.perf_counter()
+        t = time.process_time()
         for _ in range(reps):
             _, s = policy.predict(obs, s)
-        return (time.perf_counter() - t) / reps / n
+        return (time.process_time() - t) / reps / n
 
     return run
 

@@ -22,6 +22,9 @@ episodes, with perfect balancing). Run::
         [--chunk-size 8 --chunk-size 32 --chunk-size 64 --chunk-size 125]
         [--json results/ray_scaling.json]
 
+The best chunk size's speed-up (goal >= 1.7x on 2 workers) also goes to
+``benchmarks/results/ray_scaling.json`` (:mod:`speed_results`).
+
 Needs the ``[ray]`` extra. Figures depend on what else runs on the machine; the
 load average before and after is printed with them.
 """
@@ -33,6 +36,8 @@ import os
 import platform
 import time
 from typing import Any
+
+import speed_results as sr
 
 from maglev_gym.evaluation.chunks import Job, run_jobs
 from maglev_gym.io import dumps_json, write_json
@@ -66,6 +71,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                    help="episodes per task (repeatable; default 8, 32, 64, 125)")
     p.add_argument("--noop-tasks", type=int, default=200)
     p.add_argument("--json", default=None)
+    sr.add_result_arg(p, "ray_scaling")
     args = p.parse_args(argv)
     chunks = args.chunks or [8, 32, 64, 125]
     jobs = _jobs(args.episodes, args.duration)
@@ -121,6 +127,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
            "runs": rows, "load_before": load0[0], "load_after": load1[0]}
     if args.json:
         write_json(out, args.json)
+    best = max(rows, key=lambda r: r["speedup"])
+    goal = 1.7 if args.workers == 2 else None
+    fig = sr.figure(f"evaluation sweep on Ray, {args.workers} workers, best chunk size "
+                    f"({best['chunk_size']} episodes)", best["ray_s"], "s", "serial, same chunks",
+                    best["serial_s"], best["speedup"], "speed-up over anchor",
+                    ">= 1.7x" if goal else "", best["speedup"] >= goal if goal else None)
+    path = sr.write("ray_scaling", [fig], args.result, load0[0],
+                    {"identical_to_serial": all(r["identical_to_serial"] for r in rows)})
+    if path:
+        print(f"figures: {path}")
     return out
 
 

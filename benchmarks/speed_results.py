@@ -100,7 +100,7 @@ def best_of(fns: dict[str, Any], rounds: int) -> dict[str, float]:
 def _fmt(v: float) -> str:
     if v != v:
         return "n/a"
-    if abs(v) >= 1e5:
+    if abs(v) >= 1e4:
         return f"{v:,.0f}"
     if abs(v) >= 100:
         return f"{v:.0f}"
