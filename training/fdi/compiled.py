@@ -262,8 +262,8 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
 
 
 @njit(cache=True)
-def _clf_step(obs, prev, start, new, ucol, gs0, run0, mean, std, kc, buf, kpos, fresh, lags,
-              w1, b1, w2, b2, w3, b3, thr, persistence, p_out):  # pragma: no cover - numba
+def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, buf, kpos, fresh,
+              lags, w1, b1, w2, b2, w3, b3, thr, persistence):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
 
     ``obs (n, >= 3)`` readings; ``prev (n, m)`` the state rows before this sample
@@ -362,6 +362,8 @@ class CompiledMLPDetector:
         self.fresh = np.ones(0, dtype=bool)
         self._windows = np.empty((0, self.weights[0].shape[0]), dtype=np.float32)
         self._torch = tuple(torch.from_numpy(w) for w in self.weights)
+        self._layout = (0, 0, 0)
+        self._bind()
 
     def reset(self, n: int) -> None:
         """Empty buffers for ``n`` envs."""
@@ -369,6 +371,7 @@ class CompiledMLPDetector:
         self.buf = np.zeros((self.L, self.n, self.n_features), dtype=np.float32)
         self.kpos[0] = 0
         self.fresh = np.ones(self.n, dtype=bool)
+        self._bind()
 
     def stream_probs(self, x: np.ndarray) -> np.ndarray:
         """Probabilities ``(n, S, C)`` for normalised features ``x (n, F)`` (one sample)."""
@@ -379,19 +382,30 @@ class CompiledMLPDetector:
         mlp_stream_step(x, self.buf, self.kpos, self.fresh, self.lags, *self.weights, probs)
         return probs
 
+    def layout(self, ucol: int, gs0: int, run0: int) -> None:
+        """The state rows' layout :meth:`step` reads (see :func:`_clf_step`)."""
+        self._layout = (int(ucol), int(gs0), int(run0))
+        self._bind()
+
+    def _bind(self) -> None:
+        # the compiled call's constant arguments, gathered once (per-call Python costs
+        # as much as the network at one env)
+        self._args = (*self._layout, self.mean, self.std, self.kc, self.buf, self.kpos,
+                      self.fresh, self.lags, *self.weights, self.thr, self.persistence)
+
     def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
-             ucol: int, gs0: int, run0: int, p_out: np.ndarray) -> None:
-        """One sample for every env in place on ``new`` (see :func:`_clf_step`); unchecked.
+             p_out: np.ndarray) -> None:
+        """One sample for every env in place on ``new`` (see :func:`_clf_step`; the layout
+        set by :meth:`layout`); unchecked.
 
         Below :attr:`BATCH` envs one compiled call does it all; from there on the three
         matrix products run batched through torch (its BLAS beats a per-env loop), between
         two compiled calls that build the lag windows and apply the rule.
         """
         if obs.shape[0] < self.BATCH:
-            _clf_step(obs, prev, start, new, ucol, gs0, run0, self.mean, self.std, self.kc,
-                      self.buf, self.kpos, self.fresh, self.lags, *self.weights, self.thr,
-                      self.persistence, p_out)
+            _clf_step(obs, prev, start, new, p_out, *self._args)
             return
+        ucol, gs0, run0 = self._layout
         win = self._windows
         if win.shape[0] != obs.shape[0]:
             win = self._windows = np.empty((obs.shape[0], self.weights[0].shape[0]),

@@ -86,6 +86,7 @@ class ClassifierFTC:
         if compiled and isinstance(self.bundle.model, MLPDetector):
             self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
                                                 self.bundle.norm.std, self.rule, self.params)
+            self.compiled.layout(_U_PREV, _N_CTRL, self._nc)
 
     def reset(self) -> None:
         """Forget the stored state."""
@@ -161,7 +162,7 @@ class ClassifierFTC:
             p = np.empty((n, _S), dtype=np.float32)
         if not obs2.flags.c_contiguous:
             obs2 = np.ascontiguousarray(obs2)
-        cd.step(obs2, st, start, new, _U_PREV, _N_CTRL, self._nc, p)
+        cd.step(obs2, st, start, new, p)
         self._last_p = p
         self._state = new
         return (action[0] if single else action), new
