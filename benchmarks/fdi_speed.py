@@ -96,6 +96,22 @@ def main() -> None:
 
     model = SHIPPED if a.model == "shipped" else Path(a.model)
     figs = []
+    for n, reps, goal in ((1, 2000, "<= 3x paper-ftc"), (1024, 20, "<= 1 us per env-step")):
+        t = sr.best_of({"clf": _predict_s(ClassifierFTC(model), n, reps),
+                        "ftc": _predict_s(paper_ftc(), n, reps)}, a.rounds)
+        # the torch path apart (its big calls between the others' disturb their caches)
+        t |= sr.best_of({"torch": _predict_s(ClassifierFTC(model, compiled=False), n,
+                                             max(reps // 4, 5))}, a.rounds)
+        clf, ftc, tor = t["clf"] * 1e6, t["ftc"] * 1e6, t["torch"] * 1e6
+        met = clf <= 3 * ftc if n == 1 else clf <= 1.0
+        unit = "us per call" if n == 1 else "us per env-step"
+        print(f"predict() at {n} env(s): clf-ftc {clf:.2f} {unit} (torch path {tor:.2f}), "
+              f"paper-ftc {ftc:.2f}; ratio {clf / ftc:.1f}; goal {goal}: "
+              f"{'met' if met else 'missed'}")
+        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s)", clf, unit, "paper-ftc", ftc,
+                              clf / ftc, "cost / anchor's", goal, met))
+        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s), torch path", tor, unit,
+                              "paper-ftc", ftc, tor / ftc, "cost / anchor's"))
     g, anchor, one = _gen(a.episodes, a.chunks)
     print(f"data generation ({a.chunks} x {a.episodes} episodes): {g:,.0f} labelled "
           f"env-steps/s incl. writing; anchor (same loop, nothing kept) {anchor:,.0f}; "
@@ -107,21 +123,6 @@ def main() -> None:
     figs.append(sr.figure("labelled FDI data, one part, write on the stepping thread", one,
                           "env-steps/s", "the same loop keeping nothing", anchor,
                           one / anchor, "speed / anchor's"))
-    for n, reps, goal in ((1, 2000, "<= 3x paper-ftc"), (1024, 20, "<= 1 us per env-step")):
-        t = sr.best_of({"clf": _predict_s(ClassifierFTC(model), n, reps),
-                        "torch": _predict_s(ClassifierFTC(model, compiled=False), n,
-                                            max(reps // 4, 5)),
-                        "ftc": _predict_s(paper_ftc(), n, reps)}, a.rounds)
-        clf, ftc, tor = t["clf"] * 1e6, t["ftc"] * 1e6, t["torch"] * 1e6
-        met = clf <= 3 * ftc if n == 1 else clf <= 1.0
-        unit = "us per call" if n == 1 else "us per env-step"
-        print(f"predict() at {n} env(s): clf-ftc {clf:.2f} {unit} (torch path {tor:.2f}), "
-              f"paper-ftc {ftc:.2f}; ratio {clf / ftc:.1f}; goal {goal}: "
-              f"{'met' if met else 'missed'}")
-        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s)", clf, unit, "paper-ftc", ftc,
-                              clf / ftc, "cost / anchor's", goal, met))
-        figs.append(sr.figure(f"clf-ftc predict(), {n} env(s), torch path", tor, unit,
-                              "paper-ftc", ftc, tor / ftc, "cost / anchor's"))
     path = sr.write("fdi_speed", figs, a.result, load0)
     if path:
         print(f"figures: {path}")
