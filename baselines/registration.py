@@ -16,6 +16,11 @@ Called through the ``maglev_gym.policies`` entry point (``pyproject.toml``):
   with the default FDI thresholds or a thresholds file of that design's own
   (``python -m baselines.calibrate_fdi --controller <controller> --out
   <thresholds JSON>``); label ``ftc:<controller stem>[@<thresholds stem>]``;
+* references (``reference=True``: listed apart, never ranked) ``"oracle-ftc"`` and
+  ``"oracle-i-ftc"``: ``paper-ftc`` / ``paper-i-ftc`` whose isolated set is the
+  ground truth, each faulty sensor isolated at its onset
+  (:mod:`baselines.fdi.oracle`); schemes ``"oracle-ftc:<delay ms>"`` and
+  ``"oracle-i-ftc:<delay ms>"``: isolated that many milliseconds after the onset;
 * files ``*.json``: a controller JSON file (an integral one, with ``"G_I"``, gives
   the integral controller; so does ``ftc:<integral JSON>``).
 """
@@ -32,10 +37,12 @@ from maglev_gym.evaluation.registry import (
     register_scheme,
 )
 
-__all__ = ["register", "FTC_SCHEME", "FTC_USAGE"]
+__all__ = ["register", "FTC_SCHEME", "FTC_USAGE", "ORACLES"]
 
 FTC_SCHEME = "ftc"
 FTC_USAGE = "ftc:<controller JSON or paper>[@<thresholds JSON>]"
+ORACLES = ("oracle-ftc", "oracle-i-ftc")
+"""Reference names (and schemes ``<name>:<delay ms>``)."""
 
 
 def _paper(env_params: Any = None, dt: float = 1e-3):
@@ -60,6 +67,27 @@ def _paper_i_ftc(env_params: Any = None, dt: float = 1e-3):
     from baselines.integral import integral_ftc_controller
 
     return integral_ftc_controller("paper-i", params=env_params, dt=dt)
+
+
+def _oracle(integral: bool):
+    def factory(env_params: Any = None, dt: float = 1e-3):
+        from baselines.fdi.oracle import oracle_ftc, oracle_i_ftc
+
+        return (oracle_i_ftc if integral else oracle_ftc)(env_params, dt)
+
+    return factory
+
+
+def _oracle_delayed(integral: bool):
+    name = ORACLES[int(integral)]
+
+    def factory(rest: str, env_params: Any = None, dt: float = 1e-3):
+        from baselines.fdi.oracle import oracle_ftc, oracle_i_ftc, parse_delay_ms
+
+        delay = parse_delay_ms(rest, name)
+        return (oracle_i_ftc if integral else oracle_ftc)(env_params, dt, delay)
+
+    return factory
 
 
 def _split_ftc(rest: str) -> tuple[str, str | None]:
@@ -103,11 +131,20 @@ def _json_file(path: Path, env_params: Any = None, dt: float = 1e-3):
 
 
 def register() -> None:
-    """Register ``paper``, ``paper-ftc``, ``paper-i``, ``paper-i-ftc``, the ``ftc:`` scheme
+    """Register ``paper``, ``paper-ftc``, ``paper-i``, ``paper-i-ftc``, the ``ftc:`` scheme,
+    the references ``oracle-ftc``, ``oracle-i-ftc`` (and their ``:<delay ms>`` schemes)
     and ``*.json`` files."""
     register_policy("paper", _paper)
     register_policy("paper-ftc", _paper_ftc)
     register_policy("paper-i", _paper_i)
     register_policy("paper-i-ftc", _paper_i_ftc)
     register_scheme(FTC_SCHEME, _ftc, label=_ftc_label, usage=FTC_USAGE)
+    for name in ORACLES:
+        register_policy(name, _ORACLE_FACTORIES[name], reference=True)
+        register_scheme(name, _ORACLE_DELAYED[name], usage=f"{name}:<delay ms>",
+                        reference=True)
     register_loader(".json", _json_file)
+
+
+_ORACLE_FACTORIES = {name: _oracle(bool(i)) for i, name in enumerate(ORACLES)}
+_ORACLE_DELAYED = {name: _oracle_delayed(bool(i)) for i, name in enumerate(ORACLES)}

@@ -17,7 +17,7 @@ Usage::
   :class:`~maglev_gym.scenarios.Scenario` as a dict), so any off-catalogue
   case runs from the command line; each is run with seeds ``0 .. N-1``
   (``--seeds N``, default 3).
-* ``--split train|val|test --episodes N``: instead, the split's first ``N``
+* ``--split train|val|test|ood --episodes N``: instead, the split's first ``N``
   fixed scenarios (:func:`maglev_gym.scenarios.fixed_split`), episode ``i``
   reset with seed ``i``; scored as one entry named ``split:<split>``.
 * ``--vector``: run the seeds of a scenario (or the split's episodes, one
@@ -83,7 +83,14 @@ from maglev_gym.evaluation.registry import (
 )
 from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
 from maglev_gym.io import read_json_object, write_json
-from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
+from maglev_gym.scenarios import (
+    SPLITS,
+    Scenario,
+    ScenarioError,
+    fixed_split,
+    get_scenario,
+    list_scenarios,
+)
 from maglev_gym.sweeps import SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
@@ -228,8 +235,9 @@ def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentPar
     src.add_argument("--scenario", action="append", metavar="NAME|all|PATH",
                      help="catalogue scenario, 'all' (catalogue order) or a scenario JSON "
                           "file; repeatable")
-    src.add_argument("--split", choices=("train", "val", "test"),
-                     help="score on the split's fixed scenarios instead (with --episodes)")
+    src.add_argument("--split", choices=SPLITS,
+                     help="score on the split's fixed scenarios instead (with --episodes; "
+                          "'ood': the off-distribution generalisation test)")
     p.add_argument("--episodes", type=int, default=None, metavar="N",
                    help="episodes of --split (default 20)")
     p.add_argument("--seeds", type=int, default=3, metavar="N",

@@ -21,6 +21,20 @@
   every internal signal worth recording: for the classical FDI the gap
   estimates and all residuals, including the coil-circuit residual that tells
   flux from current faults.
+* :class:`PrivilegedPolicy`: a **reference** policy that reads the ground truth
+  (``privileged = True`` and ``observe_truth(truth: GroundTruth)``), e.g. the
+  oracle bound ``oracle-ftc`` (the published FTC told the faulty sensors by the
+  ground truth). The benchmark's rollouts (:mod:`maglev_gym.evaluation.rollout`)
+  call ``observe_truth`` with the :class:`GroundTruth` of sample ``k`` (the
+  env's per-sensor ``fault_active``, ``fault_label`` and ``fault_onset``)
+  right before ``predict`` of the same sample, and do so for privileged
+  policies only: every other policy sees the observation alone. Only a policy
+  registered as a reference may be privileged
+  (:func:`~maglev_gym.evaluation.registry.register_policy` with
+  ``reference=True``; :func:`~maglev_gym.evaluation.registry.make_policy`
+  refuses anything else). Where no ground truth comes (a plain env loop, an SB3
+  evaluation), a privileged policy's ``predict`` raises
+  :class:`PrivilegedPolicyError` instead of acting on stale labels.
 """
 
 from __future__ import annotations
@@ -29,8 +43,11 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from maglev_gym.errors import MaglevGymError
+
 __all__ = ["Policy", "Diagnoser", "SignalProvider", "Diagnosis", "as_diagnosis", "NONE",
-           "UNKNOWN_TYPE"]
+           "UNKNOWN_TYPE", "GroundTruth", "PrivilegedPolicy", "PrivilegedPolicyError",
+           "is_privileged"]
 
 NONE = -1
 """``isolated`` value: no sensor isolated."""
@@ -123,3 +140,55 @@ def as_diagnosis(value: Any, n: int) -> Diagnosis:
             raise TypeError(f"diagnosis() isolated_mask has shape {mask.shape}; expected "
                             f"({n}, n_sensors)")
     return Diagnosis(alarm, isolated, ftype, mask)
+
+
+class PrivilegedPolicyError(MaglevGymError, RuntimeError):
+    """A privileged (reference) policy asked to act without the ground truth, or a
+    policy claiming privilege that is not registered as a reference."""
+
+
+class GroundTruth(NamedTuple):
+    """What a privileged policy is told at sample ``k`` (arrays over the batch's envs).
+
+    Attributes:
+        k: Sample index (``t_k = k dt``).
+        time: ``(n_envs,)`` sample time [s] of each env's episode.
+        fault_active: ``(n_envs, n_sensors)`` bool, the env's ``info["fault_active"]``.
+        fault_label: ``(n_envs, n_sensors)`` int, fault type codes (0 healthy).
+        fault_onset: ``(n_envs, n_sensors)`` earliest fault onset per sensor [s]
+            (``inf``: none).
+    """
+
+    k: int
+    time: np.ndarray
+    fault_active: np.ndarray
+    fault_label: np.ndarray
+    fault_onset: np.ndarray
+
+    @classmethod
+    def from_info(cls, k: int, info: dict[str, Any]) -> GroundTruth:
+        """From an env's info with a leading env axis (vector env, or a single env's
+        info batched to one row)."""
+        active = np.asarray(info["fault_active"], dtype=bool)
+        return cls(int(k), np.asarray(info["time"], dtype=np.float64).reshape(-1),
+                   np.atleast_2d(active),
+                   np.atleast_2d(np.asarray(info["fault_label"], dtype=np.int64)),
+                   np.atleast_2d(np.asarray(info["fault_onset"], dtype=np.float64)))
+
+
+@runtime_checkable
+class PrivilegedPolicy(Protocol):
+    """A reference policy that reads the ground truth (module docstring)."""
+
+    privileged: bool
+
+    def observe_truth(self, truth: GroundTruth) -> None:
+        """Take the ground truth of the sample whose observation ``predict`` gets next."""
+        ...
+
+
+def is_privileged(policy: Any) -> bool:
+    """Whether ``policy`` declares itself privileged (``privileged is True`` and an
+    ``observe_truth`` method)."""
+    return getattr(policy, "privileged", False) is True and callable(
+        getattr(policy, "observe_truth", None))

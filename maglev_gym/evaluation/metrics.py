@@ -78,6 +78,9 @@ than an episode that ran its full length (truncated, not terminated) raises
 end before the window, and so may a short episode under the default transient
 (``transient=None``, :data:`TRANSIENT`): their RMS figures are ``NaN``.
 * ``duration`` [s]: time of the last sample (the episode's length).
+* ``episode_return`` [-]: the sum of the env's rewards over the episode's steps
+  (:mod:`maglev_gym.reward`: each alive step pays in (0, 1], so an episode that is
+  lost early returns less); ``NaN`` for a record without rewards.
 
 :func:`aggregate` averages these over seeds (see there).
 """
@@ -142,6 +145,7 @@ METRIC_UNITS: dict[str, str] = {
     "false_alarms": "-",
     "isolation_correct": "-",
     "duration": "s",
+    "episode_return": "-",
 }
 """SI unit of every metric of :func:`episode_metrics`, in table order."""
 
@@ -500,7 +504,16 @@ def episode_metrics(
         "false_alarms": n_false,
         "isolation_correct": iso,
         "duration": float(t[-1]) if t.size else 0.0,
+        "episode_return": _episode_return(getattr(record, "reward", None), t),
     }
+
+
+def _episode_return(reward: Any, t: np.ndarray) -> float:
+    if reward is None:
+        return math.nan
+    r = _vec("reward", reward)
+    _same_length(t, reward=r)
+    return float(np.sum(r))
 
 
 def aggregate(per_seed: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
@@ -656,14 +669,22 @@ class StreamingMetrics:
         self.false_alarms = np.zeros(n, dtype=np.int64)
         self.isolated = np.full(n, -1, dtype=np.int64)
         self.isolated_mask: np.ndarray | None = None  # (n, n_sensors) once a mask is given
+        self.ret = np.zeros(n)
+        self.has_reward = False
 
     def add(self, valid: np.ndarray, t: np.ndarray, gap: np.ndarray, zddot: np.ndarray,
             current: np.ndarray, voltage: np.ndarray, alarm: np.ndarray | None = None,
             isolated: np.ndarray | None = None,
-            isolated_mask: np.ndarray | None = None) -> None:
+            isolated_mask: np.ndarray | None = None, reward: np.ndarray | None = None
+            ) -> None:
         """Add one sample of every episode where ``valid`` (arrays ``(n,)``;
-        ``isolated_mask`` ``(n, n_sensors)`` bool, optional)."""
+        ``isolated_mask`` ``(n, n_sensors)`` bool, optional; ``reward`` ``(n,)``: the
+        reward of the step that ended at this sample, optional: without it the
+        ``episode_return`` is NaN)."""
         v = np.asarray(valid, dtype=bool)
+        if reward is not None:
+            self.has_reward = True
+            self.ret[v] += np.asarray(reward, dtype=np.float64).reshape(len(v))[v]
         t = np.asarray(t, dtype=np.float64)
         dev = np.asarray(gap, dtype=np.float64) - self.G_o
         win = v & (t >= self.transient)
@@ -736,4 +757,5 @@ class StreamingMetrics:
             "survived": bool(truncated and not terminated),
             "detection_delay": delay, "false_alarms": n_false, "isolation_correct": iso,
             "duration": float(self.t_last[i]) if n_s else 0.0,
+            "episode_return": float(self.ret[i]) if self.has_reward else math.nan,
         }

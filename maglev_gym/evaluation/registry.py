@@ -22,6 +22,15 @@ first time a name is looked up, and calls :func:`register_policy`,
 A factory is called as ``factory(env_params, dt)`` (a name),
 ``factory(rest, env_params, dt)`` (a scheme) or ``loader(path, env_params,
 dt)`` (a file) and returns a :class:`~maglev_gym.evaluation.interfaces.Policy`.
+
+**References.** A name or scheme registered with ``reference=True`` is a
+reference bound, not a method (e.g. ``oracle-ftc``, which reads the ground
+truth): :func:`is_reference` tells, the leaderboard lists references in rows of
+their own and never ranks them. Only a reference may build a privileged policy
+(:class:`~maglev_gym.evaluation.interfaces.PrivilegedPolicy`, one that the
+rollouts hand the ground truth): :func:`make_policy` raises
+:class:`~maglev_gym.evaluation.interfaces.PrivilegedPolicyError` for a
+privileged policy from any other name, scheme or file.
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from maglev_gym.errors import MaglevGymError
-from maglev_gym.evaluation.interfaces import Policy
+from maglev_gym.evaluation.interfaces import Policy, PrivilegedPolicyError, is_privileged
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -46,6 +55,7 @@ __all__ = [
     "make_policy",
     "policy_label",
     "load_plugins",
+    "is_reference",
 ]
 
 ENTRY_POINT_GROUP = "maglev_gym.policies"
@@ -65,6 +75,8 @@ class _Scheme:
 _NAMES: dict[str, Callable[..., Policy]] = {}
 _SCHEMES: dict[str, _Scheme] = {}
 _LOADERS: dict[str, Callable[..., Policy]] = {}
+_REFERENCES: set[str] = set()
+"""Names and schemes registered with ``reference=True``."""
 _loaded = False
 _plugin_errors: dict[str, str] = {}
 
@@ -82,8 +94,11 @@ def _put(table: dict, kind: str, key: str, value: Any, same: Any, overwrite: boo
     table[key] = value
 
 
-def register_policy(name: str, factory: Callable[..., Policy], *, overwrite: bool = False) -> None:
+def register_policy(name: str, factory: Callable[..., Policy], *, overwrite: bool = False,
+                    reference: bool = False) -> None:
     """Register ``factory(env_params, dt) -> Policy`` under ``name``.
+
+    ``reference=True``: a reference bound, which may be privileged (module docstring).
 
     Raises:
         PolicyError: bad name (empty, or containing ``":"``, which marks a
@@ -96,11 +111,12 @@ def register_policy(name: str, factory: Callable[..., Policy], *, overwrite: boo
     if not callable(factory):
         raise PolicyError(f"factory for policy {name!r} must be callable, got {factory!r}")
     _put(_NAMES, "policy", name, factory, lambda f: f, overwrite)
+    (_REFERENCES.add if reference else _REFERENCES.discard)(name)
 
 
 def register_scheme(scheme: str, factory: Callable[..., Policy], *,
                     label: Callable[[str], str] | None = None, usage: str = "",
-                    overwrite: bool = False) -> None:
+                    overwrite: bool = False, reference: bool = False) -> None:
     """Register the prefix ``"<scheme>:"``: ``factory(rest, env_params, dt) -> Policy``.
 
     Args:
@@ -109,6 +125,7 @@ def register_scheme(scheme: str, factory: Callable[..., Policy], *,
         label: ``label(rest) -> display label`` (default ``"<scheme>:<rest>"``).
         usage: One line shown in errors and ``--help``, e.g.
             ``"ftc:<controller JSON>[@<thresholds JSON>]"``.
+        reference: The scheme's policies are reference bounds (module docstring).
     """
     _check_key("scheme", scheme)
     if ":" in scheme:
@@ -117,6 +134,7 @@ def register_scheme(scheme: str, factory: Callable[..., Policy], *,
         raise PolicyError(f"factory for scheme {scheme!r} must be callable, got {factory!r}")
     _put(_SCHEMES, "scheme", scheme, _Scheme(factory, label, usage or f"{scheme}:<spec>"),
          lambda s: s.factory, overwrite)
+    (_REFERENCES.add if reference else _REFERENCES.discard)(scheme)
 
 
 def register_loader(suffix: str, loader: Callable[..., Policy], *,
@@ -181,7 +199,34 @@ def _split(key: str) -> tuple[str, str] | None:
     return None
 
 
+def is_reference(spec: str | Path) -> bool:
+    """Whether ``spec`` names a reference bound (a name or scheme registered with
+    ``reference=True``)."""
+    load_plugins()
+    key = str(spec)
+    if key in _NAMES:
+        return key in _REFERENCES
+    split = _split(key)
+    return split is not None and split[0] in _REFERENCES
+
+
 def make_policy(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> Policy:
+    """Build a policy (:func:`_build`); only a reference may be privileged.
+
+    Raises:
+        PolicyError: see :func:`_build`.
+        PrivilegedPolicyError: a privileged policy from a spec that is not a reference.
+    """
+    policy = _build(spec, env_params, dt)
+    if is_privileged(policy) and not is_reference(spec):
+        raise PrivilegedPolicyError(
+            f"policy {str(spec)!r} declares itself privileged (it would read the ground "
+            "truth) but is not registered as a reference (register_policy/register_scheme "
+            "with reference=True); only references may see the ground truth")
+    return policy
+
+
+def _build(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> Policy:
     """Build a policy from a name, ``<scheme>:<rest>`` or a file (module docstring).
 
     Args:

@@ -24,7 +24,15 @@ else the registered 5000.
 ``fault_active`` (per sensor), ``action``, and the policy's ``signals``
 (:class:`~maglev_gym.evaluation.registry.SignalProvider`). If the policy is a
 :class:`~maglev_gym.evaluation.registry.Diagnoser`: ``alarm`` (bool) and ``isolated``
-(sensor index, ``-1`` none), always recorded.
+(sensor index, ``-1`` none), always recorded. ``reward``: the env's reward of the
+step that ended at ``t_k`` (0 at ``k = 0``), always recorded; its sum is the
+``episode_return`` metric.
+
+**Privileged (reference) policies**
+(:class:`~maglev_gym.evaluation.interfaces.PrivilegedPolicy`): before ``predict`` of
+sample ``k`` the loop calls ``policy.observe_truth(GroundTruth.from_info(k, info_k))``
+with the env's per-sensor fault flags, labels and onsets at ``t_k``; no other policy
+is handed them.
 """
 
 from __future__ import annotations
@@ -40,7 +48,14 @@ import numpy as np
 import maglev_gym  # noqa: F401  (registers MaglevEMS-v0)
 from maglev_gym.config import EpisodeConfig
 from maglev_gym.errors import MaglevGymError
-from maglev_gym.evaluation.interfaces import Diagnoser, Policy, SignalProvider, as_diagnosis
+from maglev_gym.evaluation.interfaces import (
+    Diagnoser,
+    GroundTruth,
+    Policy,
+    SignalProvider,
+    as_diagnosis,
+    is_privileged,
+)
 from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
 
@@ -72,6 +87,8 @@ class EpisodeRecord:
         fault_label: Per-sensor fault type codes ``(n, n_sensors)`` (``info["fault_label"]``,
             0 healthy; or ``None``).
         action: Policy action ``(n,)`` (the last one is not applied; or ``None``).
+        reward: The env's reward of the step ending at each sample ``(n,)`` (0 at
+            ``k = 0``; ``None`` if not recorded).
         alarm: Diagnoser alarm ``(n,)`` bool, ``None`` without a diagnoser.
         isolated: Diagnoser's isolated sensor ``(n,)`` int (-1 none), or ``None``.
         isolated_mask: Diagnoser's isolated sensors ``(n, n_sensors)`` bool, when its
@@ -127,6 +144,7 @@ class EpisodeRecord:
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     isolated_mask: np.ndarray | None = None
     fault_sensor_onsets: tuple[float, ...] | None = None
+    reward: np.ndarray | None = None
 
     @property
     def gap_deviation(self) -> np.ndarray:
@@ -244,7 +262,7 @@ class _Recorder:
         self.full = full
         self.diag = diagnoser
         self.sig = signaller and full
-        names = ["t", "gap", "zddot", "current", "voltage"]
+        names = ["t", "gap", "zddot", "current", "voltage", "reward"]
         if full:
             names += ["flux", "action"]
         self.buf: dict[str, np.ndarray] = {k: np.empty((n, capacity)) for k in names}
@@ -267,10 +285,12 @@ class _Recorder:
         self.cap *= 2
 
     def add(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
-            policy: Any, state: Any, observers: Sequence[Any] = ()) -> None:
+            policy: Any, state: Any, observers: Sequence[Any] = (),
+            reward: Any = 0.0) -> None:
         if k >= self.cap:
             self._grow()
         b = self.buf
+        b["reward"][:, k] = reward
         b["t"][:, k] = info["time"]
         b["gap"][:, k] = info["true_gap"]
         b["zddot"][:, k] = info["zddot"]
@@ -312,7 +332,7 @@ class _Recorder:
             fault_active=get.get("fault_active"), action=get.get("action"),
             alarm=get.get("alarm"), isolated=get.get("isolated"),
             fault_label=get.get("fault_label"), fault_type=get.get("fault_type"),
-            isolated_mask=get.get("isolated_mask"),
+            isolated_mask=get.get("isolated_mask"), reward=get["reward"],
             signals={k: v[i, :length].copy() for k, v in self.signals.items()},
             **meta,
         )
@@ -339,6 +359,7 @@ def _batch(info: dict[str, Any]) -> dict[str, Any]:
     out = {k: np.array([info[k]], dtype=np.float64) for k in keys}
     out["fault_active"] = np.asarray(info["fault_active"], dtype=bool)[None, :]
     out["fault_label"] = np.asarray(info["fault_label"], dtype=np.int64)[None, :]
+    out["fault_onset"] = np.asarray(info["fault_onset"], dtype=np.float64)[None, :]
     return out
 
 
@@ -421,19 +442,25 @@ def rollout(
                         isinstance(policy, Diagnoser), isinstance(policy, SignalProvider))
         if hasattr(policy, "reset"):
             policy.reset()
+        privileged = is_privileged(policy)
         state = None
         start = np.ones(1, dtype=bool)
         not_start = np.zeros(1, dtype=bool)
         k = 0
         terminated = truncated = False
         reason = ""
+        reward = 0.0
         while True:
             obs2 = np.asarray(obs, dtype=np.float64)[None, :]
+            binfo = _batch(info)
+            if privileged:
+                policy.observe_truth(GroundTruth.from_info(k, binfo))
             action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-            rec.add(k, obs2, _batch(info), action, policy, state, observers)
+            rec.add(k, obs2, binfo, action, policy, state, observers, reward)
             if terminated or truncated:
                 break
-            obs, _, terminated, truncated, info = env.step(action[0].astype(np.float32))
+            obs, reward, terminated, truncated, info = env.step(action[0].astype(np.float32))
+            reward = float(reward)
             if terminated:
                 reason = str(info.get("termination_reason", ""))
             k += 1
@@ -476,8 +503,9 @@ class _VectorRun:
     """The vector loop shared by :func:`rollout_vector` and :func:`rollout_stream`.
 
     Sub-env ``i`` is reset with ``seeds[i]`` and ``scenarios[i]`` and followed to its
-    first episode end; ``on_sample(k, obs, info, action, state, valid)`` is called at
-    every sample ``k`` (``valid``: sub-envs whose episode the sample belongs to).
+    first episode end; ``on_sample(k, obs, info, action, state, valid, reward)`` is called
+    at every sample ``k`` (``valid``: sub-envs whose episode the sample belongs to;
+    ``reward``: ``(n,)`` the step's rewards, zeros at ``k = 0``).
     """
 
     def __init__(self, policy: Policy, scenario: Any, seeds: Sequence[int],
@@ -503,6 +531,8 @@ class _VectorRun:
             self.configs = list(base.configs)
             if hasattr(policy, "reset"):
                 policy.reset()
+            privileged = is_privileged(policy)
+            reward = np.zeros(n)
             state = None
             start = np.ones(n, dtype=bool)
             not_start = np.zeros(n, dtype=bool)
@@ -515,11 +545,14 @@ class _VectorRun:
             k = 0
             while True:
                 obs2 = np.asarray(obs, dtype=np.float64)
+                if privileged:
+                    policy.observe_truth(GroundTruth.from_info(k, info))
                 action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-                on_sample(k, obs2, info, action, state, valid)
+                on_sample(k, obs2, info, action, state, valid, reward)
                 if not alive.any():
                     break
-                obs, _, te, tr, info = venv.step(action.astype(np.float32))
+                obs, reward, te, tr, info = venv.step(action.astype(np.float32))
+                reward = np.asarray(reward, dtype=np.float64)
                 k += 1
                 valid = alive.copy()  # the sample after the last step still belongs
                 ended = alive & (np.asarray(te) | np.asarray(tr))
@@ -580,12 +613,12 @@ def rollout_vector(
     limit = run.kw.get("max_episode_steps") or 5000
     holder: dict[str, _Recorder] = {}
 
-    def on_sample(k, obs, info, action, state, valid):
+    def on_sample(k, obs, info, action, state, valid, reward):
         if "rec" not in holder:
             holder["rec"] = _Recorder(run.n, limit + 1, obs.shape[1], record_signals,
                                       isinstance(policy, Diagnoser),
                                       isinstance(policy, SignalProvider))
-        holder["rec"].add(k, obs, info, action, policy, state, observers)
+        holder["rec"].add(k, obs, info, action, policy, state, observers, reward)
 
     run.run(on_sample)
     rec = holder["rec"]
@@ -638,7 +671,7 @@ def rollout_stream(
     sig = isinstance(policy, SignalProvider)
     acc: dict[str, Any] = {}
 
-    def on_sample(k, obs, info, action, state, valid):
+    def on_sample(k, obs, info, action, state, valid, reward):
         if "m" not in acc:
             acc["m"] = StreamingMetrics([run.meta(i) for i in range(run.n)], diag,
                                         transient)
@@ -647,7 +680,7 @@ def rollout_stream(
         acc["m"].add(valid, info["time"], info["true_gap"], info["zddot"], info["current"],
                      info["voltage"], None if d is None else d.alarm,
                      None if d is None else d.isolated,
-                     None if d is None else d.isolated_mask)
+                     None if d is None else d.isolated_mask, reward=reward)
         if d is not None and valid.any():
             acc["c"].add_steps(np.asarray(info["fault_active"])[valid],
                                np.asarray(info["fault_label"])[valid], d.alarm[valid],

@@ -63,7 +63,15 @@ split  severity ``scale``        onset [s]        split seed
 train  [0.5, 1.0) u [1.5, 2.0)   [0.5, 2.0)       1001
 val    [0.5, 1.0) u [1.5, 2.0)   [0.5, 2.0)       2002
 test   [1.0, 1.5)                [2.0, 3.0)       3003
+ood    [0.1, 0.4) u [2.5, 4.0)   [0.1, 0.5) u     4004
+                                 [3.0, 4.5)
 =====  ========================  ===============  ==========
+
+``ood`` also draws the track speed, roughness, sensor noise, coil resistance and
+near-simultaneous fault pairs outside the others' ranges
+(:data:`~maglev_gym.scenarios.sampler.OOD_RANGES`); it is the generalisation test,
+never read by training, tuning, calibration or model selection
+(:func:`check_training_split`).
 
 (``val`` is an independent draw from the training distribution; the union
 is drawn by picking either half with probability 1/2.) The severity maps to
@@ -92,13 +100,17 @@ from __future__ import annotations
 
 from maglev_gym.scenarios.catalogue import CATALOGUE, get_scenario, list_scenarios
 from maglev_gym.scenarios.sampler import (
+    OOD,
+    OOD_RANGES,
     SEVERITY_RULES,
     SPLIT_ONSET_RANGES,
     SPLIT_SCALE_RANGES,
     SPLIT_SEEDS,
     SPLITS,
+    HeldOutSplitError,
     ScenarioSampler,
     SeverityRule,
+    check_training_split,
     fault_severity,
     fixed_split,
 )
@@ -117,6 +129,10 @@ __all__ = [
     "get_scenario",
     "list_scenarios",
     "SPLITS",
+    "OOD",
+    "OOD_RANGES",
+    "HeldOutSplitError",
+    "check_training_split",
     "SPLIT_SEEDS",
     "SPLIT_SCALE_RANGES",
     "SPLIT_ONSET_RANGES",

@@ -1,9 +1,14 @@
-"""The split-aware scenario sampler: random scenarios of a train, val or test split.
+"""The split-aware scenario sampler: random scenarios of a train, val, test or ood split.
 
 The draw, the split ranges and the severity mapping are described in the
 docstring of :mod:`maglev_gym.scenarios`; :data:`SEVERITY_RULES` is the one
 table of the severity mapping, from which both the sampler's forward map
 (severity -> fault parameter) and its inverse :func:`fault_severity` derive.
+
+The ``ood`` split (:data:`OOD`) is the generalisation test: everything outside the
+training distribution on both sides (``docs/benchmark.md``). No training, tuning,
+calibration or model-selection step may read it: they call
+:func:`check_training_split`, which raises :class:`HeldOutSplitError` for it.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from maglev_gym._spec import is_real
+from maglev_gym.errors import MaglevGymError
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_REGISTRY, FAULT_TYPES
 from maglev_gym.scenarios.scenario import (
     _NOMINAL_MEAN_ON,
@@ -28,6 +34,10 @@ from maglev_gym.scenarios.scenario import (
 
 __all__ = [
     "SPLITS",
+    "OOD",
+    "OOD_RANGES",
+    "HeldOutSplitError",
+    "check_training_split",
     "SPLIT_SEEDS",
     "SPLIT_SCALE_RANGES",
     "SPLIT_ONSET_RANGES",
@@ -38,12 +48,15 @@ __all__ = [
     "fault_severity",
 ]
 
-SPLITS: tuple[str, ...] = ("train", "val", "test")
-SPLIT_SEEDS: dict[str, int] = {"train": 1001, "val": 2002, "test": 3003}
+SPLITS: tuple[str, ...] = ("train", "val", "test", "ood")
+OOD = "ood"
+"""The off-distribution split: evaluation only (:func:`check_training_split`)."""
+SPLIT_SEEDS: dict[str, int] = {"train": 1001, "val": 2002, "test": 3003, "ood": 4004}
 SPLIT_SCALE_RANGES: dict[str, tuple[tuple[float, float], ...]] = {
     "train": ((0.5, 1.0), (1.5, 2.0)),
     "val": ((0.5, 1.0), (1.5, 2.0)),
     "test": ((1.0, 1.5),),
+    "ood": ((0.1, 0.4), (2.5, 4.0)),
 }
 """Half-open severity-scale intervals per split (a union when several)."""
 SPLIT_ONSET_RANGES: dict[str, tuple[float, float]] = {
@@ -51,13 +64,57 @@ SPLIT_ONSET_RANGES: dict[str, tuple[float, float]] = {
     "val": (0.5, 2.0),
     "test": (2.0, 3.0),
 }
-"""Half-open onset-time intervals [s] per split."""
+"""Half-open onset-time intervals [s] per split (``ood``: :data:`OOD_RANGES`)."""
+
+OOD_RANGES: dict[str, Any] = {
+    "onset": ((0.1, 0.5), (3.0, 4.5)),
+    "speed": (25.0, 35.0),
+    "roughness_intensity": (1.5, 3.0),
+    "noise_scale": (2.5, 4.0),
+    "R_factor": (1.4, 1.5),
+    "pair_share": 0.3,
+    "pair_lag": (0.0, 0.1),
+}
+"""What the ``ood`` split draws beyond :data:`SPLIT_SCALE_RANGES`: fault onsets [s]
+before and after training's 0.5-2.0 s (a union of half-open intervals); track speed
+[m/s] above training's 10-20; roughness ``A_r`` [m] such that the track's input
+intensity ``2 pi^2 A_r V`` (what the suspension feels, :func:`maglev_gym.track.roughness_std`)
+is 1.5-3x (log-uniform, ``roughness_intensity``) that of the default track (1e-7 m at
+15 m/s), i.e. ``A_r`` = 0.64-1.8e-7 m at 25-35 m/s (a rougher input at the same speed
+loses the suspension fault-free for every controller, the oracle included: measured
+at 30 m/s with ``A_r`` 2.4e-7 m); each sensor's white-noise std (gap, flux, current) times a
+factor drawn per sensor, beyond the 0.5-2x the classifier's data draw; the coil
+resistance factor ``R_factor`` (coil heating) above the 0.9-1.4 the FDI thresholds
+are calibrated over; in a share ``pair_share`` of the faulty episodes a second fault
+on another sensor ``pair_lag`` [s] after the first (near-simultaneous: the
+classifier's data pair faults 0.2-1.0 s apart, the other splits never)."""
+
+
+class HeldOutSplitError(MaglevGymError, ValueError):
+    """A training, tuning, calibration or model-selection step was given a held-out split."""
+
+
+def check_training_split(split: Any, what: str) -> str:
+    """``split`` if ``what`` (a training, tuning, calibration or selection step) may read it.
+
+    Raises:
+        HeldOutSplitError: ``split`` is :data:`OOD` (the generalisation test, which
+            only the evaluation reads).
+    """
+    if split == OOD:
+        raise HeldOutSplitError(
+            f"{what}: split {split!r} is the off-distribution generalisation test; "
+            "training, tuning, calibration and model selection never read it (allowed: "
+            f"{[s for s in SPLITS if s != OOD]}); score on it with python -m "
+            "maglev_gym.evaluate --split ood")
+    return split
 
 _TRACK_MODES = ("deterministic", "stochastic", "both")
 _SPEED_RANGE = (10.0, 20.0)
 _LOG10_ROUGHNESS_RANGE = (math.log10(3e-8), math.log10(3e-7))
 _GRADIENT_RANGE = (0.02, 0.06)
 _TRANSIENT_DURATION_RANGE = (0.5, 1.5)
+_DEFAULT_ROUGHNESS_RATE = 1e-7 * 15.0  # A_r V of the default track [m^2/s]
 
 
 @dataclass(frozen=True)
@@ -205,11 +262,19 @@ class ScenarioSampler:
         lo, hi = ranges[int(rng.integers(len(ranges)))]
         return float(rng.uniform(lo, hi))
 
-    def _fault(self, rng: np.random.Generator) -> tuple[dict[str, Any], str]:
+    def _onset(self, rng: np.random.Generator) -> float:
+        if self.split == OOD:
+            ranges = OOD_RANGES["onset"]
+            return float(rng.uniform(*ranges[int(rng.integers(len(ranges)))]))
+        return float(rng.uniform(*SPLIT_ONSET_RANGES[self.split]))
+
+    def _fault(self, rng: np.random.Generator, sensors: Sequence[str] | None = None
+               ) -> tuple[dict[str, Any], str]:
         ftype = self.fault_types[int(rng.integers(len(self.fault_types)))]
-        sensor = self.sensors[int(rng.integers(len(self.sensors)))]
+        sensors = self.sensors if sensors is None else sensors
+        sensor = sensors[int(rng.integers(len(sensors)))]
         scale = self._scale(rng)
-        onset = float(rng.uniform(*SPLIT_ONSET_RANGES[self.split]))
+        onset = self._onset(rng)
         sign = 1.0 if rng.random() < 0.5 else -1.0
         duration = (float(rng.uniform(*_TRANSIENT_DURATION_RANGE))
                     if rng.random() < self.transient_prob else None)
@@ -245,6 +310,8 @@ class ScenarioSampler:
             name = f"sampled-{self.split}-{self._count:06d}"
         else:
             name = f"sampled-{self.split}-{_state_tag(rng)}"
+        if self.split == OOD:
+            return self._sample_ood(rng, name)
         mode = _TRACK_MODES[int(rng.integers(len(_TRACK_MODES)))]
         speed = float(rng.uniform(*_SPEED_RANGE))
         roughness = float(10.0 ** rng.uniform(*_LOG10_ROUGHNESS_RANGE))
@@ -259,6 +326,42 @@ class ScenarioSampler:
         desc = (f"Sampled ({self.split} split, seed {self.seed}): {what}; track {mode}, "
                 f"{speed:.2f} m/s, A_r {roughness:.3g} m, gradient {gradient:+.4f}.")
         return Scenario(name, 1, desc, track, faults, duration=self.duration)
+
+    def _sample_ood(self, rng: np.random.Generator, name: str) -> Scenario:
+        """One ``ood`` scenario (:data:`OOD_RANGES`); the other splits' draws are untouched."""
+        from maglev_gym.sensors import SensorSpec
+
+        o = OOD_RANGES
+        mode = _TRACK_MODES[int(rng.integers(len(_TRACK_MODES)))]
+        speed = float(rng.uniform(*o["speed"]))
+        lo, hi = (math.log10(v) for v in o["roughness_intensity"])
+        roughness = float(10.0 ** rng.uniform(lo, hi)) * _DEFAULT_ROUGHNESS_RATE / speed
+        gradient = float(rng.uniform(*_GRADIENT_RANGE)) * (1.0 if rng.random() < 0.5 else -1.0)
+        track = {"mode": mode, "speed": speed, "roughness": roughness, "gradient": gradient}
+        noise = rng.uniform(*o["noise_scale"], size=3)
+        base = SensorSpec()
+        sensors = {f"{s}_noise": getattr(base, f"{s}_noise") * float(f)
+                   for s, f in zip(("gap", "flux", "current"), noise, strict=True)}
+        r_factor = float(rng.uniform(*o["R_factor"]))
+        faults: list[dict[str, Any]] = []
+        what = "no fault"
+        if rng.random() < self.fault_prob:
+            spec, what = self._fault(rng)
+            faults.append(spec)
+            others = [s for s in self.sensors if s != spec["sensor"]]
+            if others and rng.random() < o["pair_share"]:
+                second, what2 = self._fault(rng, others)
+                second["onset"] = float(spec["onset"] + rng.uniform(*o["pair_lag"]))
+                if second["onset"] < self.duration:
+                    faults.append(second)
+                    what += f" + {what2.split(' at ')[0]} at {second['onset']:.3f} s"
+        self._count += 1
+        desc = (f"Sampled ({self.split} split, seed {self.seed}): {what}; track {mode}, "
+                f"{speed:.2f} m/s, A_r {roughness:.3g} m, gradient {gradient:+.4f}; noise x "
+                f"{noise[0]:.2f}/{noise[1]:.2f}/{noise[2]:.2f} (gap/flux/current); R_factor "
+                f"{r_factor:.3f}.")
+        return Scenario(name, 1, desc, track, tuple(faults), params={"R_factor": r_factor},
+                        sensors=sensors, duration=self.duration)
 
     def __call__(self, rng: np.random.Generator | None = None) -> Scenario:
         """Same as :meth:`sample`, so the sampler is an env ``scenario_sampler``."""

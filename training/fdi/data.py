@@ -57,7 +57,7 @@ import numpy as np
 
 from maglev_gym.evaluation.rollout import StepSample, rollout_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
-from maglev_gym.scenarios import SPLITS
+from maglev_gym.scenarios import SPLITS, check_training_split
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
@@ -109,6 +109,7 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         for s, n in self.episodes.items():
+            check_training_split(s, "the classifier dataset (generate)")
             if s not in SPLITS or isinstance(n, bool) or not isinstance(n, int) or n < 0:
                 raise DataError(f"episodes {self.episodes!r}: keys among {SPLITS}, "
                                 "values integers >= 0")
@@ -125,6 +126,9 @@ class GenerateConfig:
 class OracleIsolation:
     """Step observer: isolates each faulty sensor ``delay`` after its onset (ground truth).
 
+    The rule of the ``oracle-ftc`` reference (:func:`baselines.fdi.oracle.due_isolation`),
+    applied after the sample's step (effective from the next one).
+
     Args:
         controller: The :class:`~baselines.fdi.FTCController` flying the loop, its FDI
             with ``external_isolation=True``.
@@ -138,9 +142,11 @@ class OracleIsolation:
         self.dt = float(dt)
 
     def __call__(self, sample: StepSample) -> None:
-        onset = np.asarray(sample.info["fault_onset"], dtype=np.float64)[:, : len(SENSORS)]
-        active = np.asarray(sample.info["fault_active"], dtype=bool)[:, : len(SENSORS)]
-        due = active & (sample.k * self.dt >= onset + self.delays)
+        from baselines.fdi.oracle import due_isolation
+
+        n = self.delays.shape[0]
+        due = due_isolation(np.full(n, sample.k * self.dt), sample.info["fault_active"],
+                            sample.info["fault_onset"], self.delays)
         if due.any():
             self.controller.fdi.isolate(self.controller.gap_source_state(), due)
 

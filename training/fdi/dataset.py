@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.scenarios import check_training_split
 from training.fdi.episodes import DataError
 from training.fdi.features import FEATURES, SENSORS, SIGNAL_COLUMNS, feature_matrix
 from training.fdi.parquet import load_split
@@ -77,6 +78,7 @@ def load_arrays(root: str | Path, split: str, max_episodes: int | None = None) -
     Raises:
         DataError: missing split, or rows not in episode/step order.
     """
+    check_training_split(split, "the classifier's training data (load_arrays)")
     roots = [r for r in str(root).split(",") if r.strip()]
     if len(roots) > 1:
         parts = [load_arrays(r, split, max_episodes) for r in roots]

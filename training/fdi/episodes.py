@@ -37,7 +37,13 @@ import numpy as np
 
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
-from maglev_gym.scenarios import SPLIT_SEEDS, SPLITS, Scenario, ScenarioSampler
+from maglev_gym.scenarios import (
+    SPLIT_SEEDS,
+    SPLITS,
+    Scenario,
+    ScenarioSampler,
+    check_training_split,
+)
 from maglev_gym.scenarios.sampler import fault_severity
 from maglev_gym.sensors import SensorSpec
 
@@ -92,6 +98,8 @@ class EpisodeConfig:
                 raise DataError(f"{name} = {(lo, hi)!r} must be a finite range lo <= hi")
         if self.noise_scale[0] <= 0 or self.r_factor[0] <= 0 or self.payload[0] <= -1:
             raise DataError("noise_scale and r_factor must be > 0, payload > -1 (of the mass)")
+        for s in self.duration:
+            check_training_split(s, "EpisodeConfig.duration")
         bad = [s for s in self.duration if s not in SPLITS or not self.duration[s] > 0]
         if bad:
             raise DataError(f"duration {self.duration!r}: keys must be among {SPLITS}, "
@@ -142,6 +150,7 @@ def episode_spec(split: str, index: int, config: EpisodeConfig) -> EpisodeSpec:
     Raises:
         DataError: unknown split or a negative index.
     """
+    check_training_split(split, "the classifier dataset's episodes")
     if split not in SPLITS:
         raise DataError(f"unknown split {split!r}; allowed: {SPLITS}")
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:

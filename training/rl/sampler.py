@@ -17,7 +17,7 @@ import numpy as np
 
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.params import EMSParams
-from maglev_gym.scenarios import Scenario, ScenarioSampler
+from maglev_gym.scenarios import Scenario, ScenarioSampler, check_training_split
 
 __all__ = ["RandomisedSampler", "SamplerError"]
 
@@ -52,6 +52,7 @@ class RandomisedSampler:
     def __init__(self, split: str = "train", r_factor: Sequence[float] = (0.9, 1.3),
                  payload: Sequence[float] = (-0.02, 0.02), fault_prob: float = 0.8,
                  seed: int = 0) -> None:
+        check_training_split(split, "the RL training distribution (RandomisedSampler)")
         self.base = ScenarioSampler(split, seed=seed, fault_prob=fault_prob)
         self.r_factor = _range("r_factor", r_factor, 0.5, 2.0)
         self.payload = _range("payload", payload, -0.5, 0.5)
