@@ -13,6 +13,7 @@ from maglev_gym.params import EMSParams
 from maglev_gym.scenarios import (
     CATALOGUE,
     FAULT_SENSORS,
+    OOD_RANGES,
     SPLIT_ONSET_RANGES,
     SPLIT_SCALE_RANGES,
     SPLIT_SEEDS,
@@ -176,7 +177,7 @@ def test_sampler_is_deterministic_and_seeded_per_split():
     assert fixed_split("test", 20) == fixed_split("test", 20)
     assert fixed_split("test", 40)[:20] == fixed_split("test", 20)
     assert [s.name for s in a[:2]] == ["sampled-train-000000", "sampled-train-000001"]
-    assert SPLIT_SEEDS == {"train": 1001, "val": 2002, "test": 3003}
+    assert SPLIT_SEEDS == {"train": 1001, "val": 2002, "test": 3003, "ood": 4004}
 
 
 def test_sampler_with_external_rng_and_as_callable():
@@ -189,15 +190,16 @@ def test_sampler_with_external_rng_and_as_callable():
 def test_sampled_scenarios_follow_split_ranges(split):
     scs = fixed_split(split, 300)
     n_fault = 0
+    onsets = OOD_RANGES["onset"] if split == "ood" else [SPLIT_ONSET_RANGES[split]]
     for sc in scs:
+        n_fault += bool(sc.faults)
         assert sc.name.startswith(f"sampled-{split}-") and sc.version == 1
         assert sc.duration == 5.0
         assert sc.track["mode"] in ("deterministic", "stochastic", "both")
         assert Scenario.from_json(sc.to_json()) == sc
         for f in sc.faults:
-            n_fault += 1
             assert f["sensor"] in FAULT_SENSORS
-            assert _in_ranges(f["onset"], [SPLIT_ONSET_RANGES[split]])
+            assert _in_ranges(f["onset"], onsets)
             sev = fault_severity(f)
             if sev is not None:
                 tol = 1e-9  # the inversion magnitude -> scale may be off by rounding
@@ -230,6 +232,40 @@ def test_test_split_is_disjoint_from_train_and_val():
         assert (sev < 1.0).any() and (sev > 1.5).any()  # both halves of the union used
 
 
+def test_ood_split_lies_outside_training_on_both_sides():
+    scs = fixed_split("ood", 300)
+    sev = np.array([s for sc in scs for f in sc.faults if (s := fault_severity(f)) is not None])
+    onset = np.array([f["onset"] for sc in scs for f in sc.faults])
+    assert (sev < 0.5).any() and (sev > 2.0).any()  # below and above training's 0.5-2.0
+    assert not ((sev >= 0.4 + 1e-9) & (sev < 2.5 - 1e-9)).any()
+    assert (onset < 0.5).any() and (onset > 2.0).any()
+    assert not ((onset >= 0.5) & (onset < 3.0)).any()  # neither training's nor test's
+    speeds = np.array([sc.track["speed"] for sc in scs])
+    assert speeds.min() >= 25.0 and speeds.max() < 35.0
+    intensity = np.array([sc.track["roughness"] * sc.track["speed"] for sc in scs])
+    default = TrackSpec().roughness * TrackSpec().speed
+    assert intensity.min() >= 1.5 * default * (1 - 1e-9)
+    assert intensity.max() <= 3.0 * default * (1 + 1e-9)
+    base = SensorSpec()
+    for sc in scs:
+        EMSParams.from_dict(sc.params)  # a valid plant
+        assert 1.4 <= sc.params["R_factor"] < 1.5
+        for s in ("gap", "flux", "current"):
+            factor = sc.sensors[f"{s}_noise"] / getattr(base, f"{s}_noise")
+            assert 2.5 <= factor < 4.0
+    pairs = [sc.faults for sc in scs if len(sc.faults) == 2]
+    assert pairs  # near-simultaneous pairs on two sensors, which no other split draws
+    for a, b in pairs:
+        assert a["sensor"] != b["sensor"] and 0.0 <= b["onset"] - a["onset"] < 0.1
+    for split in ("train", "val", "test"):
+        assert all(len(sc.faults) <= 1 for sc in fixed_split(split, 300))
+    # its own seed: no scenario in common with the other splits
+    assert len(set(SPLIT_SEEDS.values())) == len(SPLIT_SEEDS)
+    others = {json.dumps(sc.to_dict()["track"], sort_keys=True)
+              for split in ("train", "val", "test") for sc in fixed_split(split, 300)}
+    assert not others & {json.dumps(sc.to_dict()["track"], sort_keys=True) for sc in scs}
+
+
 def test_fault_severity_of_catalogue_is_one():
     for name in SINGLE:
         (f,) = get_scenario(name).faults
@@ -254,7 +290,7 @@ def test_fault_prob_and_free_prob():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"split": "dev"}, r"unknown split 'dev'; allowed: \('train', 'val', 'test'\)"),
+        ({"split": "dev"}, r"unknown split 'dev'; allowed: \('train', 'val', 'test', 'ood'\)"),
         ({"split": "train", "fault_prob": 1.5}, r"fault_prob = 1\.5 must be in \[0, 1\]"),
         ({"split": "train", "fault_types": ("spike",)}, r"fault_types \['spike'\]"),
         ({"split": "train", "sensors": ("accel",)}, r"sensors \['accel'\] must be"),

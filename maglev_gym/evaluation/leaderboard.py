@@ -1,4 +1,4 @@
-"""Side-by-side table of policies on the whole catalogue and the test split.
+"""Side-by-side table of policies on the whole catalogue, the test split and the ood split.
 
 ``python -m maglev_gym.leaderboard --policy paper --policy paper-ftc --out DIR``
 writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically). Every
@@ -8,7 +8,22 @@ scenarios and seeds:
 
 * **catalogue**: every catalogue scenario with seeds ``0 .. S-1`` (``--seeds``);
 * **test split**: the test split's first ``E`` fixed scenarios (``--episodes``),
-  episode ``i`` with seed ``i``.
+  episode ``i`` with seed ``i``;
+* **ood split**: the same for the off-distribution split (``--ood-episodes``,
+  default ``E``), the generalisation test (:mod:`maglev_gym.scenarios`).
+
+**References** (policies registered as references,
+:func:`~maglev_gym.evaluation.registry.is_reference`, e.g. ``oracle-ftc``) are listed
+in rows of their own below the methods and are never ranked.
+
+**Normalised scores** (:mod:`maglev_gym.evaluation.aggregates`): per part, for
+``survived`` and ``episode_return``, each policy's score per task (catalogue
+scenario; split scenario family) on the scale ``--low`` = 0 (default ``paper``) to
+``--high`` = 1 (default ``oracle-ftc``), its IQM over tasks with a stratified-bootstrap
+95 % CI, and the probability of improvement over ``--baseline`` (default
+``paper-ftc``). The three are run if not among ``--policy`` (listed as ``added``).
+Tasks on which the two references do not differ are left out and listed.
+Performance profiles: ``DIR/profile-<part>-<figure>.png``.
 
 ``--backend serial|ray``, ``--address``, ``--chunk-size``, ``--work-dir``, ``--no-progress``
 as ``python -m maglev_gym.evaluate`` (one sweep of chunks over every policy; the same
@@ -36,16 +51,27 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from maglev_gym.evaluation.aggregates import (
+    plot_performance_profiles,
+    scenario_family,
+    score_summary,
+)
 from maglev_gym.evaluation.chunks import Job, JobOutcome, run_jobs
 from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.evaluate import make_policies
 from maglev_gym.evaluation.metrics import confidence_intervals
+from maglev_gym.evaluation.registry import is_reference
 from maglev_gym.io import atomic_write_text, write_json
 from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import Backend, SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
-__all__ = ["COLUMNS", "leaderboard", "format_markdown", "main"]
+__all__ = ["COLUMNS", "PARTS", "SCORED", "leaderboard", "format_markdown", "main"]
+
+PARTS: tuple[str, ...] = ("catalogue", "test", "ood")
+"""The board's parts, in order."""
+SCORED: tuple[str, ...] = ("survived", "episode_return")
+"""Figures given as normalised scores."""
 
 COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("survived", "survived", 1.0),
@@ -89,43 +115,93 @@ def _part(label: str, outcomes: list[JobOutcome]) -> dict[str, Any]:
             "classification": None if pooled is None else pooled.summary()}
 
 
+def _task_figures(outcomes: list[JobOutcome], split: bool) -> dict[str, dict[str, list]]:
+    """``{figure: {task: per-episode values}}`` of one policy's part (catalogue: a task
+    per scenario; split: per scenario family)."""
+    out: dict[str, dict[str, list]] = {k: {} for k in SCORED}
+    for o in outcomes:
+        for sc, row in zip(o.job.scenarios, o.rows, strict=True):
+            task = scenario_family(sc) if split else sc.name
+            for k in SCORED:
+                out[k].setdefault(task, []).append(float(row[k]))
+    return out
+
+
+def _scores(figs: dict[str, dict[str, dict[str, dict[str, list]]]], low: str, high: str,
+            baseline: str | None) -> dict[str, Any]:
+    """``{part: {figure: score_summary}}`` from ``{part: {label: {figure: {task: [..]}}}}``."""
+    return {part: {k: score_summary({lab: f[k] for lab, f in by_label.items()}, low, high,
+                                    baseline) for k in SCORED}
+            for part, by_label in figs.items()}
+
+
 def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
                 parser: argparse.ArgumentParser | None = None, log=None, *,
                 backend: str | Backend = "serial", chunk_size: int | None = None,
-                work_dir: str | Path | None = None, progress: bool = False) -> dict[str, Any]:
-    """Score every policy on the catalogue and the test split (module docstring).
+                work_dir: str | Path | None = None, progress: bool = False,
+                ood_episodes: int | None = None, low: str | None = "paper",
+                high: str = "oracle-ftc", baseline: str | None = "paper-ftc"
+                ) -> dict[str, Any]:
+    """Score every policy on the catalogue, the test and the ood split (module docstring).
 
     All policies' episodes run as one sweep of chunks (``chunk_size`` episodes each;
     ``None``: a policy's scenario or split per chunk) on ``backend``
     (:func:`maglev_gym.evaluation.chunks.run_jobs`; resumable from ``work_dir``); the
     board is the same for every backend and chunk size.
+
+    Args:
+        ood_episodes: Episodes of the ood split (default ``episodes``).
+        low, high: The references of the normalised score (0 and 1); ``low=None``:
+            no normalised scores. Run if not among ``specs``.
+        baseline: The probability of improvement is over it (``None``: none).
     """
     parser = parser or argparse.ArgumentParser()
-    policies = make_policies(specs, parser)
+    given = list(specs)
+    extra = [s for s in (low, high, baseline) if low is not None and s is not None
+             and s not in given]
+    extra = list(dict.fromkeys(extra))
+    policies = make_policies(given + extra, parser)
     log = log or (lambda msg: None)
+    ood_n = episodes if ood_episodes is None else ood_episodes
     seed_list = list(range(seeds))
     names = list_scenarios()
-    test_split = tuple(fixed_split("test", episodes))
+    splits = {"test": tuple(fixed_split("test", episodes)),
+              "ood": tuple(fixed_split("ood", ood_n))}
     jobs: list[Job] = []
     for label, (spec, _) in policies.items():
         jobs += [Job(spec, (get_scenario(n),) * seeds, tuple(seed_list), {"label": label})
                  for n in names]
-        jobs.append(Job(spec, test_split, tuple(range(episodes)), {"label": label}))
+        jobs += [Job(spec, sc, tuple(range(len(sc))), {"label": label})
+                 for sc in splits.values()]
     t0 = time.perf_counter()
     outcomes = run_jobs(jobs, mode="vector" if vector else "single", chunk_size=chunk_size,
                         episode_counts=True, backend=backend, work_dir=work_dir,
-                        progress=progress, what=f"leaderboard {list(specs)} {seeds} {episodes}")
+                        progress=progress,
+                        what=f"leaderboard {given + extra} {seeds} {episodes} {ood_n}")
     log(f"{len(policies)} policies x (catalogue {len(names)} x {seeds} seeds + test split "
-        f"{episodes} episodes) in {time.perf_counter() - t0:.1f} s")
-    catalogue, test = [], []
-    per = len(names) + 1
-    for p, label in enumerate(policies):
+        f"{episodes} + ood split {ood_n} episodes) in {time.perf_counter() - t0:.1f} s")
+    board: dict[str, Any] = {part: [] for part in PARTS}
+    figs: dict[str, dict[str, Any]] = {part: {} for part in PARTS}
+    per = len(names) + len(splits)
+    labels = {spec: label for label, (spec, _) in policies.items()}
+    for p, (label, (spec, _)) in enumerate(policies.items()):
         mine = outcomes[p * per:(p + 1) * per]
-        catalogue.append(_part(label, mine[:-1]))
-        test.append(_part(label, mine[-1:]))
-    return {"policies": list(policies), "specs": [s for s, _ in policies.values()],
-            "seeds": seed_list, "test_episodes": episodes,
-            "catalogue_scenarios": names, "catalogue": catalogue, "test": test}
+        groups = {"catalogue": mine[:len(names)], "test": mine[len(names):len(names) + 1],
+                  "ood": mine[len(names) + 1:]}
+        for part, outs in groups.items():
+            row = _part(label, outs)
+            row["reference"] = is_reference(spec)
+            board[part].append(row)
+            figs[part][label] = _task_figures(outs, split=part != "catalogue")
+    scores = None
+    if low is not None:
+        scores = _scores(figs, labels[low], labels[high],
+                         None if baseline is None else labels[baseline])
+    return {"policies": list(policies)[:len(given)],
+            "specs": given, "added": [labels[s] for s in extra],
+            "references": [lab for lab, (s, _) in policies.items() if is_reference(s)],
+            "seeds": seed_list, "test_episodes": episodes, "ood_episodes": ood_n,
+            "catalogue_scenarios": names, **board, "scores": scores}
 
 
 def _cell(fig: dict[str, Any] | None, scale: float) -> str:
@@ -139,16 +215,38 @@ def _cell(fig: dict[str, Any] | None, scale: float) -> str:
     return f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
 
 
+_TITLES = {"catalogue": "Whole catalogue", "test": "Test split",
+           "ood": "Ood split (off-distribution generalisation test)"}
+
+
+def _part_title(board: dict[str, Any], part: str) -> str:
+    if part == "catalogue":
+        return (f"{_TITLES[part]} ({len(board['catalogue_scenarios'])} scenarios x "
+                f"{len(board['seeds'])} seeds)")
+    n = board["test_episodes"] if part == "test" else board.get("ood_episodes")
+    return f"{_TITLES[part]} ({n} episodes)"
+
+
+def _ordered(rows: list[dict[str, Any]]) -> list[dict[str, Any] | None]:
+    """Methods, then (after a ``None`` separator) the references."""
+    methods = [r for r in rows if not r.get("reference")]
+    refs = [r for r in rows if r.get("reference")]
+    return methods + ([None] + refs if refs else [])
+
+
 def format_markdown(board: dict[str, Any]) -> str:
-    """The two tables (catalogue, test split) as Markdown."""
+    """The tables (catalogue, test split, ood split; normalised scores) as Markdown."""
     out = []
-    for part, title in (("catalogue", f"Whole catalogue ({len(board['catalogue_scenarios'])} "
-                                      f"scenarios x {len(board['seeds'])} seeds)"),
-                        ("test", f"Test split ({board['test_episodes']} episodes)")):
+    for part in (p for p in PARTS if p in board):
         head = ["policy"] + [h for _, h, _ in COLUMNS] + ["missed detections"]
-        lines = [f"### {title}", "", "Mean [95 % CI] across episodes; `-`: does not exist.", "",
+        lines = [f"### {_part_title(board, part)}", "",
+                 "Mean [95 % CI] across episodes; `-`: does not exist; references (not "
+                 "ranked) below the methods.", "",
                  "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
-        for row in board[part]:
+        for row in _ordered(board[part]):
+            if row is None:
+                lines.append("| *references* |" + " |" * (len(head) - 1))
+                continue
             figs = row["figures"]
             cls = row["classification"]
             missed = "-" if cls is None else (f"{cls['detection_delay']['missed']} / "
@@ -156,7 +254,76 @@ def format_markdown(board: dict[str, Any]) -> str:
             cells = [f"`{row['policy']}`"] + [_cell(figs.get(k), sc) for k, _, sc in COLUMNS]
             lines.append("| " + " | ".join(cells + [missed]) + " |")
         out.append("\n".join(lines))
+    if board.get("scores"):
+        out.append(format_scores(board))
     return "\n\n".join(out) + "\n"
+
+
+def _ci(est: Any, lo: Any, hi: Any) -> str:
+    if est is None:
+        return "-"
+    return f"{est:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def format_scores(board: dict[str, Any]) -> str:
+    """The normalised-score table (module docstring) as Markdown."""
+    scores = board["scores"]
+    parts = [p for p in PARTS if p in scores]
+    any_sum = scores[parts[0]][SCORED[0]]
+    low, high, base = any_sum["low"], any_sum["high"], any_sum["baseline"]
+    head = ["policy"]
+    for k in SCORED:
+        head += [f"{k}: {p} IQM [95 % CI]" for p in parts]
+    if base is not None:
+        head += [f"P(survived > {base}): {p}" for p in parts]
+    lines = ["### Normalised scores", "",
+             f"Per task (catalogue scenario; split scenario family) `{low}` = 0, `{high}` = 1; "
+             "interquartile mean over tasks with a stratified-bootstrap 95 % CI; "
+             f"probability of improvement over `{base}` (survival) with its CI. "
+             "Tasks where the references do not differ are left out (below).", "",
+             "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
+    rows = _ordered(board[parts[0]])
+    for row in rows:
+        if row is None:
+            lines.append("| *references* |" + " |" * (len(head) - 1))
+            continue
+        lab = row["policy"]
+        cells = [f"`{lab}`"]
+        for k in SCORED:
+            for p in parts:
+                e = scores[p][k]["policies"][lab]
+                cells.append(_ci(e["iqm"], e["low"], e["high"]) + f" ({e['tasks']} tasks)"
+                             if e["iqm"] is not None else "-")
+        if base is not None:
+            for p in parts:
+                pi = scores[p][SCORED[0]]["policies"][lab]["p_improvement"]
+                cells.append("-" if pi is None or row.get("reference")
+                             else _ci(pi["estimate"], pi["low"], pi["high"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Left out (the references do not differ):", ""]
+    for p in parts:
+        for k in SCORED:
+            left = scores[p][k]["left_out"]
+            names = ", ".join(f"`{t}`" for t in left) if left else "none"
+            lines.append(f"* {p}, {k}: {names}")
+    return "\n".join(lines)
+
+
+def write_profiles(board: dict[str, Any], out: Path) -> list[Path]:
+    """``out/profile-<part>-<figure>.png``: every policy's performance profile."""
+    import numpy as np
+
+    paths = []
+    for part, by_fig in (board.get("scores") or {}).items():
+        for k, summ in by_fig.items():
+            profiles = {lab: list(e["task_scores"].values())
+                        for lab, e in summ["policies"].items() if e["task_scores"]}
+            if not profiles:
+                continue
+            paths.append(plot_performance_profiles(
+                profiles, np.linspace(-0.5, 1.5, 201), out / f"profile-{part}-{k}.png",
+                title=f"{_TITLES[part]}: normalised {k}"))
+    return paths
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -169,16 +336,31 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", required=True, metavar="DIR", help="write leaderboard.md/.json here")
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="catalogue seeds (5)")
     p.add_argument("--episodes", type=int, default=20, metavar="N", help="test episodes (20)")
+    p.add_argument("--ood-episodes", type=int, default=None, metavar="N",
+                   help="ood-split episodes (default: --episodes)")
+    p.add_argument("--low", default="paper", metavar="SPEC",
+                   help="reference scored 0 by the normalised score (default paper)")
+    p.add_argument("--high", default="oracle-ftc", metavar="SPEC",
+                   help="reference scored 1 (default oracle-ftc)")
+    p.add_argument("--baseline", default="paper-ftc", metavar="SPEC",
+                   help="probability of improvement over it (default paper-ftc)")
+    p.add_argument("--no-scores", action="store_true",
+                   help="no normalised scores (runs only the given policies)")
     add_sweep_arguments(p)
     args = p.parse_args(argv)
     if args.seeds < 1 or args.episodes < 1:
         p.error(f"--seeds {args.seeds} / --episodes {args.episodes}: must be >= 1")
+    if args.ood_episodes is not None and args.ood_episodes < 1:
+        p.error(f"--ood-episodes {args.ood_episodes}: must be >= 1")
     backend = backend_from_args(args, p)
     try:
         board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
                             log=lambda m: print(m, file=sys.stderr, flush=True),
                             backend=backend, chunk_size=chunk_size_of(args),
-                            work_dir=args.work_dir, progress=args.progress)
+                            work_dir=args.work_dir, progress=args.progress,
+                            ood_episodes=args.ood_episodes,
+                            low=None if args.no_scores else args.low, high=args.high,
+                            baseline=args.baseline)
     except SweepError as exc:
         p.error(str(exc))
     finally:
@@ -187,6 +369,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out = Path(args.out)
     atomic_write_text(out / "leaderboard.md", md)
     write_json(board, out / "leaderboard.json")
+    for path in write_profiles(board, out):
+        print(f"plot: {path}")
     print(md)
     print(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.json'}")
     return board

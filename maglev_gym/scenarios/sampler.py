@@ -87,7 +87,8 @@ factor drawn per sensor, beyond the 0.5-2x the classifier's data draw; the coil
 resistance factor ``R_factor`` (coil heating) above the 0.9-1.4 the FDI thresholds
 are calibrated over; in a share ``pair_share`` of the faulty episodes a second fault
 on another sensor ``pair_lag`` [s] after the first (near-simultaneous: the
-classifier's data pair faults 0.2-1.0 s apart, the other splits never)."""
+classifier's data pair faults 0.2-1.0 s apart, the other splits never), kept where
+its onset is still in the ``onset`` ranges."""
 
 
 class HeldOutSplitError(MaglevGymError, ValueError):
@@ -352,7 +353,8 @@ class ScenarioSampler:
             if others and rng.random() < o["pair_share"]:
                 second, what2 = self._fault(rng, others)
                 second["onset"] = float(spec["onset"] + rng.uniform(*o["pair_lag"]))
-                if second["onset"] < self.duration:
+                if second["onset"] < self.duration and any(
+                        lo <= second["onset"] < hi for lo, hi in o["onset"]):
                     faults.append(second)
                     what += f" + {what2.split(' at ')[0]} at {second['onset']:.3f} s"
         self._count += 1
