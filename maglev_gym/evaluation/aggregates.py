@@ -205,7 +205,7 @@ def performance_profile(task_scores: Any, taus: Any) -> np.ndarray:
 
 
 def plot_performance_profiles(profiles: Mapping[str, Any], taus: Any, path: str | Path,
-                              title: str = "") -> Path:
+                              title: str = "", xlabel: str = "normalised score tau") -> Path:
     """Step plot of each policy's :func:`performance_profile` (PNG, written atomically).
 
     Args:
@@ -213,6 +213,7 @@ def plot_performance_profiles(profiles: Mapping[str, Any], taus: Any, path: str 
         taus: The ``tau`` grid (normalised score).
         path: Output file.
         title: Figure title.
+        xlabel: Label of the ``tau`` axis (say what 0 and 1 are).
     """
     import matplotlib
 
@@ -226,7 +227,7 @@ def plot_performance_profiles(profiles: Mapping[str, Any], taus: Any, path: str 
     for name, scores in profiles.items():
         ax.step(t, performance_profile(scores, t), where="post",
                 label=f"{name} ({len(np.atleast_1d(scores))} tasks)")
-    ax.set_xlabel("normalised score tau  (0: paper, 1: oracle-ftc)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("fraction of tasks with score > tau")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)

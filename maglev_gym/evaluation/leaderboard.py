@@ -322,7 +322,8 @@ def write_profiles(board: dict[str, Any], out: Path) -> list[Path]:
                 continue
             paths.append(plot_performance_profiles(
                 profiles, np.linspace(-0.5, 1.5, 201), out / f"profile-{part}-{k}.png",
-                title=f"{_TITLES[part]}: normalised {k}"))
+                title=f"{_TITLES[part]}: normalised {k}",
+                xlabel=f"normalised score tau (0: {summ['low']}, 1: {summ['high']})"))
     return paths
 
 
