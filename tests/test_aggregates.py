@@ -100,6 +100,7 @@ def test_score_summary_scores_references_and_lists_left_out_tasks():
     assert s["tasks"] == ["a"] and list(s["left_out"]) == ["b"]
     assert s["policies"]["paper"]["iqm"] == 0.0 and s["policies"]["oracle"]["iqm"] == 1.0
     assert s["policies"]["m"]["iqm"] == pytest.approx(0.5)
+    assert s["policies"]["m"]["mean"]["estimate"] == pytest.approx(0.5)
     # m's episodes (1, 0) against base's (0, 0): pairs 1>0 twice, 0=0 twice -> 0.75
     assert s["policies"]["m"]["p_improvement"]["estimate"] == pytest.approx(0.75)
     assert s["policies"]["base"]["p_improvement"] is None

@@ -1,15 +1,20 @@
 """The benchmark protocol, shared by every method: interfaces, registry, rollout, metrics.
 
 * :mod:`~maglev_gym.evaluation.interfaces`: ``Policy`` (SB3's ``predict``),
-  ``Diagnoser`` (alarm, isolated sensor, fault type), ``SignalProvider``;
+  ``Diagnoser`` (alarm, isolated sensor, fault type), ``SignalProvider``,
+  ``PrivilegedPolicy`` (a reference bound that the rollouts hand the ground truth);
 * :mod:`~maglev_gym.evaluation.registry`: policy names, ``<scheme>:`` prefixes
-  and file loaders, filled by packages through the ``maglev_gym.policies``
-  entry-point group (``baselines`` and ``training`` are plug-ins, peers);
+  and file loaders (names and schemes marked as references), filled by packages
+  through the ``maglev_gym.policies`` entry-point group (``baselines`` and
+  ``training`` are plug-ins, peers);
 * :mod:`~maglev_gym.evaluation.rollout`: the one evaluation loop (single and
   native vector env, step observers);
 * :mod:`~maglev_gym.evaluation.metrics` and
   :mod:`~maglev_gym.evaluation.classification`: the one definition of every
   control, survival and FDI figure, with 95 % confidence intervals;
+* :mod:`~maglev_gym.evaluation.aggregates`: normalised scores between two
+  references (``paper`` = 0, ``oracle-ftc`` = 1) and their aggregates over tasks
+  (IQM, stratified-bootstrap CIs, probability of improvement, performance profiles);
 * :mod:`~maglev_gym.evaluation.chunks`: evaluation in chunks of episodes on any
   sweep backend (serial or Ray, :mod:`maglev_gym.sweeps`), identical to one run;
 * :mod:`~maglev_gym.evaluation.evaluate` and

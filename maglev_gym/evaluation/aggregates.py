@@ -34,7 +34,6 @@ and listed with the reason (:func:`normalise`).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -252,8 +251,8 @@ def scenario_family(scenario: Any) -> str:
     return "+".join(f"{f['type']}-{f['sensor']}" for f in faults)
 
 
-def _finite(v: float) -> float | None:
-    return v if math.isfinite(v) else None
+def _mean_of_means(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(np.stack([np.mean(s, axis=axis) for s in samples], axis=0), axis=0)
 
 
 def score_summary(figures: Mapping[str, Mapping[str, Sequence[float]]], low: str, high: str,
@@ -268,8 +267,10 @@ def score_summary(figures: Mapping[str, Mapping[str, Sequence[float]]], low: str
 
     Returns:
         ``{"low", "high", "baseline", "tasks": kept, "left_out": {task: reason},
-        "policies": {policy: {"iqm", "low", "high", "tasks", "task_scores",
-        "p_improvement": {"estimate", "low", "high"} | None}}}``.
+        "policies": {policy: {"iqm", "low", "high" (its CI), "mean": {"estimate",
+        "low", "high"} (the plain mean over tasks, which the IQM's trimming can hide a
+        few lost tasks from), "tasks", "task_scores", "p_improvement": {"estimate",
+        "low", "high"} | None}}}``.
 
     Raises:
         AggregateError: a reference missing from ``figures``.
@@ -286,10 +287,13 @@ def score_summary(figures: Mapping[str, Mapping[str, Sequence[float]]], low: str
         kept_tasks = list(kept)
         entry: dict[str, Any] = {"tasks": len(kept), "task_scores":
                                  {t: float(np.mean(v)) for t, v in kept.items()},
-                                 "iqm": None, "low": None, "high": None, "p_improvement": None}
+                                 "iqm": None, "low": None, "high": None, "mean": None,
+                                 "p_improvement": None}
         if kept:
             est, lo, hi = bootstrap_ci(list(kept.values()), n_resamples=n_resamples)
-            entry.update(iqm=est, low=lo, high=hi)
+            mean = bootstrap_ci(list(kept.values()), _mean_of_means, n_resamples=n_resamples)
+            entry.update(iqm=est, low=lo, high=hi,
+                         mean={"estimate": mean[0], "low": mean[1], "high": mean[2]})
             if baseline is not None and baseline in figures and name != baseline:
                 base, _ = normalise(figures[baseline], figures[low], figures[high], rel_tol)
                 p = probability_of_improvement([kept[t] for t in kept],

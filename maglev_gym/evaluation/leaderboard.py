@@ -278,7 +278,8 @@ def format_scores(board: dict[str, Any]) -> str:
         head += [f"P(survived > {base}): {p}" for p in parts]
     lines = ["### Normalised scores", "",
              f"Per task (catalogue scenario; split scenario family) `{low}` = 0, `{high}` = 1; "
-             "interquartile mean over tasks with a stratified-bootstrap 95 % CI; "
+             "interquartile mean over tasks with a stratified-bootstrap 95 % CI, and the "
+             "plain mean over tasks (the IQM trims the best and worst quarter of tasks); "
              f"probability of improvement over `{base}` (survival) with its CI. "
              "Tasks where the references do not differ are left out (below).", "",
              "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
@@ -292,7 +293,8 @@ def format_scores(board: dict[str, Any]) -> str:
         for k in SCORED:
             for p in parts:
                 e = scores[p][k]["policies"][lab]
-                cells.append(_ci(e["iqm"], e["low"], e["high"]) + f" ({e['tasks']} tasks)"
+                cells.append(_ci(e["iqm"], e["low"], e["high"])
+                             + f"; mean {e['mean']['estimate']:.3f} ({e['tasks']} tasks)"
                              if e["iqm"] is not None else "-")
         if base is not None:
             for p in parts:
