@@ -196,6 +196,20 @@ def test_leaderboard_writes_both_files(tmp_path):
     assert cat["paper"]["classification"] is None
     survived = {k: v["figures"]["survived"]["mean"] for k, v in cat.items()}
     assert survived["paper-ftc"] > survived["paper"]
+    # the normalisation's upper reference is run too, in a row of its own, never ranked
+    assert data["added"] == ["oracle-ftc"] and data["references"] == ["oracle-ftc"]
+    assert cat["oracle-ftc"]["reference"] and not cat["paper-ftc"]["reference"]
+    assert survived["oracle-ftc"] == 1.0
+    assert [r["episodes"] for r in data["ood"]] == [2, 2, 2]
+    assert md.index("*references*") < md.index("`oracle-ftc`") and "Ood split" in md
+    scores = data["scores"]["catalogue"]["survived"]
+    assert scores["policies"]["paper"]["iqm"] == 0.0
+    assert scores["policies"]["oracle-ftc"]["iqm"] == 1.0
+    assert "drift-flux" in scores["tasks"]  # paper-ftc loses it, the oracle does not
+    assert "nominal-rough" in scores["left_out"]  # every policy survives it
+    assert scores["policies"]["paper"]["p_improvement"]["estimate"] < 0.5
+    for name in ("catalogue-survived", "ood-episode_return"):
+        assert (tmp_path / f"profile-{name}.png").is_file()
 
 
 # ------------------------------------------------------------ structure

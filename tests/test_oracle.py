@@ -165,3 +165,12 @@ def test_ood_split_is_not_a_choice_of_the_training_clis(capsys):
     with pytest.raises(SystemExit):
         fdi_main(["evaluate", "--model", "shipped", "--split", "ood"])
     assert "ood" in capsys.readouterr().err
+
+
+def test_harness_scores_the_ood_split():
+    from maglev_gym.evaluation.evaluate import main as evaluate_main
+
+    (res,) = evaluate_main(["--policy", "paper-ftc", "--split", "ood", "--episodes", "2",
+                            "--vector", "--no-progress"])
+    assert res["scenario"] == "split:ood" and len(res["per_seed"]) == 2
+    assert all(r["scenario"].startswith("sampled-ood-") for r in res["per_seed"])
