@@ -197,7 +197,9 @@ last reset; latched), ``isolated`` (the first isolated sensor: 0 gap, 1 flux,
 :func:`calculated_gap`), :mod:`baselines.fdi.kernel` (the compiled step and its
 named layouts :data:`STATE_FIELDS`, :data:`~baselines.fdi.kernel.COEF_FIELDS`),
 :mod:`baselines.fdi.ftc` (:class:`FaultTolerantGap`, :class:`FTCController`,
-:func:`ftc_controller`, :func:`paper_ftc`), :mod:`baselines.fdi.robustness`
+:func:`ftc_controller`, :func:`paper_ftc`), :mod:`baselines.fdi.oracle`
+(the reference bounds ``oracle-ftc`` / ``oracle-i-ftc``: the FTC with ground-truth
+isolation, :class:`~baselines.fdi.oracle.OracleFTC`), :mod:`baselines.fdi.robustness`
 (the issue-8 robustness cases and ``python -m baselines.fdi.robustness``).
 """
 
