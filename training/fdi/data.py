@@ -61,7 +61,7 @@ from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
 from baselines.fdi.kernel import STATE_INDEX
 from maglev_gym.evaluation.rollout import run_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
-from maglev_gym.scenarios import SPLITS
+from maglev_gym.scenarios import SPLITS, check_training_split
 from training.fdi.compiled import isolate_row
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
@@ -114,6 +114,7 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         for s, n in self.episodes.items():
+            check_training_split(s, "the classifier dataset (generate)")
             if s not in SPLITS or isinstance(n, bool) or not isinstance(n, int) or n < 0:
                 raise DataError(f"episodes {self.episodes!r}: keys among {SPLITS}, "
                                 "values integers >= 0")
