@@ -104,6 +104,9 @@ class OracleFTC:
         self.delay = float(delay)
         self.name = name
         self.params = controller.params
+        design = str(getattr(controller, "trained_by", "")).split("; ")[0]
+        self.trained_by = (f"{design}; isolation from the ground truth "
+                           f"{self.delay * 1e3:g} ms after each onset (a reference, no training)")
         self._truth: GroundTruth | None = None
 
     def observe_truth(self, truth: GroundTruth) -> None:

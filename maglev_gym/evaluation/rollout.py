@@ -631,10 +631,11 @@ def run_vector(policy: Policy, scenario: str | Scenario | Sequence[str | Scenari
                env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """:func:`rollout_vector`'s loop alone, recording nothing: the caller's ``on_sample``.
 
-    ``on_sample(k, obs, info, action, state, valid)`` is called at every sample ``k``
-    with the batch's ``(n_envs, obs_dim)`` float64 observation, the env's info, the
-    policy's ``(n_envs, 1)`` action and state, and ``valid`` (bool ``(n_envs,)``: the
-    sub-envs whose episode the sample belongs to); it may change the policy's state
+    ``on_sample(k, obs, info, action, state, valid, reward)`` is called at every sample
+    ``k`` with the batch's ``(n_envs, obs_dim)`` float64 observation, the env's info, the
+    policy's ``(n_envs, 1)`` action and state, ``valid`` (bool ``(n_envs,)``: the
+    sub-envs whose episode the sample belongs to) and the ``(n_envs,)`` reward of the
+    step that led to the sample (0 at ``k = 0``); it may change the policy's state
     in place (e.g. an external isolation).
 
     Returns:

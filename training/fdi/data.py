@@ -252,7 +252,7 @@ class _Collector:
         self.dt, self.gs0 = float(dt), int(gs0)
 
     def __call__(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
-                 state: np.ndarray, valid: np.ndarray) -> None:
+                 state: np.ndarray, valid: np.ndarray, reward: np.ndarray) -> None:
         S = len(SENSORS)
         f64 = np.float64
         _collect_step(k, np.ascontiguousarray(obs), np.asarray(info["time"], dtype=f64),
