@@ -18,3 +18,9 @@
 
 Nothing here imports a method's package.
 """
+
+from maglev_gym.evaluation.evaluate import evaluate  # noqa: E402
+from maglev_gym.evaluation.registry import make_policy, register_policy  # noqa: E402
+from maglev_gym.evaluation.rollout import rollout, rollout_vector  # noqa: E402
+
+__all__ = ["make_policy", "register_policy", "rollout", "rollout_vector", "evaluate"]

@@ -83,6 +83,7 @@ from maglev_gym.evaluation.registry import (
 )
 from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
 from maglev_gym.io import read_json_object, write_json
+from maglev_gym.numba_cache import compile_notice
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
@@ -373,6 +374,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
                                                       "scenario": sc.name})
                 for sc in scenarios for label, (spec, _) in policies.items()]
         where = f"seeds 0..{args.seeds - 1}"
+    note = compile_notice()
+    if note:
+        _log(note)
     results = _run_jobs(jobs, args, parser, backend, env_kwargs)
     print(f"Means over {where} (RMS after "
           f"{TRANSIENT if args.transient is None else args.transient:g} s"

@@ -1,7 +1,9 @@
 """Side-by-side table of policies on the whole catalogue and the test split.
 
 ``python -m maglev_gym.leaderboard --policy paper --policy paper-ftc --out DIR``
-writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically). Every
+writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically); with
+``--html`` also ``DIR/index.html``, a page readable offline
+(:mod:`maglev_gym.evaluation.html`). Every
 method, classical or learned, is scored by the same loop
 (:func:`maglev_gym.evaluation.evaluate.evaluate`) and metrics, on the same
 scenarios and seeds:
@@ -41,6 +43,8 @@ from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.evaluate import make_policies
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
+from maglev_gym.numba_cache import compile_notice
+from maglev_gym.provenance import git_commit, package_versions
 from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import Backend, SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
@@ -89,6 +93,25 @@ def _part(label: str, outcomes: list[JobOutcome]) -> dict[str, Any]:
             "classification": None if pooled is None else pooled.summary()}
 
 
+def _per_scenario(names: Sequence[str], outcomes: list[JobOutcome]) -> dict[str, Any]:
+    """``{scenario: {"survived": fraction, "zddot_rms": mean, "n": episodes}}`` (catalogue)."""
+    out = {}
+    for name, o in zip(names, outcomes, strict=True):
+        surv = [float(r["survived"]) for r in o.rows]
+        ride = [r["zddot_rms"] for r in o.rows
+                if r.get("zddot_rms") is not None and math.isfinite(r["zddot_rms"])]
+        out[name] = {"survived": sum(surv) / len(surv) if surv else None,
+                     "zddot_rms": sum(ride) / len(ride) if ride else None, "n": len(surv)}
+    return out
+
+
+def _card(policy: Any) -> dict[str, Any] | None:
+    """The policy's model card (its optional ``card`` attribute: what trained it, command,
+    seeds, versions), or ``None``."""
+    card = getattr(policy, "card", None)
+    return dict(card) if isinstance(card, dict) else None
+
+
 def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
                 parser: argparse.ArgumentParser | None = None, log=None, *,
                 backend: str | Backend = "serial", chunk_size: int | None = None,
@@ -121,9 +144,12 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
     per = len(names) + 1
     for p, label in enumerate(policies):
         mine = outcomes[p * per:(p + 1) * per]
-        catalogue.append(_part(label, mine[:-1]))
+        catalogue.append({**_part(label, mine[:-1]),
+                          "per_scenario": _per_scenario(names, mine[:-1])})
         test.append(_part(label, mine[-1:]))
     return {"policies": list(policies), "specs": [s for s, _ in policies.values()],
+            "cards": {label: _card(pol) for label, (_, pol) in policies.items()},
+            "provenance": {"versions": package_versions(), "commit": git_commit()},
             "seeds": seed_list, "test_episodes": episodes,
             "catalogue_scenarios": names, "catalogue": catalogue, "test": test}
 
@@ -169,11 +195,24 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", required=True, metavar="DIR", help="write leaderboard.md/.json here")
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="catalogue seeds (5)")
     p.add_argument("--episodes", type=int, default=20, metavar="N", help="test episodes (20)")
+    p.add_argument("--html", action="store_true",
+                   help="also write DIR/index.html: tables, survival heat map, time traces, "
+                        "model cards; readable offline")
     add_sweep_arguments(p)
     args = p.parse_args(argv)
+    if args.html:
+        from maglev_gym.evaluation.html import HtmlTargetError, check_html_target
+
+        try:
+            check_html_target(Path(args.out))
+        except HtmlTargetError as exc:
+            p.error(f"--html: {exc}")
     if args.seeds < 1 or args.episodes < 1:
         p.error(f"--seeds {args.seeds} / --episodes {args.episodes}: must be >= 1")
     backend = backend_from_args(args, p)
+    note = compile_notice()
+    if note:
+        print(note, file=sys.stderr, flush=True)
     try:
         board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
                             log=lambda m: print(m, file=sys.stderr, flush=True),
@@ -186,9 +225,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     md = format_markdown(board)
     out = Path(args.out)
     atomic_write_text(out / "leaderboard.md", md)
+    board["provenance"]["command"] = " ".join([p.prog, *(argv if argv is not None
+                                                          else sys.argv[1:])])
     write_json(board, out / "leaderboard.json")
     print(md)
     print(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.json'}")
+    if args.html:
+        from maglev_gym.evaluation.html import write_html
+
+        print(f"wrote {write_html(board, out / 'index.html')}")
     return board
 
 

@@ -6,7 +6,11 @@ A policy spec (what ``--policy`` takes) is resolved in this order:
 2. a registered **scheme** prefix ``"<scheme>:<rest>"`` (``"ftc:<controller>"``
    from :mod:`baselines`; room for ``"sb3:<zip>"`` and a learned detector's
    scheme from :mod:`training`): the scheme's factory gets ``<rest>``;
-3. an existing **file**, by its suffix (``.json`` controller files from
+3. a **Python factory**: ``"path/to/file.py:factory"`` (the file is imported,
+   ``factory`` is looked up in it) or ``"package.module:factory"`` (imported
+   from the path); ``factory(env_params, dt)`` must return an object with a
+   callable ``predict``;
+4. an existing **file**, by its suffix (``.json`` controller files from
    :mod:`baselines`).
 
 The registry itself knows no method. Packages register through the Python
@@ -27,6 +31,9 @@ dt)`` (a file) and returns a :class:`~maglev_gym.evaluation.interfaces.Policy`.
 from __future__ import annotations
 
 import importlib.metadata
+import importlib.util
+import re
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,6 +173,7 @@ def _known() -> str:
     parts = [f"names {sorted(_NAMES)}"]
     if _SCHEMES:
         parts.append("schemes " + ", ".join(repr(s.usage) for s in _SCHEMES.values()))
+    parts.append("Python factories '<file.py>:<factory>', '<module>:<factory>'")
     if _LOADERS:
         parts.append("files " + ", ".join(f"*{k}" for k in sorted(_LOADERS)))
     msg = "; ".join(parts)
@@ -179,6 +187,67 @@ def _split(key: str) -> tuple[str, str] | None:
     if sep and scheme in _SCHEMES:
         return scheme, rest
     return None
+
+
+_MODULE = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
+
+
+def _factory_spec(key: str) -> tuple[str, str] | None:
+    """``(file or module, factory name)`` of ``"<file.py>:<factory>"`` /
+    ``"<module>:<factory>"``; ``None`` if ``key`` is neither."""
+    where, sep, name = key.rpartition(":")
+    if not sep or not where:
+        return None
+    if where.lower().endswith(".py") or _MODULE.match(where):
+        return where, name
+    return None
+
+
+def _load_factory(where: str, name: str) -> Callable[..., Any]:
+    """The callable ``name`` of the Python file or module ``where`` (typed errors)."""
+    if where.lower().endswith(".py"):
+        path = Path(where)
+        if not path.is_file():
+            raise PolicyError(f"policy file {where!r} does not exist (spec "
+                              f"'{where}:{name}'; cwd {Path.cwd()})")
+        mod_name = f"_maglev_gym_policy_{abs(hash(str(path.resolve())))}"
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        if spec is None or spec.loader is None:
+            raise PolicyError(f"policy file {where!r} cannot be imported as Python")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:
+            sys.modules.pop(mod_name, None)
+            raise PolicyError(f"policy file {where!r} failed to import: "
+                              f"{type(exc).__name__}: {exc}") from exc
+    else:
+        try:
+            module = importlib.import_module(where)
+        except ImportError as exc:
+            raise PolicyError(f"policy module {where!r} cannot be imported: {exc}") from exc
+    if not name.isidentifier():
+        raise PolicyError(f"policy {where}:{name}: factory name {name!r} is not a Python name")
+    factory = getattr(module, name, None)
+    if factory is None:
+        public = sorted(k for k, v in vars(module).items()
+                        if callable(v) and not k.startswith("_"))
+        raise PolicyError(f"policy {where}:{name}: {where!r} has no {name!r}; "
+                          f"its callables: {public}")
+    if not callable(factory):
+        raise PolicyError(f"policy {where}:{name}: {name!r} is a {type(factory).__name__}, "
+                          "not a callable factory(env_params, dt) -> Policy")
+    return factory
+
+
+def _checked(key: str, policy: Any) -> Policy:
+    """``policy`` if it has a callable ``predict``; else a :class:`PolicyError`."""
+    if not callable(getattr(policy, "predict", None)):
+        raise PolicyError(f"policy {key!r}: the factory returned {type(policy).__name__} "
+                          f"{policy!r:.80}, which has no callable predict(observation, state, "
+                          "episode_start, deterministic)")
+    return policy
 
 
 def make_policy(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> Policy:
@@ -198,18 +267,30 @@ def make_policy(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> P
     key = str(spec)
     try:
         if key in _NAMES:
-            return _NAMES[key](env_params, dt)
+            return _checked(key, _NAMES[key](env_params, dt))
         split = _split(key)
         if split is not None:
             scheme, rest = split
             if not rest.strip():
                 raise PolicyError(f"policy {key!r}: expected {_SCHEMES[scheme].usage!r}")
             return _SCHEMES[scheme].factory(rest, env_params, dt)
+        fspec = _factory_spec(key)
+        if fspec is not None:
+            factory = _load_factory(*fspec)
+            try:
+                policy = factory(env_params, dt)
+            except TypeError as exc:
+                raise PolicyError(f"policy {key!r}: calling factory(env_params, dt) failed: "
+                                  f"{exc}") from exc
+            return _checked(key, policy)
         path = Path(key)
         if path.is_file():
             loader = _LOADERS.get(path.suffix.lower())
             if loader is None:
                 hint = ""
+                if path.suffix.lower() == ".py":
+                    hint = (f" A Python file needs its factory named: '{key}:<factory>', "
+                            "where factory(env_params, dt) returns the policy.")
                 if path.suffix.lower() == ".zip":
                     hint = (" It looks like a stable-baselines3 model: give it as "
                             f"'sb3:{key}'" + ("" if "sb3" in _SCHEMES else
@@ -224,6 +305,9 @@ def make_policy(spec: str | Path, env_params: Any = None, dt: float = 1e-3) -> P
         raise
     except (ValueError, OSError, UnicodeDecodeError) as exc:
         raise PolicyError(f"cannot build policy {key!r}: {exc}") from exc
+    if key.lower().endswith(".py"):
+        raise PolicyError(f"policy file {key!r} does not exist (cwd {Path.cwd()}); a Python "
+                          f"policy is given as '<file.py>:<factory>'")
     raise PolicyError(f"unknown policy {key!r}; known: {_known()}")
 
 
@@ -238,4 +322,8 @@ def policy_label(spec: str | Path) -> str:
         scheme, rest = split
         lab = _SCHEMES[scheme].label
         return lab(rest) if lab is not None else key
+    fspec = _factory_spec(key)
+    if fspec is not None:
+        where, name = fspec
+        return f"{Path(where).stem if where.lower().endswith('.py') else where}:{name}"
     return Path(key).stem

@@ -168,6 +168,8 @@ class StepSample:
         diagnosis: The policy's :class:`~maglev_gym.evaluation.interfaces.Diagnosis`,
             or ``None`` without a diagnoser.
         signals: The policy's signals (empty without a signal provider).
+        reward: The env's reward ``(n_envs,)`` of the step that led to sample ``k``
+            (NaN at ``k = 0``; ``None`` where the loop does not pass it).
     """
 
     k: int
@@ -176,6 +178,7 @@ class StepSample:
     action: np.ndarray
     diagnosis: Any
     signals: dict[str, np.ndarray]
+    reward: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------- helpers
@@ -267,7 +270,8 @@ class _Recorder:
         self.cap *= 2
 
     def add(self, k: int, obs: np.ndarray, info: dict[str, Any], action: np.ndarray,
-            policy: Any, state: Any, observers: Sequence[Any] = ()) -> None:
+            policy: Any, state: Any, observers: Sequence[Any] = (),
+            reward: np.ndarray | None = None) -> None:
         if k >= self.cap:
             self._grow()
         b = self.buf
@@ -301,7 +305,7 @@ class _Recorder:
                     self.signals[name] = np.full((self.n, self.cap), np.nan)
                 self.signals[name][:, k] = np.asarray(val, dtype=np.float64).reshape(self.n)
         for obs_fn in observers:
-            obs_fn(StepSample(k, obs, info, action, diag, sig or {}))
+            obs_fn(StepSample(k, obs, info, action, diag, sig or {}, reward))
 
     def record(self, i: int, length: int, **meta: Any) -> EpisodeRecord:
         b = self.buf
@@ -427,13 +431,15 @@ def rollout(
         k = 0
         terminated = truncated = False
         reason = ""
+        reward = np.full(1, np.nan)
         while True:
             obs2 = np.asarray(obs, dtype=np.float64)[None, :]
             action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
-            rec.add(k, obs2, _batch(info), action, policy, state, observers)
+            rec.add(k, obs2, _batch(info), action, policy, state, observers, reward)
             if terminated or truncated:
                 break
-            obs, _, terminated, truncated, info = env.step(action[0].astype(np.float32))
+            obs, r, terminated, truncated, info = env.step(action[0].astype(np.float32))
+            reward = np.full(1, float(r))
             if terminated:
                 reason = str(info.get("termination_reason", ""))
             k += 1
@@ -513,13 +519,15 @@ class _VectorRun:
             self.trunc = np.zeros(n, dtype=bool)
             self.reasons = [""] * n
             k = 0
+            self.reward = np.full(n, np.nan)
             while True:
                 obs2 = np.asarray(obs, dtype=np.float64)
                 action, state = _predict(policy, obs2, state, start if k == 0 else not_start)
                 on_sample(k, obs2, info, action, state, valid)
                 if not alive.any():
                     break
-                obs, _, te, tr, info = venv.step(action.astype(np.float32))
+                obs, rew, te, tr, info = venv.step(action.astype(np.float32))
+                self.reward = np.asarray(rew, dtype=np.float64)
                 k += 1
                 valid = alive.copy()  # the sample after the last step still belongs
                 ended = alive & (np.asarray(te) | np.asarray(tr))
@@ -585,7 +593,7 @@ def rollout_vector(
             holder["rec"] = _Recorder(run.n, limit + 1, obs.shape[1], record_signals,
                                       isinstance(policy, Diagnoser),
                                       isinstance(policy, SignalProvider))
-        holder["rec"].add(k, obs, info, action, policy, state, observers)
+        holder["rec"].add(k, obs, info, action, policy, state, observers, run.reward)
 
     run.run(on_sample)
     rec = holder["rec"]
@@ -653,7 +661,8 @@ def rollout_stream(
                                np.asarray(info["fault_label"])[valid], d.alarm[valid],
                                d.isolated[valid], d.fault_type[valid])
         if observers:
-            sample = StepSample(k, obs, info, action, d, policy.signals(state) if sig else {})
+            sample = StepSample(k, obs, info, action, d, policy.signals(state) if sig else {},
+                                run.reward)
             for fn in observers:
                 fn(sample)
 

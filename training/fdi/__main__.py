@@ -1,4 +1,4 @@
-"""``python -m training.fdi {generate,train,evaluate}``: the learned FDI's command line.
+"""``python -m training.fdi {generate,train,evaluate,ship,minari}``: the learned FDI's command line.
 
 * ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]
   [--backend serial|ray --address ADDR]``: the Parquet dataset
@@ -8,7 +8,9 @@
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
   learned detector beside the voting FDI (:mod:`training.fdi.evaluate`);
 * ``ship --model DIR --eval JSON``: copy a model into the package with its card
-  (:mod:`training.fdi.ship`).
+  (:mod:`training.fdi.ship`);
+* ``minari --data DIR --split SPLIT --dataset-id maglev/<name>-v0``: one split as a
+  Minari dataset (:mod:`training.fdi.minari_export`).
 """
 
 from __future__ import annotations
@@ -75,26 +77,37 @@ def _generate(argv: Sequence[str]) -> int:
     return 0
 
 
+def _lazy(module: str, name: str = "main"):
+    def run(argv: list[str]) -> int | None:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(argv)
+
+    return run
+
+
+COMMANDS = {
+    "generate": ("write the labelled episodes as a Parquet dataset (train/val/test splits)",
+                 _generate),
+    "train": ("train one detector (mlp, tcn or gru) on a dataset, its rule tuned on val",
+              _lazy("training.fdi.train")),
+    "evaluate": ("score a detector beside the voting FDI on stored test episodes",
+                 _lazy("training.fdi.evaluate")),
+    "ship": ("copy a trained detector into the package with its model card",
+             _lazy("training.fdi.ship")),
+    "minari": ("export a split of a dataset as a Minari dataset (offline RL)",
+               _lazy("training.fdi.minari_export")),
+}
+"""``{subcommand: (one-line summary, runner)}``."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Dispatch to a subcommand; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    cmds = {"generate": _generate}
-    try:
-        from training.fdi.train import main as train_main
-        cmds["train"] = train_main
-    except ImportError:  # pragma: no cover - during development
-        pass
-    try:
-        from training.fdi.evaluate import main as eval_main
-        from training.fdi.ship import main as ship_main
-        cmds["evaluate"] = eval_main
-        cmds["ship"] = ship_main
-    except ImportError:  # pragma: no cover
-        pass
-    if not argv or argv[0] not in cmds:
-        print(f"usage: python -m training.fdi {{{','.join(cmds)}}} ...", file=sys.stderr)
-        return 2
-    return int(cmds[argv[0]](argv[1:]) or 0)
+    """Dispatch to a subcommand; returns the exit status (0 after ``--help``)."""
+    from maglev_gym.subcommands import dispatch
+
+    return dispatch("python -m training.fdi",
+                    "The learned fault detector: dataset, training, evaluation, shipping, "
+                    "export.", COMMANDS, argv)
 
 
 if __name__ == "__main__":

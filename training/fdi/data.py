@@ -28,7 +28,8 @@ the controller computed it) and ``voltage`` (the amplifier's output, ground
 truth); every FDI signal (:meth:`baselines.fdi.FaultTolerantGap.signals`:
 measured / estimated / calculated gap, the smoothed residuals, the circuit
 residuals, the resistance estimate); the labels ``fault_active_<sensor>``
-and ``fault_label_<sensor>`` (type code, 0 healthy) per sensor; ``true_gap``.
+and ``fault_label_<sensor>`` (type code, 0 healthy) per sensor; ``true_gap``;
+``reward``, the env's reward of the step into sample ``k`` (NaN at ``k = 0``).
 **Per episode** (a second table): scenario JSON, fault type, sensor,
 onset, severity, the second fault, plant and noise draws, seeds, oracle delay,
 length, whether it was lost.
@@ -73,7 +74,7 @@ SIGNALS: tuple[str, ...] = (
 """FDI signals stored per step (:meth:`baselines.fdi.FaultTolerantGap.signals`)."""
 
 _FLOATS = ("time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage",
-           *SIGNALS, "true_gap")
+           *SIGNALS, "true_gap", "reward")
 STEP_SCHEMA: tuple[tuple[str, str], ...] = (
     ("episode", "int32"), ("step", "int32"),
     *((c, "float32") for c in _FLOATS),
@@ -165,6 +166,7 @@ class _Collector:
         c["u_prev"][:, k] = self.u_last
         c["voltage"][:, k] = np.asarray(s.info["voltage"])
         c["true_gap"][:, k] = np.asarray(s.info["true_gap"])
+        c["reward"][:, k] = np.nan if s.reward is None else s.reward
         for name in SIGNALS:
             c[name][:, k] = s.signals[name]
         self.active[:, k] = np.asarray(s.info["fault_active"])[:, : len(SENSORS)]

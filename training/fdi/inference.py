@@ -42,6 +42,7 @@ class DetectorBundle:
                  norm: Normaliser, rule: DecisionRule, config: dict[str, Any]) -> None:
         self.model, self.kind, self.hp = model.eval(), kind, hp
         self.norm, self.rule, self.config = norm, rule, config
+        self.card: dict[str, Any] | None = None  # the model card, when loaded from a folder
 
 
 def save_detector(out: str | Path, model: torch.nn.Module, kind: str, hp: dict[str, Any],
@@ -87,8 +88,11 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
     r = cfg["rule"]
     rule = DecisionRule(float(r["threshold"]), int(r["persistence"]),
                         float(r.get("fast_threshold", 1.0)))
-    return DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
-                          rule, cfg)
+    bundle = DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
+                            rule, cfg)
+    card = path / "card.json"
+    bundle.card = json.loads(card.read_text()) if card.is_file() else None
+    return bundle
 
 
 @torch.inference_mode()

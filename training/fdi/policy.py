@@ -72,6 +72,10 @@ class ClassifierFTC:
         self.params = self.ctrl.params
         self.detector = StreamingDetector(self.bundle)
         self.rule = self.bundle.rule
+        self.card = {"policy": "paper-ftc with the learned detector's isolation",
+                     **{k: v for k, v in (self.bundle.card or {}).items()
+                        if k in ("name", "kind", "train_command", "seed", "versions",
+                                 "dataset_manifest", "train_wall_s")}}
         self._nc = self.ctrl.n_states
         self.n_states = self._nc + 2 * _S  # controller rows, run lengths, types
         self._state: np.ndarray | None = None

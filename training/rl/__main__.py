@@ -3,11 +3,36 @@ and, for ``sweep``, :mod:`training.rl.sweep`)."""
 
 import sys
 
-if len(sys.argv) > 1 and sys.argv[1] == "sweep":
-    from training.rl.sweep import main as sweep_main
+from maglev_gym.subcommands import dispatch
 
-    sys.exit(sweep_main(sys.argv[2:]))
 
-from training.rl.train import main  # noqa: E402
+def _train(argv: list[str]) -> int:
+    from training.rl.train import main
 
-sys.exit(main())
+    return main(["train", *argv])
+
+
+def _lazy(module: str):
+    def run(argv: list[str]) -> int | None:
+        import importlib
+
+        return importlib.import_module(module).main(argv)
+
+    return run
+
+
+COMMANDS = {
+    "train": ("train a PPO or SAC policy (residual on a baseline or end-to-end); resumable",
+              _train),
+    "ship": ("copy a run's best policy into the package with its model card",
+             _lazy("training.rl.ship")),
+    "goals": ("check a policy against the learned-control goals beside its baseline",
+              _lazy("training.rl.goals")),
+    "figures": ("learning curves and a time trace of a run", _lazy("training.rl.figures")),
+    "sweep": ("seeds x settings of training runs, serial or on Ray, resumable",
+              _lazy("training.rl.sweep")),
+}
+
+if __name__ == "__main__":
+    sys.exit(dispatch("python -m training.rl", "Reinforcement-learning policies on the native "
+                      "vector env (stable-baselines3).", COMMANDS))

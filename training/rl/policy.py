@@ -119,6 +119,7 @@ class SB3Policy:
         self.clip_obs = float(clip_obs)
         self.epsilon = float(epsilon)
         self.name = name
+        self.card: dict[str, Any] | None = None  # the model card (what trained it), if shipped
 
     def reset(self) -> None:
         """Forget every env's state (the next batch starts afresh)."""
@@ -244,7 +245,14 @@ def load_policy_dir(path: str | Path, params: Any = None, dt: float = 1e-3) -> S
         net.load_state_dict(state)
     except (RuntimeError, OSError, ValueError, KeyError) as exc:
         raise PolicyLoadError(f"{d / 'policy.pth'}: cannot load the weights ({exc})") from exc
-    return _make(net, config, _read_norm(d / "normalize.json"), params, d.name)
+    policy = _make(net, config, _read_norm(d / "normalize.json"), params, d.name)
+    card = d / "card.json"
+    if card.is_file():
+        full = read_json_object(card, "model card", PolicyLoadError)
+        policy.card = {k: full[k] for k in ("name", "algo", "command", "seed", "versions",
+                                            "timesteps_trained", "train_wall_s", "pipeline")
+                       if k in full}
+    return policy
 
 
 def load_sb3_zip(path: str | Path, params: Any = None, dt: float = 1e-3) -> Any:
