@@ -268,3 +268,75 @@ def test_python_examples_run(tmp_path, monkeypatch):
     namespace: dict = {"__name__": "docs_faults_examples"}
     for k, code in enumerate(_blocks("python")):
         exec(compile(code, f"docs/faults.md python block #{k}", "exec"), namespace)
+
+
+# ------------------------------------------------------------------ README's examples
+README = DOC.parents[1] / "README.md"
+
+
+def _readme_section(title: str) -> str:
+    text = README.read_text(encoding="utf-8")
+    body = text.split(f"\n## {title}\n", 1)[1]
+    return body.split("\n## ", 1)[0]
+
+
+def _fenced(text: str, lang: str) -> list[str]:
+    return [m.group(2) for m in FENCE.finditer(text) if m.group(1) == lang]
+
+
+def test_readme_is_a_front_page():
+    lines = README.read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 200
+    for link in re.findall(r"\]\((docs/[^)#]+)\)", "\n".join(lines)):
+        assert (README.parent / link).exists(), link
+
+
+def test_readme_test_command_is_what_ci_runs():
+    (command,) = _fenced(_readme_section("Test"), "bash")
+    ci = (README.parent / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert command.strip() in ci
+    (install,) = _fenced(_readme_section("Install"), "bash")
+    assert command.strip().startswith(install.strip() + " && ")
+
+
+def test_readme_quick_start_runs_as_printed(capsys):
+    (code,) = _fenced(_readme_section("Quick start"), "python")
+    exec(compile(code, "README.md quick start", "exec"), {"__name__": "readme_quick_start"})
+    out = capsys.readouterr().out
+    # paper-ftc flies through the gap-sensor failure and isolates the gap sensor
+    assert "t = 5.000 s" in out and "alarm = True" in out and "isolated sensor = 0" in out
+
+
+def test_readme_own_policy_runs_as_printed(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    section = _readme_section("Score your own policy")
+    (policy_file,) = [b for b in _fenced(section, "python") if b.startswith("# my_policy.py")]
+    assert len([ln for ln in policy_file.splitlines() if ln.strip()]) <= 20
+    (tmp_path / "my_policy.py").write_text(policy_file, encoding="utf-8")
+    (command,) = [b for b in _fenced(section, "bash") if "my_policy.py:make" in b]
+    env = {**__import__("os").environ, "PYTHONPATH": str(README.parent)}
+    out = subprocess.run(command.strip().replace("python ", f"{sys.executable} ", 1),
+                         shell=True, cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [ln for ln in out.stdout.splitlines() if ln.startswith("paper-gap-failure-gradient")]
+    assert [r.split()[1] for r in rows] == ["paper", "my_policy:make"]
+    monkeypatch.chdir(tmp_path)
+    (call,) = [b for b in _fenced(section, "python") if "evaluate(" in b]
+    ns: dict = {"__name__": "readme_own_policy"}
+    exec(compile(call, "README.md own policy call", "exec"), ns)
+    assert ns["result"]["metrics"]["n_seeds"] == 3 and ns["result"]["policy"] == ""
+    # the entry-point route: the file's register() makes the name known
+    from maglev_gym.evaluation.registry import make_policy, registered_policies
+
+    spec = __import__("importlib.util").util.spec_from_file_location(
+        "readme_my_policy", tmp_path / "my_policy.py")
+    mod = __import__("importlib.util").util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.register()
+    assert "gap-nudge" in registered_policies()
+    a, _ = make_policy("gap-nudge").predict(np.array([[0.016, 1.0, 10.0]]))
+    b, _ = make_policy("paper").predict(np.array([[0.016, 1.0, 10.0]]))
+    assert a[0, 0] == pytest.approx(b[0, 0] + 3.0 * 1e3 / 300.0 * (0.016 - 0.015))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 
@@ -9,13 +10,14 @@ import numpy as np
 import pytest
 
 from baselines.controllers import load_controller
-from maglev_gym.evaluation import evaluate
 from maglev_gym.evaluation import registry as policies
 from maglev_gym.evaluation.interfaces import Diagnoser, SignalProvider
 from maglev_gym.evaluation.metrics import METRIC_KEYS
 from maglev_gym.evaluation.registry import PolicyError, make_policy
 from maglev_gym.evaluation.rollout import rollout, rollout_vector
 from maglev_gym.scenarios import ScenarioError
+
+evaluate = importlib.import_module("maglev_gym.evaluation.evaluate")  # the module
 
 
 class ThresholdDiagnoser:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import json
 import math
 import sys
@@ -13,15 +14,17 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from maglev_gym.evaluation import evaluate as ev
 from maglev_gym.evaluation import registry
 from maglev_gym.evaluation.classification import ClassificationCounts
 from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis, Policy, as_diagnosis
+from maglev_gym.evaluation.leaderboard import format_terminal as leaderboard_terminal
 from maglev_gym.evaluation.leaderboard import main as leaderboard_main
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
 from maglev_gym.evaluation.rollout import rollout
 from maglev_gym.faults import FAULT_TYPE_IDS, fault_type_name
+
+ev = importlib.import_module("maglev_gym.evaluation.evaluate")  # the module, not the function
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -159,7 +162,12 @@ def test_evaluate_split_json_has_ci_and_classification(tmp_path, capsys):
     assert set(ftc["ci95"]["survived"]) == {"mean", "low", "high", "n"}
     assert ftc["ci95"]["survived"]["low"] <= ftc["metrics"]["survived"]
     table = capsys.readouterr().out
-    assert "gap_peak [mm]" in table and "detection_delay [ms]" in table and "inf" not in table
+    assert "gap_peak [mm]" in table and "inf" not in table
+    assert max(map(len, table.splitlines())) <= ev.TABLE_WIDTH
+    assert "'-': does not exist" in table and "n: episodes" in table
+    wide = ev.format_table(data, None)
+    assert "detection_delay [ms]" in wide and "settling_time [s]" in wide and "--wide" not in wide
+    assert max(map(len, wide.splitlines())) > ev.TABLE_WIDTH
 
 
 def test_evaluate_scenario_file_and_unknown_name(tmp_path, capsys):
@@ -190,6 +198,8 @@ def test_leaderboard_writes_both_files(tmp_path):
     md = (tmp_path / "leaderboard.md").read_text()
     data = json.loads((tmp_path / "leaderboard.json").read_text())
     assert "`paper-ftc`" in md and "Test split" in md and "[" in md
+    terminal = leaderboard_terminal(data)
+    assert "paper-ftc" in terminal and max(map(len, terminal.splitlines())) <= 100
     assert data["policies"] == ["paper", "paper-ftc"] == board["policies"]
     cat = {r["policy"]: r for r in data["catalogue"]}
     assert cat["paper"]["episodes"] == len(data["catalogue_scenarios"])

@@ -88,7 +88,8 @@ from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scena
 from maglev_gym.sweeps import SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
-__all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS"]
+__all__ = ["evaluate", "evaluate_split", "format_table", "resolve_scenarios", "main", "NOISELESS",
+           "TABLE_WIDTH", "LEGEND"]
 
 _MM_KEYS = ("gap_rms", "gap_peak")
 
@@ -197,20 +198,51 @@ def _fmt(key: str, value: Any) -> str:
     return str(value)
 
 
-def format_table(results: Sequence[dict[str, Any]]) -> str:
-    """Plain-text table: one row per result, columns scenario, policy, metric means (units)."""
-    head = ["scenario", "policy"] + [_head(k) for k in METRIC_KEYS] + ["n"]
-    rows = [[r["scenario"], r["policy"]]
-            + [_fmt(k, r["metrics"].get(k)) for k in METRIC_KEYS]
-            + [str(r["metrics"]["n_seeds"])] for r in results]
-    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
-              for i, h in enumerate(head)]
+TABLE_WIDTH = 100
+"""Characters the default table fits in (``--wide``: every column)."""
+
+_PRIORITY = ("survived", "zddot_rms", "gap_peak", "u_peak", "detection_delay",
+             "isolation_correct", "false_alarms", "settling_time", "gap_rms", "i_rms",
+             "duration")
+
+LEGEND = "'-': does not exist; 'never': never settled; n: episodes behind each mean"
+
+
+def format_table(results: Sequence[dict[str, Any]], width: int | None = TABLE_WIDTH) -> str:
+    """Plain-text table: one row per result, columns scenario, policy, metric means (units),
+    ``n`` (episodes behind each mean).
+
+    Args:
+        results: Result entries (module docstring).
+        width: Fit the table in this many characters, keeping the most important
+            metrics first (:data:`_PRIORITY`); ``None``: every metric.
+    """
+    keys = [k for k in _PRIORITY if k in METRIC_KEYS] + [k for k in METRIC_KEYS
+                                                        if k not in _PRIORITY]
+
+    def build(chosen: Sequence[str]) -> tuple[list[str], list[list[str]], list[int]]:
+        head = ["scenario", "policy"] + [_head(k) for k in chosen] + ["n"]
+        rows = [[r["scenario"], r["policy"]]
+                + [_fmt(k, r["metrics"].get(k)) for k in chosen]
+                + [str(r["metrics"]["n_seeds"])] for r in results]
+        widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
+                  for i, h in enumerate(head)]
+        return head, rows, widths
+
+    chosen = list(keys)
+    head, rows, widths = build(chosen)
+    while width is not None and len(chosen) > 1 and sum(widths) + 2 * (len(widths) - 1) > width:
+        chosen.pop()
+        head, rows, widths = build(chosen)
 
     def line(cells: list[str]) -> str:
         return "  ".join(c.ljust(w) if i < 2 else c.rjust(w)
                          for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
 
-    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])
+    out = [line(head), line(["-" * w for w in widths])] + [line(r) for r in rows]
+    hidden = len(keys) - len(chosen)
+    out.append(LEGEND + (f"; --wide: {hidden} more columns" if hidden else ""))
+    return "\n".join(out)
 
 
 # ------------------------------------------------------------------------ CLI
@@ -247,6 +279,9 @@ def _parser(prog: str = "python -m maglev_gym.evaluate") -> argparse.ArgumentPar
                    help="set every sensor's noise std to 0")
     p.add_argument("--transient", type=float, default=None, metavar="T",
                    help=f"start-up transient [s] excluded from RMS figures (default {TRANSIENT})")
+    p.add_argument("--wide", action="store_true",
+                   help=f"print every metric column (default: the table fits {TABLE_WIDTH} "
+                        "characters, the most important metrics first)")
     add_sweep_arguments(p)
     return p
 
@@ -381,7 +416,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
     print(f"Means over {where} (RMS after "
           f"{TRANSIENT if args.transient is None else args.transient:g} s"
           f"{'; noiseless sensors' if args.noiseless else ''}; '-': does not exist):")
-    print(format_table(results))
+    print(format_table(results, None if args.wide else TABLE_WIDTH))
     _log(f"total {time.perf_counter() - t_start:.1f} s")
     if args.json:
         print(f"wrote {write_json(results, args.json)}")

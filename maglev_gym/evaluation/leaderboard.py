@@ -49,7 +49,7 @@ from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import Backend, SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
-__all__ = ["COLUMNS", "leaderboard", "format_markdown", "main"]
+__all__ = ["COLUMNS", "leaderboard", "format_markdown", "format_terminal", "main"]
 
 COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("survived", "survived", 1.0),
@@ -185,6 +185,39 @@ def format_markdown(board: dict[str, Any]) -> str:
     return "\n\n".join(out) + "\n"
 
 
+_TERMINAL = (("survived", "survived", 1.0), ("zddot_rms", "zddot [m/s²]", 1.0),
+             ("gap_peak", "gap_peak [mm]", 1e3), ("u_peak", "u_peak [V]", 1.0),
+             ("detection_delay", "delay [ms]", 1e3), ("isolation_correct", "isolated ok", 1.0))
+
+
+def _line(cells: Sequence[str], widths: Sequence[int]) -> str:
+    return "  ".join(x.ljust(widths[i]) if i == 0 else x.rjust(widths[i])
+                     for i, x in enumerate(cells))
+
+
+def format_terminal(board: dict[str, Any]) -> str:
+    """The two parts as narrow plain-text tables of means (under 100 characters)."""
+    out = []
+    for part, title in (("catalogue", "catalogue"), ("test", "test split")):
+        head = ["policy"] + [h for _, h, _ in _TERMINAL] + ["n"]
+        rows = []
+        for row in board[part]:
+            figs = row["figures"]
+            cells = [row["policy"]]
+            for k, _, sc in _TERMINAL:
+                f = figs.get(k)
+                m = None if f is None else f.get("mean")
+                ok = isinstance(m, (int, float)) and math.isfinite(m)
+                cells.append(f"{m * sc:.3g}" if ok else "-")
+            rows.append(cells + [str(row["episodes"])])
+        w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+        out += [f"{title}: means over n episodes", *(_line(c, w) for c in
+                                                      [head, ["-" * x for x in w], *rows]), ""]
+    out.append("'-': does not exist; n: episodes; CIs and every column: --wide or "
+               "leaderboard.md")
+    return "\n".join(out)
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """``python -m maglev_gym.leaderboard`` (module docstring)."""
     p = argparse.ArgumentParser(prog="python -m maglev_gym.leaderboard",
@@ -195,6 +228,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", required=True, metavar="DIR", help="write leaderboard.md/.json here")
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="catalogue seeds (5)")
     p.add_argument("--episodes", type=int, default=20, metavar="N", help="test episodes (20)")
+    p.add_argument("--wide", action="store_true",
+                   help="print the full Markdown tables with CIs (default: narrow tables of "
+                        "means)")
     p.add_argument("--html", action="store_true",
                    help="also write DIR/index.html: tables, survival heat map, time traces, "
                         "model cards; readable offline")
@@ -228,7 +264,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     board["provenance"]["command"] = " ".join([p.prog, *(argv if argv is not None
                                                           else sys.argv[1:])])
     write_json(board, out / "leaderboard.json")
-    print(md)
+    print(md if args.wide else format_terminal(board))
     print(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.json'}")
     if args.html:
         from maglev_gym.evaluation.html import write_html
