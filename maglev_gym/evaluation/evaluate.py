@@ -429,7 +429,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m maglev_gym.ev
                                                         env_kwargs)
             return plot_cache[(label, scenario)]
 
-        paths, notes = make_plots(list(policies), get, args.plots)
+        paths, notes = make_plots(list(policies), get, args.plots,
+                                  evaluated=[sc.name for sc in scenarios])
         for note in notes:
             print(f"note: {note}")
         for p in paths:

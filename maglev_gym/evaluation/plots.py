@@ -25,7 +25,7 @@ folder, then ``os.replace``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +69,7 @@ def save_figure(fig: Any, path: str | Path) -> Path:
     """Save ``fig`` as PNG to ``path`` atomically and close it; returns the path."""
     try:
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=120)
+            fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
     finally:
         _pyplot().close(fig)
     return Path(path)
@@ -89,21 +89,38 @@ def _mm(x: np.ndarray) -> np.ndarray:
     return 1e3 * np.asarray(x)
 
 
+_STYLES = ("-", "--", "-.", ":")
+
+
+def _legend_outside(ax: Any, **kw: Any) -> None:
+    """The legend right of the axes, off the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False,
+              **kw)
+
+
+def _line_style(k: int) -> dict[str, Any]:
+    """Line ``k`` of several that may coincide: the first widest and solid, later ones
+    thinner and dashed on top, so every one stays visible where they overlap."""
+    return {"ls": _STYLES[k % len(_STYLES)], "lw": max(0.9, 2.6 - 0.6 * k), "zorder": 2 + k,
+            "color": f"C{k % 10}"}
+
+
 def plot_deterministic(records: Mapping[str, EpisodeRecord], path: str | Path) -> Path:
-    """(a) Gap deviation [mm] and ``u - u_o`` [V] vs time, one line per policy label."""
+    """(a) Gap deviation [mm] and ``u - u_o`` [V] vs time, one line per policy label
+    (distinct widths and dashes, so policies with identical responses stay visible)."""
     plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
-    for label, rec in records.items():
-        ax1.plot(rec.t, _mm(rec.gap_deviation), label=label)
-        ax2.plot(rec.t, rec.voltage - rec.u_o, label=label)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    for k, (label, rec) in enumerate(records.items()):
+        ax1.plot(rec.t, _mm(rec.gap_deviation), label=label, **_line_style(k))
+        ax2.plot(rec.t, rec.voltage - rec.u_o, label=label, **_line_style(k))
     scen = next(iter(records.values())).scenario if records else ""
     ax1.set_ylabel("gap deviation G - G_o [mm]")
     ax2.set_ylabel("voltage u - u_o [V]")
     ax2.set_xlabel("time [s]")
-    ax1.set_title(f"Deterministic response ({scen}, seed 0)")
+    ax1.set_title(f"Deterministic response: fault-free reference run ({scen}, seed 0)")
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
+    _legend_outside(ax1)
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -137,7 +154,7 @@ def plot_gap_errors(records: Mapping[str, EpisodeRecord], label: str,
                 err = _mm(meas - other)
                 rms_err = float(np.sqrt(np.nanmean(err * err)))
                 ax.plot(rec.t, err, lw=0.6, label=f"rms {rms_err:.3f} mm")
-                ax.legend(loc="upper right", fontsize="small")
+                _legend_outside(ax, fontsize="small")
                 drawn = True
             ax.set_title(f"{label}, {scen}: measured - {name}", fontsize="medium")
             ax.grid(True, alpha=0.3)
@@ -183,7 +200,7 @@ def plot_gap_signals(rec: EpisodeRecord, label: str,
         axe.plot(rec.t, err, lw=0.6, color=f"C{k}", label=f"{name} - true: rms {rms_err:.3f} mm")
         axe.axhline(0.0, color="k", lw=0.5)
         axe.set_ylabel("error [mm]")
-        axe.legend(loc="upper right", fontsize="small")
+        _legend_outside(axe, fontsize="small")
         axe.sharey(axes[1, 0])
     for a in axes[:, 0]:
         if np.isfinite(rec.fault_onset):
@@ -193,7 +210,7 @@ def plot_gap_signals(rec: EpisodeRecord, label: str,
     ax.set_title(f"{label}: gap signals on {rec.scenario}{end}")
     axes[-1, 0].set_xlabel("time [s]")
     ax.set_ylabel("gap [mm]")
-    ax.legend(loc="best", fontsize="small")
+    _legend_outside(ax, fontsize="small")
     fig.tight_layout()
     return save_figure(fig, path), notes
 
@@ -218,9 +235,9 @@ def plot_fault_vs_nominal(pairs: Mapping[str, tuple[EpisodeRecord, EpisodeRecord
             if np.isfinite(faulty.fault_onset):
                 a.axvline(faulty.fault_onset, color="r", ls=":", label="fault onset")
             a.grid(True, alpha=0.3)
-        ax.set_title(f"{label}: true gap, {track} track")
+        ax.set_title(f"{label}: true gap, {track} track, with its fault-free reference run")
         ax.set_ylabel("gap G [mm]")
-        ax.legend(loc="best", fontsize="small")
+        _legend_outside(ax, fontsize="small")
         axd.set_ylabel("faulty - fault-free [mm]")
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
@@ -231,8 +248,13 @@ def _safe(label: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in label)
 
 
-def make_plots(labels: list[str], get: RecordGetter,
-               out_dir: str | Path) -> tuple[list[Path], list[str]]:
+REFERENCE_SCENARIOS = ("nominal-gradient", "nominal-rough", "paper-gap-failure-gradient",
+                       "paper-gap-failure-rough")
+"""Scenarios the plots run (seed 0) for every policy, whatever was evaluated."""
+
+
+def make_plots(labels: list[str], get: RecordGetter, out_dir: str | Path,
+               evaluated: Sequence[str] | None = None) -> tuple[list[Path], list[str]]:
     """Draw plots (a)-(d) (module docstring) for the policies ``labels``.
 
     Args:
@@ -240,14 +262,22 @@ def make_plots(labels: list[str], get: RecordGetter,
         get: ``get(label, scenario)`` -> seed-0 record with signals (e.g. a cache
             around :func:`maglev_gym.evaluation.rollout.rollout`).
         out_dir: Output folder (created).
+        evaluated: The scenarios the table scored; the plots' own runs beyond them
+            (:data:`REFERENCE_SCENARIOS`, fault-free references included) are named in a
+            note.
 
     Returns:
-        ``(paths written, notes on what was skipped)``.
+        ``(paths written, notes on what was added or skipped)``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     notes: list[str] = []
+    extra = [s for s in REFERENCE_SCENARIOS if evaluated is None or s not in evaluated]
+    if extra:
+        ref = [x for x in extra if x.startswith("nominal")]
+        notes.append(f"the plots add their own seed-0 runs of {', '.join(extra)} for every "
+                     "policy" + (f" ({', '.join(ref)}: fault-free references)" if ref else ""))
     paths.append(plot_deterministic({lb: get(lb, "nominal-gradient") for lb in labels},
                                     out / "deterministic_response.png"))
     for lb in labels:
