@@ -30,7 +30,7 @@ def test_results_page_is_generated_from_the_committed_board():
 def test_results_page_holds_every_policy_and_scenario():
     board, text = _board(), PAGE.read_text(encoding="utf-8")
     for label in board["policies"]:
-        assert len(re.findall(rf"^\| `{re.escape(label)}` \|", text, re.MULTILINE)) == 2
+        assert len(re.findall(rf"^\| `{re.escape(label)}` \| \d+ \|", text, re.MULTILINE)) == 2
     for sc in board["catalogue_scenarios"]:
         assert f"| `{sc}` |" in text
     assert LEGEND in text and board["provenance"]["command"] in text
