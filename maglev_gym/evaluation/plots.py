@@ -98,9 +98,14 @@ def _legend_outside(ax: Any, **kw: Any) -> None:
               **kw)
 
 
-def _line_style(k: int) -> dict[str, Any]:
+def _line_style(k: int, noisy: bool = False) -> dict[str, Any]:
     """Line ``k`` of several that may coincide: the first widest and solid, later ones
-    thinner and dashed on top, so every one stays visible where they overlap."""
+    thinner and dashed on top, so every one stays visible where they overlap. A ``noisy``
+    trace keeps solid lines (dashes vanish in noise) and draws later ones thinner and
+    translucent instead."""
+    if noisy:
+        return {"ls": "-", "lw": max(0.4, 1.4 - 0.5 * k), "zorder": 2 + k,
+                "alpha": 1.0 if k == 0 else 0.65, "color": f"C{k % 10}"}
     return {"ls": _STYLES[k % len(_STYLES)], "lw": max(0.9, 2.6 - 0.6 * k), "zorder": 2 + k,
             "color": f"C{k % 10}"}
 
@@ -112,7 +117,7 @@ def plot_deterministic(records: Mapping[str, EpisodeRecord], path: str | Path) -
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     for k, (label, rec) in enumerate(records.items()):
         ax1.plot(rec.t, _mm(rec.gap_deviation), label=label, **_line_style(k))
-        ax2.plot(rec.t, rec.voltage - rec.u_o, label=label, **_line_style(k))
+        ax2.plot(rec.t, rec.voltage - rec.u_o, label=label, **_line_style(k, noisy=True))
     scen = next(iter(records.values())).scenario if records else ""
     ax1.set_ylabel("gap deviation G - G_o [mm]")
     ax2.set_ylabel("voltage u - u_o [V]")
