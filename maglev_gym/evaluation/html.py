@@ -222,7 +222,7 @@ def _figure_cell(fig: Any, scale: float) -> str:
 
 def _columns(rows: list[dict[str, Any]]) -> list[tuple[str, str, float]]:
     """The leaderboard's columns, then any other figure the rows carry."""
-    from maglev_gym.evaluation.leaderboard import COLUMNS
+    from maglev_gym.evaluation.columns import COLUMNS
 
     cols = list(COLUMNS)
     known = {k for k, _, _ in cols}

@@ -40,6 +40,7 @@ from typing import Any
 
 from maglev_gym.evaluation.chunks import Job, JobOutcome, run_jobs
 from maglev_gym.evaluation.classification import ClassificationCounts
+from maglev_gym.evaluation.columns import COLUMNS
 from maglev_gym.evaluation.evaluate import make_policies
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.io import atomic_write_text, write_json
@@ -50,20 +51,6 @@ from maglev_gym.sweeps import Backend, SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
 __all__ = ["COLUMNS", "leaderboard", "format_markdown", "format_terminal", "main"]
-
-COLUMNS: tuple[tuple[str, str, float], ...] = (
-    ("survived", "survived", 1.0),
-    ("zddot_rms", "zddot_rms [m/s²]", 1.0),
-    ("gap_peak", "gap_peak [mm]", 1e3),
-    ("u_peak", "u_peak [V]", 1.0),
-    ("detection_delay", "delay [ms]", 1e3),
-    ("false_alarms", "false alarms / episode", 1.0),
-    ("isolation_correct", "isolation correct", 1.0),
-    ("detection_rate", "detection rate (steps)", 1.0),
-    ("false_alarm_rate", "false-alarm rate (steps)", 1.0),
-    ("correct_diagnosis_rate", "correct diagnosis (steps)", 1.0),
-)
-"""``(key, column head, display scale)`` of the table, in order."""
 
 _STEP_KEYS = ("detection_rate", "false_alarm_rate", "correct_diagnosis_rate")
 

@@ -69,7 +69,7 @@ _ROW_SKIP = {"policy", "figures", "classification", "per_scenario", "episodes"}
 
 
 def _part_table(rows: list[dict[str, Any]]) -> list[str]:
-    from maglev_gym.evaluation.leaderboard import COLUMNS
+    from maglev_gym.evaluation.columns import COLUMNS
 
     cols = list(COLUMNS)
     known = {k for k, _, _ in cols}
