@@ -152,14 +152,17 @@ class _ReferenceCollector:
             c["u_prev"][:, k] = self.u_last
             c["voltage"][:, k] = s.info["voltage"]
             c["true_gap"][:, k] = s.info["true_gap"]
+            c["reward"][:, k] = s.reward
             for name in self.signals:
                 c[name][:, k] = s.signals[name]
             self.active[:, k] = np.asarray(s.info["fault_active"])[:, :3]
             self.label[:, k] = np.asarray(s.info["fault_label"])[:, :3]
         self.u_last = self.ctrl.params.u_o + self.ctrl.u_span * s.action[:, 0]
-        onset = np.asarray(s.info["fault_onset"], dtype=np.float64)[:, :3]
-        due = np.asarray(s.info["fault_active"], dtype=bool)[:, :3] & (
-            s.k * self.dt >= onset + self.delays)
+        # the oracle references' rule, the one home the compiled loop must agree with
+        from baselines.fdi.oracle import due_isolation
+
+        due = due_isolation(np.full(len(self.delays), s.k * self.dt), s.info["fault_active"],
+                            s.info["fault_onset"], self.delays)
         if due.any():
             self.ctrl.fdi.isolate(self.ctrl.gap_source_state(), due)
 

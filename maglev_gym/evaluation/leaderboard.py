@@ -1,7 +1,9 @@
 """Side-by-side table of policies on the whole catalogue, the test split and the ood split.
 
 ``python -m maglev_gym.leaderboard --policy paper --policy paper-ftc --out DIR``
-writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically). Every
+writes ``DIR/leaderboard.md`` and ``DIR/leaderboard.json`` (atomically); with
+``--html`` also ``DIR/index.html``, a page readable offline
+(:mod:`maglev_gym.evaluation.html`). Every
 method, classical or learned, is scored by the same loop
 (:func:`maglev_gym.evaluation.evaluate.evaluate`) and metrics, on the same
 scenarios and seeds:
@@ -62,35 +64,25 @@ from maglev_gym.evaluation.aggregates import (
 )
 from maglev_gym.evaluation.chunks import Job, JobOutcome, run_jobs
 from maglev_gym.evaluation.classification import ClassificationCounts
+from maglev_gym.evaluation.columns import COLUMNS
 from maglev_gym.evaluation.evaluate import make_policies
 from maglev_gym.evaluation.interfaces import trained_by
 from maglev_gym.evaluation.metrics import confidence_intervals
 from maglev_gym.evaluation.registry import is_reference
 from maglev_gym.io import atomic_write_text, write_json
+from maglev_gym.numba_cache import compile_notice
+from maglev_gym.provenance import git_commit, package_versions
 from maglev_gym.scenarios import fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import Backend, SweepError
 from maglev_gym.sweeps.cli import add_sweep_arguments, backend_from_args, chunk_size_of
 
-__all__ = ["COLUMNS", "PARTS", "SCORED", "leaderboard", "format_markdown", "main"]
+__all__ = ["COLUMNS", "PARTS", "SCORED", "leaderboard", "format_markdown", "format_scores",
+           "format_terminal", "write_profiles", "main"]
 
 PARTS: tuple[str, ...] = ("catalogue", "test", "ood")
 """The board's parts, in order."""
 SCORED: tuple[str, ...] = ("survived", "episode_return")
 """Figures given as normalised scores."""
-
-COLUMNS: tuple[tuple[str, str, float], ...] = (
-    ("survived", "survived", 1.0),
-    ("zddot_rms", "zddot_rms [m/s²]", 1.0),
-    ("gap_peak", "gap_peak [mm]", 1e3),
-    ("u_peak", "u_peak [V]", 1.0),
-    ("detection_delay", "delay [ms]", 1e3),
-    ("false_alarms", "false alarms / episode", 1.0),
-    ("isolation_correct", "isolation correct", 1.0),
-    ("detection_rate", "detection rate (steps)", 1.0),
-    ("false_alarm_rate", "false-alarm rate (steps)", 1.0),
-    ("correct_diagnosis_rate", "correct diagnosis (steps)", 1.0),
-)
-"""``(key, column head, display scale)`` of the table, in order."""
 
 _STEP_KEYS = ("detection_rate", "false_alarm_rate", "correct_diagnosis_rate")
 
@@ -138,6 +130,25 @@ def _scores(figs: dict[str, dict[str, dict[str, dict[str, list]]]], low: str, hi
     return {part: {k: score_summary({lab: f[k] for lab, f in by_label.items()}, low, high,
                                     baseline) for k in SCORED}
             for part, by_label in figs.items()}
+
+
+def _per_scenario(names: Sequence[str], outcomes: list[JobOutcome]) -> dict[str, Any]:
+    """``{scenario: {"survived": fraction, "zddot_rms": mean, "n": episodes}}`` (catalogue)."""
+    out = {}
+    for name, o in zip(names, outcomes, strict=True):
+        surv = [float(r["survived"]) for r in o.rows]
+        ride = [r["zddot_rms"] for r in o.rows
+                if r.get("zddot_rms") is not None and math.isfinite(r["zddot_rms"])]
+        out[name] = {"survived": sum(surv) / len(surv) if surv else None,
+                     "zddot_rms": sum(ride) / len(ride) if ride else None, "n": len(surv)}
+    return out
+
+
+def _card(policy: Any) -> dict[str, Any] | None:
+    """The policy's model card (its optional ``card`` attribute: what trained it, command,
+    seeds, versions), or ``None``."""
+    card = getattr(policy, "card", None)
+    return dict(card) if isinstance(card, dict) else None
 
 
 def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector: bool = True,
@@ -197,6 +208,8 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
             row = _part(label, outs)
             row["reference"] = is_reference(spec)
             row["trained_by"] = trained_by(pol)
+            if part == "catalogue":
+                row["per_scenario"] = _per_scenario(names, outs)
             board[part].append(row)
             figs[part][label] = _task_figures(outs, split=part != "catalogue")
     scores = None
@@ -206,6 +219,8 @@ def leaderboard(specs: Sequence[str], seeds: int = 5, episodes: int = 20, vector
     return {"policies": list(policies)[:len(given)],
             "specs": given, "added": [labels[s] for s in extra],
             "references": [lab for lab, (s, _) in policies.items() if is_reference(s)],
+            "cards": {label: _card(pol) for label, (_, pol) in policies.items()},
+            "provenance": {"versions": package_versions(), "commit": git_commit()},
             "seeds": seed_list, "test_episodes": episodes, "ood_episodes": ood_n,
             "catalogue_scenarios": names, **board, "scores": scores}
 
@@ -341,6 +356,42 @@ def write_profiles(board: dict[str, Any], out: Path) -> list[Path]:
     return paths
 
 
+_TERMINAL = (("survived", "survived", 1.0), ("zddot_rms", "zddot [m/s²]", 1.0),
+             ("gap_peak", "gap_peak [mm]", 1e3), ("u_peak", "u_peak [V]", 1.0),
+             ("detection_delay", "delay [ms]", 1e3), ("isolation_correct", "isolated ok", 1.0))
+
+
+def _line(cells: Sequence[str], widths: Sequence[int]) -> str:
+    return "  ".join(x.ljust(widths[i]) if i == 0 else x.rjust(widths[i])
+                     for i, x in enumerate(cells))
+
+
+def format_terminal(board: dict[str, Any]) -> str:
+    """The parts as narrow plain-text tables of means (under 100 characters); references
+    (never ranked) after the methods, marked ``(ref)``."""
+    out = []
+    titles = {"catalogue": "catalogue", "test": "test split", "ood": "ood split"}
+    for part in (p for p in PARTS if p in board):
+        title = titles[part]
+        head = ["policy"] + [h for _, h, _ in _TERMINAL] + ["n"]
+        rows = []
+        for row in (r for r in _ordered(board[part]) if r is not None):
+            figs = row["figures"]
+            cells = [row["policy"] + (" (ref)" if row.get("reference") else "")]
+            for k, _, sc in _TERMINAL:
+                f = figs.get(k)
+                m = None if f is None else f.get("mean")
+                ok = isinstance(m, (int, float)) and math.isfinite(m)
+                cells.append(f"{m * sc:.3g}" if ok else "-")
+            rows.append(cells + [str(row["episodes"])])
+        w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+        out += [f"{title}: means over n episodes", *(_line(c, w) for c in
+                                                      [head, ["-" * x for x in w], *rows]), ""]
+    out.append("'-': does not exist; n: episodes; CIs and every column: --wide or "
+               "leaderboard.md")
+    return "\n".join(out)
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """``python -m maglev_gym.leaderboard`` (module docstring)."""
     p = argparse.ArgumentParser(prog="python -m maglev_gym.leaderboard",
@@ -361,13 +412,29 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                    help="probability of improvement over it (default paper-ftc)")
     p.add_argument("--no-scores", action="store_true",
                    help="no normalised scores (runs only the given policies)")
+    p.add_argument("--wide", action="store_true",
+                   help="print the full Markdown tables with CIs (default: narrow tables of "
+                        "means)")
+    p.add_argument("--html", action="store_true",
+                   help="also write DIR/index.html: tables, survival heat map, time traces, "
+                        "model cards; readable offline")
     add_sweep_arguments(p)
     args = p.parse_args(argv)
+    if args.html:
+        from maglev_gym.evaluation.html import HtmlTargetError, check_html_target
+
+        try:
+            check_html_target(Path(args.out))
+        except HtmlTargetError as exc:
+            p.error(f"--html: {exc}")
     if args.seeds < 1 or args.episodes < 1:
         p.error(f"--seeds {args.seeds} / --episodes {args.episodes}: must be >= 1")
     if args.ood_episodes is not None and args.ood_episodes < 1:
         p.error(f"--ood-episodes {args.ood_episodes}: must be >= 1")
     backend = backend_from_args(args, p)
+    note = compile_notice()
+    if note:
+        print(note, file=sys.stderr, flush=True)
     try:
         board = leaderboard(args.policy, args.seeds, args.episodes, parser=p,
                             log=lambda m: print(m, file=sys.stderr, flush=True),
@@ -383,11 +450,17 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     md = format_markdown(board)
     out = Path(args.out)
     atomic_write_text(out / "leaderboard.md", md)
+    board["provenance"]["command"] = " ".join([p.prog, *(argv if argv is not None
+                                                          else sys.argv[1:])])
     write_json(board, out / "leaderboard.json")
     for path in write_profiles(board, out):
         print(f"plot: {path}")
-    print(md)
+    print(md if args.wide else format_terminal(board))
     print(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.json'}")
+    if args.html:
+        from maglev_gym.evaluation.html import write_html
+
+        print(f"wrote {write_html(board, out / 'index.html')}")
     return board
 
 

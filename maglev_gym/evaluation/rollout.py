@@ -186,6 +186,8 @@ class StepSample:
         diagnosis: The policy's :class:`~maglev_gym.evaluation.interfaces.Diagnosis`,
             or ``None`` without a diagnoser.
         signals: The policy's signals (empty without a signal provider).
+        reward: The env's reward ``(n_envs,)`` of the step that led to sample ``k``
+            (0 at ``k = 0``; ``None`` where the loop does not pass it).
     """
 
     k: int
@@ -194,6 +196,7 @@ class StepSample:
     action: np.ndarray
     diagnosis: Any
     signals: dict[str, np.ndarray]
+    reward: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------- helpers
@@ -320,8 +323,10 @@ class _Recorder:
                 if name not in self.signals:
                     self.signals[name] = np.full((self.n, self.cap), np.nan)
                 self.signals[name][:, k] = np.asarray(val, dtype=np.float64).reshape(self.n)
-        for obs_fn in observers:
-            obs_fn(StepSample(k, obs, info, action, diag, sig or {}))
+        if observers:
+            rew = np.broadcast_to(np.asarray(reward, dtype=np.float64), (self.n,))
+            for obs_fn in observers:
+                obs_fn(StepSample(k, obs, info, action, diag, sig or {}, rew))
 
     def record(self, i: int, length: int, **meta: Any) -> EpisodeRecord:
         b = self.buf
@@ -707,7 +712,8 @@ def rollout_stream(
                                np.asarray(info["fault_label"])[valid], d.alarm[valid],
                                d.isolated[valid], d.fault_type[valid])
         if observers:
-            sample = StepSample(k, obs, info, action, d, policy.signals(state) if sig else {})
+            sample = StepSample(k, obs, info, action, d, policy.signals(state) if sig else {},
+                                reward)
             for fn in observers:
                 fn(sample)
 

@@ -29,7 +29,8 @@ the controller computed it) and ``voltage`` (the amplifier's output, ground
 truth); every FDI signal (:meth:`baselines.fdi.FaultTolerantGap.signals`:
 measured / estimated / calculated gap, the smoothed residuals, the circuit
 residuals, the resistance estimate); the labels ``fault_active_<sensor>``
-and ``fault_label_<sensor>`` (type code, 0 healthy) per sensor; ``true_gap``.
+and ``fault_label_<sensor>`` (type code, 0 healthy) per sensor; ``true_gap``;
+``reward``, the env's reward of the step into sample ``k`` (NaN at ``k = 0``).
 **Per episode** (a second table): scenario JSON, fault type, sensor,
 onset, severity, the second fault, plant and noise draws, seeds, oracle delay,
 length, whether it was lost.
@@ -78,7 +79,7 @@ SIGNALS: tuple[str, ...] = (
 """FDI signals stored per step (:meth:`baselines.fdi.FaultTolerantGap.signals`)."""
 
 _FLOATS = ("time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage",
-           *SIGNALS, "true_gap")
+           *SIGNALS, "true_gap", "reward")
 STEP_SCHEMA: tuple[tuple[str, str], ...] = (
     ("episode", "int32"), ("step", "int32"),
     *((c, "float32") for c in _FLOATS),
@@ -140,12 +141,13 @@ _C_TIME, _C_GAP, _C_FLUX, _C_CUR, _C_UPREV, _C_VOLT = (_FLOATS.index(c) for c in
     "time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage"))
 _C_SIG0 = _FLOATS.index(SIGNALS[0])
 _C_TRUE_GAP = _FLOATS.index("true_gap")
+_C_REWARD = _FLOATS.index("reward")
 assert _FLOATS[_C_SIG0:_C_SIG0 + len(SIGNALS)] == SIGNALS
 
 
 @njit(cache=True)
-def _collect_step(k, obs, t, voltage, true_gap, active, label, onset, state, gs0, sig_cols,
-                  action, u_last, u_o, u_span, delays, dt, cols, act_out, lab_out
+def _collect_step(k, obs, t, voltage, true_gap, reward, active, label, onset, state, gs0,
+                  sig_cols, action, u_last, u_o, u_span, delays, dt, cols, act_out, lab_out
                   ):  # pragma: no cover - numba
     """One sample of every env into the columnar buffers, then the oracle's isolation.
 
@@ -167,6 +169,7 @@ def _collect_step(k, obs, t, voltage, true_gap, active, label, onset, state, gs0
             cols[_C_UPREV, k, j] = u_last[j]
             cols[_C_VOLT, k, j] = voltage[j]
             cols[_C_TRUE_GAP, k, j] = true_gap[j]
+            cols[_C_REWARD, k, j] = reward[j]
             for i in range(sig_cols.shape[0]):
                 cols[_C_SIG0 + i, k, j] = state[j, gs0 + sig_cols[i]]
             for s in range(S):
@@ -257,7 +260,7 @@ class _Collector:
         f64 = np.float64
         _collect_step(k, np.ascontiguousarray(obs), np.asarray(info["time"], dtype=f64),
                       np.asarray(info["voltage"], dtype=f64),
-                      np.asarray(info["true_gap"], dtype=f64),
+                      np.asarray(info["true_gap"], dtype=f64), np.asarray(reward, dtype=f64),
                       np.ascontiguousarray(np.asarray(info["fault_active"], dtype=bool)[:, :S]),
                       np.ascontiguousarray(np.asarray(info["fault_label"])[:, :S]),
                       np.ascontiguousarray(np.asarray(info["fault_onset"], dtype=f64)[:, :S]),

@@ -121,6 +121,7 @@ class SB3Policy:
         self.epsilon = float(epsilon)
         self.name = name
         self.trained_by = "not stated"  # what produced the weights; the loaders set it
+        self.card: dict[str, Any] | None = None  # the model card (what trained it), if shipped
 
     def reset(self) -> None:
         """Forget every env's state (the next batch starts afresh)."""
@@ -253,6 +254,13 @@ def load_policy_dir(path: str | Path, params: Any = None, dt: float = 1e-3) -> S
         raise PolicyLoadError(f"{d / 'policy.pth'}: cannot load the weights ({exc})") from exc
     pol = _make(net, config, _read_norm(d / "normalize.json"), params, d.name)
     pol.trained_by = _trained_by(d, meta)
+    card = d / "card.json"
+    if card.is_file():
+        full = read_json_object(card, "model card", PolicyLoadError)
+        pol.card = {k: full[k] for k in ("name", "algo", "trained_by", "command", "seed",
+                                         "versions", "timesteps_trained", "train_wall_s",
+                                         "pipeline")
+                    if k in full}
     return pol
 
 
