@@ -4,11 +4,13 @@ model is named after it."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 
 from maglev_gym.evaluation.interfaces import NOT_STATED, trained_by
-from maglev_gym.evaluation.registry import make_policy, registered_policies
+from maglev_gym.evaluation.registry import make_policy
 
 
 def test_trained_by_reads_only_the_attribute():
@@ -25,8 +27,15 @@ def test_trained_by_reads_only_the_attribute():
 
 
 def test_every_registered_policy_states_what_trained_it():
-    for name in registered_policies():
-        assert trained_by(make_policy(name)) != NOT_STATED, name
+    # a fresh interpreter: only the installed plug-ins' names (other tests register their own)
+    code = ("from maglev_gym.evaluation.interfaces import NOT_STATED, trained_by\n"
+            "from maglev_gym.evaluation.registry import make_policy, registered_policies\n"
+            "names = registered_policies()\n"
+            "print(len(names))\n"
+            "print([n for n in names if trained_by(make_policy(n)) == NOT_STATED])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    assert int(out[0]) >= 5 and out[1] == "[]", out
 
 
 def test_baselines_trained_by_follow_their_design_files(tmp_path):

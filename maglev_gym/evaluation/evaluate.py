@@ -213,8 +213,7 @@ _PRIORITY = ("survived", "episode_return", "zddot_rms", "gap_peak", "u_peak", "d
              "isolation_correct", "false_alarms", "settling_time", "gap_rms", "i_rms",
              "duration")
 
-LEGEND = ("'-': does not exist; 'never': never settled; n: episodes; 'mean (k)': only k "
-          "episodes stand behind that mean")
+LEGEND = "'-': does not exist; 'never': never settled; n: episodes; 'x (k)': mean of k of them"
 
 
 def _cell(key: str, metrics: dict[str, Any]) -> str:
@@ -260,7 +259,9 @@ def format_table(results: Sequence[dict[str, Any]], width: int | None = TABLE_WI
 
     out = [line(head), line(["-" * w for w in widths])] + [line(r) for r in rows]
     hidden = len(keys) - len(chosen)
-    out.append(LEGEND + (f"; --wide: {hidden} more columns" if hidden else ""))
+    out.append(LEGEND)
+    if hidden:
+        out.append(f"--wide: {hidden} more columns")
     return "\n".join(out)
 
 
