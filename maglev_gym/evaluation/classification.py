@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.evaluation.metrics import MetricsError
 from maglev_gym.faults import fault_type_name
 
 __all__ = ["ClassificationCounts", "classify_records", "count_records"]
@@ -139,7 +140,7 @@ class ClassificationCounts:
     def merge(self, other: ClassificationCounts) -> None:
         """Add ``other``'s counts and delays to these (same sensors)."""
         if other.sensor_names != self.sensor_names:
-            raise ValueError(f"cannot merge counts over sensors {other.sensor_names} into "
+            raise MetricsError(f"cannot merge counts over sensors {other.sensor_names} into "
                              f"{self.sensor_names}")
         for key, g in other.groups.items():
             for k, v in g.items():

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from maglev_gym.evaluation.metrics import MetricsError
 from maglev_gym.faults import fault_type_name
 
 __all__ = ["EpisodeDetection", "episode_detection", "summarise_detection", "poisson_upper",
@@ -86,7 +87,7 @@ def episode_detection(t: np.ndarray, fault_active: np.ndarray, fault_label: np.n
         sensor_names: The ``S`` sensor names.
 
     Raises:
-        ValueError: inconsistent shapes.
+        MetricsError: inconsistent shapes.
     """
     t = np.asarray(t, dtype=np.float64)
     fa = np.asarray(fault_active, dtype=bool)
@@ -94,7 +95,7 @@ def episode_detection(t: np.ndarray, fault_active: np.ndarray, fault_label: np.n
     iso = np.asarray(isolated, dtype=bool)
     if fa.shape != iso.shape or lab.shape != fa.shape or fa.shape[0] != t.size \
             or fa.shape[1] != len(sensor_names):
-        raise ValueError(f"shapes: t {t.shape}, fault_active {fa.shape}, fault_label "
+        raise MetricsError(f"shapes: t {t.shape}, fault_active {fa.shape}, fault_label "
                          f"{lab.shape}, isolated {iso.shape} for {len(sensor_names)} sensors")
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     any_f = fa.any(axis=1)

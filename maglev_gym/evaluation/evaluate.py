@@ -81,7 +81,7 @@ from maglev_gym.evaluation.registry import (
     registered_policies,
     registered_schemes,
 )
-from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
+from maglev_gym.evaluation.rollout import EpisodeRecord, RolloutError, rollout
 from maglev_gym.io import read_json_object, write_json
 from maglev_gym.scenarios import Scenario, ScenarioError, fixed_split, get_scenario, list_scenarios
 from maglev_gym.sweeps import SweepError
@@ -135,7 +135,7 @@ def evaluate(
     """
     seeds = list(seeds)
     if stream and keep:
-        raise ValueError("stream=True keeps no records: keep must be empty")
+        raise RolloutError("stream=True keeps no records: keep must be empty")
     rows, counts, records = run_episodes(policy, scenario, seeds, mode=mode_of(vector, stream),
                                          transient=transient, env_kwargs=env_kwargs)
     name = scenario.name if isinstance(scenario, Scenario) else scenario

@@ -29,13 +29,19 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "Diagnoser", "SignalProvider", "Diagnosis", "as_diagnosis", "NONE",
-           "UNKNOWN_TYPE"]
+from maglev_gym.errors import MaglevGymError
+
+__all__ = ["DiagnosisError", "Policy", "Diagnoser", "SignalProvider", "Diagnosis",
+           "as_diagnosis", "NONE", "UNKNOWN_TYPE"]
 
 NONE = -1
 """``isolated`` value: no sensor isolated."""
 UNKNOWN_TYPE = -1
 """``fault_type`` value: a fault is signalled but its type is not diagnosed."""
+
+
+class DiagnosisError(MaglevGymError, TypeError):
+    """A policy's ``diagnosis()`` returned something that is not a diagnosis."""
 
 
 @runtime_checkable
@@ -99,12 +105,12 @@ def as_diagnosis(value: Any, n: int) -> Diagnosis:
     ``(alarm, isolated)`` (fault type then unknown wherever it alarms).
 
     Raises:
-        TypeError: anything else, or arrays of the wrong size (``isolated_mask``
+        DiagnosisError: anything else, or arrays of the wrong size (``isolated_mask``
             must have ``n`` rows).
     """
     if not isinstance(value, tuple) or len(value) not in (2, 3, 4):
-        raise TypeError(f"diagnosis() must return (alarm, isolated[, fault_type"
-                        f"[, isolated_mask]]), got {value!r}")
+        raise DiagnosisError(f"diagnosis() must return (alarm, isolated[, fault_type"
+                             f"[, isolated_mask]]), got {value!r}")
     alarm = np.asarray(value[0], dtype=bool).reshape(-1)
     isolated = np.asarray(value[1], dtype=np.int64).reshape(-1)
     if len(value) >= 3:
@@ -113,13 +119,13 @@ def as_diagnosis(value: Any, n: int) -> Diagnosis:
         ftype = np.where(alarm, UNKNOWN_TYPE, 0).astype(np.int64)
     for name, a in (("alarm", alarm), ("isolated", isolated), ("fault_type", ftype)):
         if a.size != n:
-            raise TypeError(f"diagnosis() {name} has {a.size} entries for {n} env(s)")
+            raise DiagnosisError(f"diagnosis() {name} has {a.size} entries for {n} env(s)")
     mask = value[3] if len(value) == 4 else None
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         if mask.ndim == 1 and n == 1:
             mask = mask[None, :]
         if mask.ndim != 2 or mask.shape[0] != n:
-            raise TypeError(f"diagnosis() isolated_mask has shape {mask.shape}; expected "
-                            f"({n}, n_sensors)")
+            raise DiagnosisError(f"diagnosis() isolated_mask has shape {mask.shape}; expected "
+                                 f"({n}, n_sensors)")
     return Diagnosis(alarm, isolated, ftype, mask)

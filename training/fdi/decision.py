@@ -32,6 +32,7 @@ import numpy as np
 
 from maglev_gym.evaluation.detection import episode_detection, summarise_detection
 from training.fdi.features import SENSORS
+from training.fdi.models import ModelError
 
 __all__ = ["DecisionRule", "isolation_trace", "tune_rule"]
 
@@ -46,14 +47,14 @@ class DecisionRule:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.threshold, float) and 0.0 < self.threshold < 1.0):
-            raise ValueError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
+            raise ModelError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
         if not (isinstance(self.fast_threshold, float) and
                 self.threshold <= self.fast_threshold <= 1.0):
-            raise ValueError(f"fast_threshold = {self.fast_threshold!r} must be a float in "
+            raise ModelError(f"fast_threshold = {self.fast_threshold!r} must be a float in "
                              f"[threshold = {self.threshold}, 1] (1: no fast path)")
         if isinstance(self.persistence, bool) or not isinstance(self.persistence, int) \
                 or not 1 <= self.persistence <= 1000:
-            raise ValueError(f"persistence = {self.persistence!r} must be an integer in "
+            raise ModelError(f"persistence = {self.persistence!r} must be an integer in "
                              "[1, 1000]")
 
     def to_dict(self) -> dict[str, Any]:

@@ -38,6 +38,7 @@ from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
+from training.fdi.models import ModelError
 
 __all__ = ["ClassifierFTC", "clf_ftc"]
 
@@ -138,7 +139,7 @@ class ClassifierFTC:
     def _rows(self, state: np.ndarray | None) -> np.ndarray:
         st = self._state if state is None else np.atleast_2d(np.asarray(state, dtype=float))
         if st is None:
-            raise ValueError("no state yet: call predict() first or pass state")
+            raise ModelError("no state yet: call predict() first or pass state")
         return st
 
     def diagnosis(self, state: np.ndarray | None = None) -> Diagnosis:
