@@ -6,7 +6,7 @@ Method (``python -m baselines.calibrate_fdi [--seeds N --out PATH --controller C
    ``0 .. N-1``) on each of three tracks: ``nominal-rough`` (roughness),
    ``nominal-gradient`` (5 % gradient) and ``both`` (their sum, the track of
    the single-fault catalogue scenarios), on the nonlinear plant
-   (the benchmark's own loop, :func:`maglev_gym.evaluation.rollout.rollout_stream`,
+   (the benchmark's own loop, :func:`maglev_gym.evaluation.rollout_stream`,
    with a step observer collecting the residuals; default sensor noise; float32
    actions as in every evaluation; each seed's plant drifted within the
    stated range, ``R_factor`` 0.9-1.4 and payload -20..+20 kg, every
@@ -61,7 +61,7 @@ from baselines.fdi import (
     FDIThresholds,
     ftc_controller,
 )
-from maglev_gym.evaluation.rollout import StepSample, rollout_stream
+from maglev_gym.evaluation import StepSample, rollout_stream
 from maglev_gym.io import write_json
 from maglev_gym.scenarios import Scenario, get_scenario
 

@@ -15,7 +15,7 @@ drive it further out, the integrator is frozen for that step. This keeps the
 PI from winding up while a failed gap sensor (or a large disturbance) holds the
 action at a limit. ``anti_windup="none"`` disables it (pure linear controller).
 
-**Policy interface.** :class:`~maglev_gym.evaluation.interfaces.Policy` (the
+**Policy interface.** :class:`~maglev_gym.evaluation.Policy` (the
 benchmark's) mirrors stable-baselines3's
 ``predict(observation, state, episode_start, deterministic) -> (action, state)``;
 one controller object serves a batch of envs, the per-env controller states
@@ -57,7 +57,7 @@ from baselines.gains import (
     pi_tf,
 )
 from baselines.gap_source import FluxGapSource, GapSource, MeasuredGap
-from maglev_gym.evaluation.interfaces import Policy
+from maglev_gym.evaluation import Policy
 from maglev_gym.params import EMSParams
 
 __all__ = [

@@ -25,7 +25,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from maglev_gym.evaluation.registry import (
+from maglev_gym.evaluation import (
     PolicyError,
     register_loader,
     register_policy,

@@ -6,7 +6,7 @@
   plus the Parquet write (one chunk of ``--episodes`` 3 s training episodes on
   the native vector env), beside the anchor: the same episodes flown by the same
   controller through the same loop without collecting or writing anything
-  (:func:`maglev_gym.evaluation.rollout.rollout_vector`, ``record_signals=False``).
+  (:func:`maglev_gym.evaluation.rollout_vector`, ``record_signals=False``).
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
   1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run.
 

@@ -15,7 +15,7 @@ def sample_times(duration: float = 5.0, dt: float = 1e-3) -> np.ndarray:
 
 @dataclass
 class FakeRecord:
-    """The fields :func:`maglev_gym.evaluation.metrics.episode_metrics` reads."""
+    """The fields :func:`maglev_gym.evaluation.episode_metrics` reads."""
 
     t: np.ndarray
     gap: np.ndarray

@@ -9,12 +9,17 @@ import numpy as np
 import pytest
 
 from baselines.controllers import load_controller
-from maglev_gym.evaluation import evaluate
+from maglev_gym.evaluation import (
+    Diagnoser,
+    PolicyError,
+    SignalProvider,
+    make_policy,
+    rollout,
+    rollout_vector,
+)
 from maglev_gym.evaluation import registry as policies
-from maglev_gym.evaluation.interfaces import Diagnoser, SignalProvider
+from maglev_gym.evaluation.evaluate import main as evaluate_main
 from maglev_gym.evaluation.metrics import METRIC_KEYS
-from maglev_gym.evaluation.registry import PolicyError, make_policy
-from maglev_gym.evaluation.rollout import rollout, rollout_vector
 from maglev_gym.scenarios import ScenarioError
 
 
@@ -158,7 +163,7 @@ def test_registry_and_errors(tmp_path, monkeypatch):
 # ------------------------------------------------------------------- CLI
 def test_cli_json(tmp_path, capsys):
     path = tmp_path / "out.json"
-    evaluate.main(["--controller", "paper", "--scenario", "nominal-rough", "--seeds", "2",
+    evaluate_main(["--controller", "paper", "--scenario", "nominal-rough", "--seeds", "2",
                    "--json", str(path)])
     (data,) = json.loads(path.read_text())  # strict JSON (NaN written as null), a list
     assert data["policy"] == "paper" and data["scenario"] == "nominal-rough"
@@ -175,7 +180,7 @@ def test_cli_json(tmp_path, capsys):
 def test_cli_several_vector_and_plots(tmp_path, capsys):
     path = tmp_path / "out.json"
     plots = tmp_path / "plots"
-    evaluate.main(["--controller", "paper", "--controller", "paper", "--scenario",
+    evaluate_main(["--controller", "paper", "--controller", "paper", "--scenario",
                    "paper-gap-failure-gradient", "--seeds", "2", "--vector", "--json",
                    str(path), "--plots", str(plots)])
     data = json.loads(path.read_text())
@@ -197,6 +202,33 @@ def test_cli_several_vector_and_plots(tmp_path, capsys):
 ])
 def test_cli_errors(argv, what, capsys):
     with pytest.raises(SystemExit) as exc:
-        evaluate.main(argv)
+        evaluate_main(argv)
     assert exc.value.code == 2
     assert what in capsys.readouterr().err
+
+
+def test_package_exports_the_protocol_api():
+    """``maglev_gym.evaluation`` gives the protocol's functions, also after every
+    submodule (whose names ``rollout`` and ``evaluate`` share) has been imported."""
+    import importlib
+    import subprocess
+    import sys
+
+    import maglev_gym.evaluation as E
+
+    for mod in ("interfaces", "registry", "rollout", "evaluate", "metrics", "leaderboard",
+                "chunks", "classification", "detection"):
+        importlib.import_module(f"maglev_gym.evaluation.{mod}")
+    for name in E.__all__:
+        assert getattr(E, name) is not None
+    assert callable(E.rollout) and E.rollout.__module__ == "maglev_gym.evaluation.rollout"
+    assert callable(E.evaluate) and E.evaluate.__module__ == "maglev_gym.evaluation.evaluate"
+    assert E.make_policy is make_policy
+    # a fresh interpreter importing only the package (no import cycle), then one episode
+    code = ("from maglev_gym.evaluation import make_policy, rollout, evaluate\n"
+            "rec = rollout(make_policy('paper'), 'nominal-rough', 0)\n"
+            "res, _ = evaluate(make_policy('paper'), 'nominal-rough', [0])\n"
+            "print(rec.t.size > 1, len(res['per_seed']))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "1"]

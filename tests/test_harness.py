@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import json
 import math
 import sys
@@ -13,15 +14,23 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from maglev_gym.evaluation import evaluate as ev
-from maglev_gym.evaluation import registry
+from maglev_gym.evaluation import (
+    UNKNOWN_TYPE,
+    Diagnosis,
+    Policy,
+    PolicyError,
+    as_diagnosis,
+    make_policy,
+    policy_label,
+    registry,
+    rollout,
+)
 from maglev_gym.evaluation.classification import ClassificationCounts
-from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis, Policy, as_diagnosis
 from maglev_gym.evaluation.leaderboard import main as leaderboard_main
 from maglev_gym.evaluation.metrics import confidence_intervals
-from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
-from maglev_gym.evaluation.rollout import rollout
 from maglev_gym.faults import FAULT_TYPE_IDS, fault_type_name
+
+ev = importlib.import_module("maglev_gym.evaluation.evaluate")
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,9 +14,7 @@ import pytest
 from baselines.fdi import paper_ftc
 from baselines.fdi.kernel import SENSORS, STATE_INDEX
 from baselines.fdi.robustness import CASES, case, fault
-from maglev_gym.evaluation.interfaces import Diagnosis
-from maglev_gym.evaluation.registry import make_policy
-from maglev_gym.evaluation.rollout import rollout_stream, rollout_vector
+from maglev_gym.evaluation import Diagnosis, make_policy, rollout_stream, rollout_vector
 from maglev_gym.scenarios.scenario import Scenario
 
 SEEDS = list(range(10))

@@ -18,9 +18,8 @@ from baselines.controllers import ClassicalController
 from baselines.gains import GAIN_FIELDS, GAIN_RANGES, PAPER_GAINS, ClassicalGains, ControllerError
 from maglev_gym.config import LOAD_RATIO_RANGE, OptionsError
 from maglev_gym.env import ActionError, MaglevEMSEnv
+from maglev_gym.evaluation import Diagnosis, as_diagnosis, rollout, rollout_stream
 from maglev_gym.evaluation import metrics as m
-from maglev_gym.evaluation.interfaces import Diagnosis, as_diagnosis
-from maglev_gym.evaluation.rollout import rollout, rollout_stream
 from maglev_gym.faults import FaultError
 from maglev_gym.params import ParameterError
 from maglev_gym.scenarios import Scenario, ScenarioSampler, get_scenario

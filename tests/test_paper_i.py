@@ -25,8 +25,7 @@ from baselines.integral import (
     integral_ftc_controller,
     load_integral_gains,
 )
-from maglev_gym.evaluation.registry import make_policy, policy_label, registered_policies
-from maglev_gym.evaluation.rollout import rollout_vector
+from maglev_gym.evaluation import make_policy, policy_label, registered_policies, rollout_vector
 from maglev_gym.scenarios import Scenario, get_scenario
 
 PAPER_I = load_integral_gains("paper-i")

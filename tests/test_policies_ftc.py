@@ -11,8 +11,7 @@ from baselines.calibrate_fdi import calibrate
 from baselines.calibrate_fdi import main as calibrate_main
 from baselines.controllers import PAPER_GAINS, ClassicalGains, ControllerError
 from baselines.fdi import FDIThresholds, FTCController, ftc_controller, paper_ftc
-from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
-from maglev_gym.evaluation.rollout import rollout_vector
+from maglev_gym.evaluation import PolicyError, make_policy, policy_label, rollout_vector
 
 TUNED = ClassicalGains(G_i=12258.619189635469, t_i=0.004809832288780936, G_p=3.7030236947716024,
                        k=4.1098414364891225, tau=0.030591230416668093)

@@ -15,9 +15,9 @@ import pytest
 from baselines import report
 from baselines.analysis import Requirements, analyse, check_requirements, noise_rms_batch
 from baselines.controllers import PAPER_GAINS
+from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
 from maglev_gym.evaluation.metrics import window_rms
-from maglev_gym.evaluation.registry import make_policy
 
 SEEDS = 2
 SCENARIOS = ["nominal-rough", "paper-gap-failure-rough"]

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from maglev_gym.evaluation.registry import make_policy, registered_policies  # noqa: E402
+from maglev_gym.evaluation import make_policy, registered_policies  # noqa: E402
 from training.rl.registration import MODELS_DIR, shipped_models  # noqa: E402
 from training.rl.ship import CARD_KEYS, reference_figures  # noqa: E402
 from training.rl.train import Args, TrainError, check_args, parse_args, train  # noqa: E402

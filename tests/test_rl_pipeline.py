@@ -14,9 +14,14 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
-from maglev_gym.evaluation.interfaces import Diagnoser  # noqa: E402
-from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label  # noqa: E402
-from maglev_gym.evaluation.rollout import rollout, rollout_vector  # noqa: E402
+from maglev_gym.evaluation import (  # noqa: E402  # noqa: E402
+    Diagnoser,  # noqa: E402
+    PolicyError,
+    make_policy,
+    policy_label,
+    rollout,
+    rollout_vector,
+)
 from training import make_sb3_vec_env  # noqa: E402
 from training.rl.pipeline import Pipeline, PipelineConfig, PipelineError  # noqa: E402
 from training.rl.policy import (  # noqa: E402

@@ -3,6 +3,7 @@ typed errors (maglev_gym.sweeps, maglev_gym.evaluation.chunks). Ray: test_sweeps
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 import pickle
@@ -12,9 +13,8 @@ import pytest
 from sweep_helpers import Interrupted, Item, completions, run_item
 
 from maglev_gym.evaluation import chunks as ch
-from maglev_gym.evaluation import evaluate as ev
+from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.classification import ClassificationCounts
-from maglev_gym.evaluation.registry import make_policy
 from maglev_gym.io import dumps_json
 from maglev_gym.scenarios import get_scenario
 from maglev_gym.sweeps import (
@@ -25,6 +25,8 @@ from maglev_gym.sweeps import (
     make_backend,
     map_chunks,
 )
+
+ev = importlib.import_module("maglev_gym.evaluation.evaluate")
 
 SCEN = ["--scenario", "nominal-rough", "--scenario", "paper-gap-failure-gradient"]
 

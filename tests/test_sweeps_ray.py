@@ -4,6 +4,7 @@ interruption. Skipped where Ray is not installed (the ``[ray]`` extra; ``.ci/run
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
@@ -19,7 +20,7 @@ ray = pytest.importorskip(
 
 from sweep_helpers import Interrupted, Item, completions, run_item  # noqa: E402
 
-from maglev_gym.evaluation import evaluate as ev  # noqa: E402
+ev = importlib.import_module("maglev_gym.evaluation.evaluate")  # noqa: E402
 from maglev_gym.evaluation import leaderboard as lb  # noqa: E402
 from maglev_gym.evaluation.chunks import EpisodeChunk, run_chunk  # noqa: E402
 from maglev_gym.io import dumps_json  # noqa: E402

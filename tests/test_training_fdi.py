@@ -12,13 +12,13 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("pyarrow")
 
 from baselines.fdi import STATE_FIELDS, FaultTolerantGap, paper_ftc  # noqa: E402
+from maglev_gym.evaluation import rollout_vector  # noqa: E402
 from maglev_gym.evaluation.detection import (  # noqa: E402
     episode_detection,
     poisson_upper,
     roc_auc,
     summarise_detection,
 )
-from maglev_gym.evaluation.rollout import rollout_vector  # noqa: E402
 from training.fdi.data import GenerateConfig, generate, load_split  # noqa: E402
 from training.fdi.dataset import (  # noqa: E402
     LagWindows,

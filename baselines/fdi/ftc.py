@@ -28,7 +28,7 @@ from baselines.fdi.kernel import (
 from baselines.fdi.thresholds import FDIError, FDIThresholds, check_positive
 from baselines.gains import PAPER_GAINS, ClassicalGains, ControllerError, load_gains
 from baselines.kalman import SteadyStateKalman
-from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
+from maglev_gym.evaluation import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
 

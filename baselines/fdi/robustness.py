@@ -3,7 +3,7 @@
 ``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING] [--policy P ...]``
 prints the README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
 ``paper`` and ``paper-ftc`` on the benchmark's loop
-(:func:`maglev_gym.evaluation.rollout.rollout_vector`), survived episodes, and
+(:func:`maglev_gym.evaluation.rollout_vector`), survived episodes, and
 for ``paper-ftc`` the episodes with a false alarm (an alarm before the first
 onset; on a fault-free case any alarm), the sensors isolated at the end and
 the episodes that end in the fail-safe mode. With ``--policy`` (repeated), the
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from maglev_gym.evaluation.interfaces import Policy
+from maglev_gym.evaluation import Policy
 from maglev_gym.scenarios import Scenario
 
 __all__ = ["GAP_FAILURE", "CASES", "R_RANGE", "PAYLOAD_RANGE", "fault", "case", "score",

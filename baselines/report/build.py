@@ -29,8 +29,8 @@ from baselines.report.runner import (
     Runner,
     _log,
 )
+from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.metrics import TRANSIENT
-from maglev_gym.evaluation.registry import make_policy
 from maglev_gym.scenarios import ScenarioError, get_scenario, list_scenarios
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec

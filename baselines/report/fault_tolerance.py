@@ -13,7 +13,7 @@ import numpy as np
 from baselines.report.false_alarms import _format_false_alarms
 from baselines.report.markdown import _num, _table
 from baselines.report.runner import CONTROLLERS, ReportError, Runner
-from maglev_gym.evaluation.rollout import EpisodeRecord
+from maglev_gym.evaluation import EpisodeRecord
 
 __all__ = ["FAILURE_SCENARIOS", "max_deviation_after_onset"]
 

@@ -14,9 +14,9 @@ from baselines.report.runner import (
     Runner,
     mean_se,
 )
+from maglev_gym.evaluation import EpisodeRecord
 from maglev_gym.evaluation.evaluate import NOISELESS
 from maglev_gym.evaluation.metrics import TRANSIENT, aggregate, settling_time, window_rms
-from maglev_gym.evaluation.rollout import EpisodeRecord
 
 __all__ = ["SOURCE_FIGURES"]
 

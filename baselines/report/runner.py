@@ -17,10 +17,9 @@ from typing import Any
 import numpy as np
 
 from maglev_gym.errors import MaglevGymError
+from maglev_gym.evaluation import EpisodeRecord, make_policy
 from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
 from maglev_gym.evaluation.metrics import TRANSIENT
-from maglev_gym.evaluation.registry import make_policy
-from maglev_gym.evaluation.rollout import EpisodeRecord
 from maglev_gym.scenarios import EPISODE_DURATION, Scenario
 
 __all__ = [

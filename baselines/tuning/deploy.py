@@ -8,7 +8,7 @@ first, :func:`baselines.tuning.selection.select_controller`) and keeps the first
 design that passes :func:`nonlinear_check`.
 
 **The check** (:data:`CHECK_SCENARIOS`, ``n_seeds`` seeds each, the harness'
-:func:`maglev_gym.evaluation.rollout.rollout_vector`, default sensors):
+:func:`maglev_gym.evaluation.rollout_vector`, default sensors):
 
 * ``nominal-rough``: ``zddot_rms`` and ``gap_rms`` (mean over the seeds) below
   their limits;

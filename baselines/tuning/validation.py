@@ -56,7 +56,7 @@ _GRAD = ("gap_peak", "u_peak", "settling_time")
 def _env_figures(gain_list: Sequence[ClassicalGains], problem: ControllerProblem, n_seeds: int,
                  seed0: int, noisy: bool) -> list[dict[str, float]]:
     """Nonlinear env figures of each design (rough: mean over seeds; gradient: one run
-    without noise, several with), through :func:`maglev_gym.evaluation.rollout.rollout_vector`."""
+    without noise, several with), through :func:`maglev_gym.evaluation.rollout_vector`."""
     from baselines.controllers import ClassicalController
     from maglev_gym.evaluation.rollout import rollout_vector
 

@@ -17,4 +17,56 @@
   ``python -m maglev_gym.evaluate`` and ``python -m maglev_gym.leaderboard``.
 
 Nothing here imports a method's package.
+
+The public API is importable from the package itself::
+
+    from maglev_gym.evaluation import evaluate, make_policy, rollout
+
+``rollout`` and ``evaluate`` there are the functions; their modules are
+:mod:`maglev_gym.evaluation.rollout` and :mod:`maglev_gym.evaluation.evaluate`
+(``from maglev_gym.evaluation.evaluate import main``).
 """
+
+from maglev_gym.evaluation.evaluate import evaluate, evaluate_split
+from maglev_gym.evaluation.interfaces import (
+    NONE,
+    UNKNOWN_TYPE,
+    Diagnoser,
+    Diagnosis,
+    DiagnosisError,
+    Policy,
+    SignalProvider,
+    as_diagnosis,
+)
+from maglev_gym.evaluation.metrics import MetricsError, aggregate, episode_metrics
+from maglev_gym.evaluation.registry import (
+    PolicyError,
+    load_plugins,
+    make_policy,
+    policy_label,
+    register_loader,
+    register_policy,
+    register_scheme,
+    registered_policies,
+    registered_schemes,
+)
+from maglev_gym.evaluation.rollout import (
+    EpisodeRecord,
+    EpisodeSummary,
+    RolloutError,
+    StepSample,
+    rollout,
+    rollout_stream,
+    rollout_vector,
+)
+
+__all__ = [
+    "Policy", "Diagnoser", "SignalProvider", "Diagnosis", "DiagnosisError", "as_diagnosis",
+    "NONE", "UNKNOWN_TYPE",
+    "PolicyError", "make_policy", "register_policy", "register_scheme", "register_loader",
+    "registered_policies", "registered_schemes", "load_plugins", "policy_label",
+    "RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rollout",
+    "rollout_vector", "rollout_stream",
+    "MetricsError", "episode_metrics", "aggregate",
+    "evaluate", "evaluate_split",
+]

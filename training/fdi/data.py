@@ -4,7 +4,7 @@
 
 **The data loop.** Every chunk of episodes (:mod:`training.fdi.episodes`) is
 flown at once on the native vector env through the benchmark's own loop
-(:func:`maglev_gym.evaluation.rollout.rollout_vector`) by the published
+(:func:`maglev_gym.evaluation.rollout_vector`) by the published
 fault-tolerant controller whose FDI runs with ``external_isolation``
 (:class:`baselines.fdi.FaultTolerantGap`): its residuals, Kalman estimate and
 vote are the deployed ones, but the isolated set comes from the **ground
@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from maglev_gym.evaluation.rollout import StepSample, rollout_vector
+from maglev_gym.evaluation import StepSample, rollout_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
 from maglev_gym.scenarios import SPLITS
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec

@@ -14,7 +14,7 @@ that episode (its inputs hold an invalid reading, which it was never trained on:
 measured before this rule, NaN or saturated flux/current readings made it
 isolate a second sensor and lost all 10 seeds of those robustness cases).
 
-It is a :class:`~maglev_gym.evaluation.interfaces.Policy`, ``Diagnoser`` (the
+It is a :class:`~maglev_gym.evaluation.Policy`, ``Diagnoser`` (the
 FDI's alarm and isolated set, and the learned fault type of the first
 isolated sensor; -1 where rule 0 isolated it) and ``SignalProvider`` (the FDI's
 signals and ``p_fault_<sensor>``, the detector's fault probabilities).
@@ -34,7 +34,7 @@ import numpy as np
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
 from baselines.controllers import observation_batch
 from baselines.fdi import paper_ftc
-from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
+from maglev_gym.evaluation import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector

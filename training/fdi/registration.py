@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from maglev_gym.evaluation.registry import PolicyError, register_policy, register_scheme
+from maglev_gym.evaluation import PolicyError, register_policy, register_scheme
 
 __all__ = ["register", "CLF_SCHEME", "CLF_USAGE"]
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from maglev_gym.evaluation.registry import make_policy
+from maglev_gym.evaluation import make_policy
 from training.rl.pipeline import Pipeline, PipelineConfig
 
 __all__ = ["collect", "fit", "deterministic_action"]

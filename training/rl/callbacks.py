@@ -3,7 +3,7 @@
 Every ``eval_freq`` env steps the current network runs behind its pipeline
 (:class:`~training.rl.policy.SB3Policy`, the training ``VecNormalize`` statistics of that
 moment) through the benchmark's own loop on the first ``episodes`` scenarios of the val
-split (:func:`maglev_gym.evaluation.evaluate.evaluate_split`, one vector run). It logs
+split (:func:`maglev_gym.evaluation.evaluate_split`, one vector run). It logs
 ``val/survived``, ``val/zddot_rms``, ``val/gap_peak``, ``val/gap_rms``, ``val/u_peak`` to
 SB3's logger (CSV, TensorBoard) and appends them to ``evaluations.json``. The best
 model, ranked by survival first and ride quality (``zddot_rms``) second, never by
@@ -19,7 +19,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from maglev_gym.evaluation.evaluate import evaluate_split
+from maglev_gym.evaluation import evaluate_split
 from maglev_gym.io import read_json_object, write_json
 from training.rl.pipeline import PipelineConfig
 from training.rl.policy import SB3Policy, save_policy_dir

@@ -17,8 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from maglev_gym.evaluation.registry import make_policy, policy_label
-from maglev_gym.evaluation.rollout import rollout
+from maglev_gym.evaluation import make_policy, policy_label, rollout
 from maglev_gym.io import atomic_path
 
 __all__ = ["learning_curves", "time_trace", "main"]

@@ -1,6 +1,6 @@
 """Issue 10's goals, measured: ``python -m training.rl goals --policy ppo-residual``.
 
-Every figure comes from the harness (:func:`maglev_gym.evaluation.evaluate.evaluate`,
+Every figure comes from the harness (:func:`maglev_gym.evaluation.evaluate`,
 vector runs, seeds ``0 .. S-1``, 20 by default), for the policy and its baseline on
 the same scenarios and seeds:
 
@@ -21,8 +21,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from maglev_gym.evaluation.evaluate import evaluate
-from maglev_gym.evaluation.registry import make_policy, policy_label
+from maglev_gym.evaluation import evaluate, make_policy, policy_label
 from maglev_gym.io import write_json
 from maglev_gym.scenarios import Scenario, get_scenario, list_scenarios
 

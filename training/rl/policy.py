@@ -84,7 +84,7 @@ def _build_network(algo: str, n_features: int, policy_kwargs: dict[str, Any]):
 
 
 class SB3Policy:
-    """A trained network with its pipeline (:class:`~maglev_gym.evaluation.interfaces.Policy`).
+    """A trained network with its pipeline (:class:`~maglev_gym.evaluation.Policy`).
 
     Args:
         network: An SB3 policy (``ActorCriticPolicy``, ``SACPolicy``, ``TD3Policy``).
@@ -100,7 +100,7 @@ class SB3Policy:
     state token; ``episode_start`` resets rows), like the classical controllers.
     The loaders (:func:`load_policy_dir`, :func:`load_sb3_zip`) return, for a residual
     on a diagnosing baseline (``paper-ftc``), a subclass that is a
-    :class:`~maglev_gym.evaluation.interfaces.Diagnoser` too (the baseline's diagnosis).
+    :class:`~maglev_gym.evaluation.Diagnoser` too (the baseline's diagnosis).
     """
 
     def __init__(self, network: Any, config: PipelineConfig, obs_mean: np.ndarray | None = None,

@@ -15,7 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from maglev_gym.evaluation.registry import PolicyError, register_policy, register_scheme
+from maglev_gym.evaluation import PolicyError, register_policy, register_scheme
 
 __all__ = ["register", "MODELS_DIR", "shipped_models", "SB3_USAGE", "RL_USAGE"]
 

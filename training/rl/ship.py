@@ -4,7 +4,7 @@
 the run's ``best/`` policy directory into ``training/rl/models/<name>/`` and writes
 ``card.json`` and ``card.md`` there: the training command, seed, package versions and
 wall time (from the run's ``config.json`` and ``run.json``), the val and test split
-figures (:func:`~maglev_gym.evaluation.evaluate.evaluate_split`, the harness's loop,
+figures (:func:`~maglev_gym.evaluation.evaluate_split`, the harness's loop,
 episode ``i`` with seed ``i``) and a few reference episodes (:data:`REFERENCE`) whose
 figures the test suite reproduces from the shipped files.
 """
@@ -16,8 +16,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from maglev_gym.evaluation.evaluate import evaluate_split
-from maglev_gym.evaluation.rollout import rollout
+from maglev_gym.evaluation import evaluate_split, rollout
 from maglev_gym.io import atomic_write_text, read_json_object, write_json
 from training.rl.policy import load_policy_dir
 from training.rl.registration import MODELS_DIR
