@@ -406,3 +406,94 @@ def test_training_never_reads_the_test_split(tiny_data, tmp_path, monkeypatch):
                            epochs=1, mlp_rows_per_epoch=2000, progress=False, threads=1))
     assert sorted(set(asked)) == ["train", "val"]
     assert cfg["tuning"]["val"]["fault_free_hours"] > 0  # the rule was tuned on val
+
+
+# ------------------------------------------------------------------ classes by name
+@pytest.fixture
+def custom_fault_type():
+    """A user fault type registered for one test (the env's label ids grow by one)."""
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    from maglev_gym.faults import _ID_NAMES, FAULT_REGISTRY, FAULT_TYPE_IDS, Fault, register_fault
+
+    @register_fault
+    @dataclass(kw_only=True)
+    class Flicker(Fault):
+        type_name: ClassVar[str] = "flicker"
+
+        def apply(self, t, value, rng):
+            return value + self.magnitude if self.window_active(t) else value
+
+    yield "flicker"
+    FAULT_REGISTRY.pop("flicker")
+    _ID_NAMES.pop(FAULT_TYPE_IDS.pop("flicker"))
+
+
+def _detector_copy(tmp_path, edit_config=None, permutation=None):
+    """A copy of the shipped detector folder, its config edited and its output classes
+    (the last layer's rows of every sensor head) put in ``permutation`` order."""
+    import json
+    import shutil
+
+    from maglev_gym.io import dumps_json
+    from training.fdi.inference import SHIPPED
+
+    out = tmp_path / "detector"
+    shutil.copytree(SHIPPED, out)
+    cfg = json.loads((out / "config.json").read_text())
+    if permutation is not None:
+        cfg["classes"] = [cfg["classes"][c] for c in permutation]
+        state = torch.load(out / "model.pt", weights_only=True)
+        n_c = len(permutation)
+        rows = [s * n_c + c for s in range(len(SENSORS)) for c in permutation]
+        state["net.4.weight"] = state["net.4.weight"][rows].clone()
+        state["net.4.bias"] = state["net.4.bias"][rows].clone()
+        torch.save(state, out / "model.pt")
+    if edit_config is not None:
+        edit_config(cfg)
+    (out / "config.json").write_text(dumps_json(cfg) + "\n")
+    return out
+
+
+def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(custom_fault_type,
+                                                                          tmp_path):
+    from maglev_gym.faults import FAULT_TYPE_IDS, FAULT_TYPES
+    from training.fdi.inference import SHIPPED
+    from training.fdi.policy import ClassifierFTC
+
+    assert FAULT_TYPE_IDS[custom_fault_type] == len(FAULT_TYPES) + 1
+    b = load_detector(SHIPPED)
+    assert b.classes == ("healthy", *FAULT_TYPES)
+    assert b.class_codes.tolist() == [0] + [FAULT_TYPE_IDS[c] for c in FAULT_TYPES]
+    scenarios, seeds = ["bias-current", "gain-flux"], [0]
+    ref = [rollout_vector(ClassifierFTC(b), sc, seeds)[0] for sc in scenarios]
+    assert ref[0].isolated[-1] == 2 and ref[0].fault_type[-1] in (FAULT_TYPE_IDS["bias"], -1)
+    # the same network with its classes stored in another order diagnoses the same
+    perm = [0, *range(len(b.classes) - 1, 0, -1)]
+    shuffled = load_detector(_detector_copy(tmp_path, permutation=perm))
+    assert shuffled.classes == tuple(b.classes[c] for c in perm)
+    for sc, r in zip(scenarios, ref, strict=True):
+        got = rollout_vector(ClassifierFTC(shuffled), sc, seeds)[0]
+        for name in ("alarm", "isolated", "fault_type"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(r, name))
+    # a model trained with the new type among its classes maps it to the env's code
+    def rename_last(cfg):
+        cfg["classes"][-1] = custom_fault_type
+
+    b2 = load_detector(_detector_copy(tmp_path / "2", rename_last))
+    assert b2.class_codes[-1] == FAULT_TYPE_IDS[custom_fault_type]
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda c: c["classes"].__setitem__(3, "warp"), "fault types \\['warp'\\]"),
+    (lambda c: c.pop("classes"), "names no output classes"),
+    (lambda c: c["classes"].pop(), "weights do not load"),
+    (lambda c: c.__setitem__("features", c["features"][:-1]), "trained on features"),
+    (lambda c: c.__setitem__("sensors", ["gap", "flux"]), "trained for sensors"),
+    (lambda c: c["classes"].__setitem__(0, "bias"), "must start with 'healthy'"),
+])
+def test_detector_trained_on_other_classes_or_features_is_a_typed_error(edit, match,
+                                                                         tmp_path):
+    with pytest.raises(ModelError, match=match):
+        load_detector(_detector_copy(tmp_path, edit))

@@ -62,14 +62,16 @@ class DecisionRule:
         return asdict(self)
 
 
-def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None,
+                    class_codes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The latched isolated set and diagnosed types of one episode.
 
     Args:
         probs: ``(T, S, C)`` class probabilities (class 0 healthy).
         rule: The decision rule.
         invalid: ``(T, S)`` bool invalid readings (isolate at once), or ``None``.
+        class_codes: The env's fault type code of each class (a loaded detector's
+            ``class_codes``); ``None``: class ``c`` is code ``c``.
 
     Returns:
         ``isolated (T, S)`` bool and ``types (T, S)`` int (0 where not isolated).
@@ -95,6 +97,8 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
     iso = np.logical_or.accumulate(fire, axis=0)
     types = np.zeros((T, S), dtype=np.int64)
     best = probs[..., 1:].argmax(axis=-1) + 1
+    if class_codes is not None:
+        best = np.asarray(class_codes)[best]
     for s in range(S):
         hit = np.flatnonzero(fire[:, s])
         if hit.size:

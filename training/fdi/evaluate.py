@@ -103,7 +103,8 @@ def learned_traces(bundle: Any, arrays: SplitArrays) -> list[dict[str, np.ndarra
     out = []
     for e, p in enumerate(predict_episodes(bundle, arrays)):
         sl = arrays.episode(e)
-        iso, ty = isolation_trace(p, bundle.rule, invalid_readings(arrays.readings[sl], _RANGES))
+        iso, ty = isolation_trace(p, bundle.rule, invalid_readings(arrays.readings[sl], _RANGES),
+                                  bundle.class_codes)
         out.append({"isolated": iso, "types": ty, "score": (1.0 - p[..., 0]).max(axis=1),
                     "probs": p})
     return out

@@ -3,8 +3,9 @@
 A model folder holds ``model.pt`` (the ``state_dict``: tensors only, loaded
 with ``torch.load(..., weights_only=True)``, so a file from elsewhere cannot
 run code), ``config.json`` (family and hyperparameters, the training split's
-normalisation, the decision rule tuned on val, the training arguments,
-package versions) and ``card.md`` / ``card.json`` (the model card).
+normalisation, the decision rule tuned on val, the feature names, the sensors and
+the output classes of each sensor's head by name, the training arguments, package
+versions) and ``card.md`` / ``card.json`` (the model card).
 
 :func:`predict_episodes` gives the class probabilities of whole episodes at
 once (the offline evaluation); :class:`StreamingDetector` steps a batch of
@@ -22,26 +23,53 @@ from typing import Any
 import numpy as np
 import torch
 
+from maglev_gym.faults import FAULT_TYPE_IDS
 from maglev_gym.io import atomic_path, write_json
 from training.fdi.dataset import LagWindows, Normaliser, SplitArrays
 from training.fdi.decision import DecisionRule
-from training.fdi.features import FEATURES, SENSORS
+from training.fdi.features import CLASSES, FEATURES, SENSORS
 from training.fdi.models import MLPDetector, ModelError, build_model
 
-__all__ = ["SHIPPED", "DetectorBundle", "load_detector", "save_detector", "predict_episodes",
-           "StreamingDetector"]
+__all__ = ["SHIPPED", "DetectorBundle", "class_codes", "load_detector", "save_detector",
+           "predict_episodes", "StreamingDetector"]
 
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 """The shipped model's folder."""
 
 
 class DetectorBundle:
-    """A model with its normaliser, decision rule and configuration."""
+    """A model with its normaliser, decision rule and configuration.
+
+    Attributes:
+        classes: Names of the model's output classes per sensor (``"healthy"`` first).
+        class_codes: The env's fault type code of each output class
+            (:data:`maglev_gym.faults.FAULT_TYPE_IDS`, 0 healthy), mapped by name.
+    """
 
     def __init__(self, model: torch.nn.Module, kind: str, hp: dict[str, Any],
-                 norm: Normaliser, rule: DecisionRule, config: dict[str, Any]) -> None:
+                 norm: Normaliser, rule: DecisionRule, config: dict[str, Any],
+                 classes: tuple[str, ...] = CLASSES) -> None:
         self.model, self.kind, self.hp = model.eval(), kind, hp
         self.norm, self.rule, self.config = norm, rule, config
+        self.classes = tuple(classes)
+        self.class_codes = class_codes(self.classes)
+
+
+def class_codes(classes: tuple[str, ...] | list[str], where: str = "detector") -> np.ndarray:
+    """The env's fault type code of each named class (``"healthy"`` first, code 0).
+
+    Raises:
+        ModelError: the first class is not ``"healthy"``, a name repeats, or a fault
+            type the env does not know.
+    """
+    names = list(classes)
+    if not names or names[0] != "healthy" or len(set(names)) != len(names):
+        raise ModelError(f"{where}: classes {names} must start with 'healthy' and not repeat")
+    unknown = [c for c in names[1:] if c not in FAULT_TYPE_IDS or c == "none"]
+    if unknown:
+        raise ModelError(f"{where}: trained on fault types {unknown} that this version does "
+                         f"not know; known: {sorted(set(FAULT_TYPE_IDS) - {'none'})}")
+    return np.array([0] + [FAULT_TYPE_IDS[c] for c in names[1:]], dtype=np.int64)
 
 
 def save_detector(out: str | Path, model: torch.nn.Module, kind: str, hp: dict[str, Any],
@@ -54,7 +82,8 @@ def save_detector(out: str | Path, model: torch.nn.Module, kind: str, hp: dict[s
     with atomic_path(out / "model.pt") as tmp:
         tmp.write_bytes(buf.getvalue())
     write_json({"kind": kind, "hyperparameters": hp, "normaliser": norm.to_dict(),
-                "rule": rule.to_dict(), "features": list(FEATURES), **extra},
+                "rule": rule.to_dict(), "features": list(FEATURES), "sensors": list(SENSORS),
+                "classes": list(CLASSES), **extra},
                out / "config.json")
     return out
 
@@ -63,7 +92,8 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
     """Load a model folder (module docstring); weights only, no unpickling.
 
     Raises:
-        ModelError: missing files, other features, or weights that do not fit.
+        ModelError: missing files, other features or sensors, classes the env does
+            not know, or weights that do not fit.
     """
     path = Path(path)
     cfg_path, w_path = path / "config.json", path / "model.pt"
@@ -73,11 +103,18 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
     if cfg.get("features") != list(FEATURES):
         raise ModelError(f"{path}: trained on features {cfg.get('features')}, this version "
                          f"computes {list(FEATURES)}")
+    if cfg.get("sensors") != list(SENSORS):
+        raise ModelError(f"{path}: trained for sensors {cfg.get('sensors')}, this version "
+                         f"diagnoses {list(SENSORS)}")
+    if not isinstance(cfg.get("classes"), list):
+        raise ModelError(f"{path}: config.json names no output classes ('classes')")
+    classes = tuple(cfg["classes"])
+    class_codes(classes, str(path))
     hp = dict(cfg["hyperparameters"])
     for k, v in hp.items():
         if isinstance(v, list):
             hp[k] = tuple(v)
-    model = build_model(cfg["kind"], **hp)
+    model = build_model(cfg["kind"], **hp, n_classes=len(classes))
     try:
         state = torch.load(w_path, map_location="cpu", weights_only=True)
         model.load_state_dict(state)
@@ -88,7 +125,7 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
     rule = DecisionRule(float(r["threshold"]), int(r["persistence"]),
                         float(r.get("fast_threshold", 1.0)))
     return DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
-                          rule, cfg)
+                          rule, cfg, classes)
 
 
 @torch.inference_mode()

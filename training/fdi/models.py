@@ -2,7 +2,9 @@
 
 Every model maps normalised features (:data:`training.fdi.features.FEATURES`)
 to per-step logits ``(..., len(SENSORS), N_CLASSES)``: for each sensor,
-healthy or one of the fault types, so a double fault is expressible. The
+healthy or one of the fault types, so a double fault is expressible
+(``n_classes`` outputs per sensor, :data:`training.fdi.features.CLASSES` by default;
+a saved model's ``config.json`` names its classes). The
 output at step ``k`` uses samples up to ``k`` only:
 
 * :class:`MLPDetector`: the features at the lags ``k - l`` (``l`` in ``lags``);
@@ -30,7 +32,7 @@ from training.fdi.features import FEATURES, N_CLASSES, SENSORS
 __all__ = ["MLPDetector", "TCNDetector", "GRUDetector", "build_model", "MODEL_KINDS",
            "ModelError"]
 
-_NS, _NC = len(SENSORS), N_CLASSES
+_NS = len(SENSORS)
 
 
 class ModelError(MaglevGymError, ValueError):
@@ -41,15 +43,17 @@ class MLPDetector(nn.Module):
     """Per-step MLP on causal lag windows ``(B, n_lags, F)`` -> ``(B, S, C)``."""
 
     def __init__(self, lags: tuple[int, ...] = (0, 1, 2, 4, 8, 16, 32, 64, 128, 256),
-                 hidden: int = 128, n_features: int = len(FEATURES)) -> None:
+                 hidden: int = 128, n_features: int = len(FEATURES),
+                 n_classes: int = N_CLASSES) -> None:
         super().__init__()
+        self.n_classes = int(n_classes)
         self.lags = tuple(int(v) for v in lags)
         self.net = nn.Sequential(nn.Linear(len(self.lags) * n_features, hidden), nn.ReLU(),
                                  nn.Linear(hidden, hidden), nn.ReLU(),
-                                 nn.Linear(hidden, _NS * _NC))
+                                 nn.Linear(hidden, _NS * self.n_classes))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x.flatten(-2)).unflatten(-1, (_NS, _NC))
+        return self.net(x.flatten(-2)).unflatten(-1, (_NS, self.n_classes))
 
     def stream_init(self, n: int) -> torch.Tensor:
         """Buffer of the last ``max(lags) + 1`` feature rows; empty (``NaN``) at the start."""
@@ -73,20 +77,21 @@ class TCNDetector(nn.Module):
 
     def __init__(self, channels: int = 32, kernel: int = 3,
                  dilations: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128),
-                 n_features: int = len(FEATURES)) -> None:
+                 n_features: int = len(FEATURES), n_classes: int = N_CLASSES) -> None:
         super().__init__()
+        self.n_classes = int(n_classes)
         self.kernel, self.dilations = int(kernel), tuple(int(d) for d in dilations)
         self.inp = nn.Conv1d(n_features, channels, 1)
         self.convs = nn.ModuleList(nn.Conv1d(channels, channels, kernel, dilation=d)
                                    for d in self.dilations)
-        self.out = nn.Conv1d(channels, _NS * _NC, 1)
+        self.out = nn.Conv1d(channels, _NS * self.n_classes, 1)
         self.receptive_field = 1 + (kernel - 1) * sum(self.dilations)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = self.inp(x.transpose(1, 2))
         for conv, d in zip(self.convs, self.dilations, strict=True):
             h = h + F.relu(conv(F.pad(h, ((self.kernel - 1) * d, 0))))
-        return self.out(h).transpose(1, 2).unflatten(-1, (_NS, _NC))
+        return self.out(h).transpose(1, 2).unflatten(-1, (_NS, self.n_classes))
 
     def stream_init(self, n: int) -> dict[str, Any]:
         return {"buf": torch.zeros((n, 0, self.inp.in_channels))}
@@ -99,16 +104,18 @@ class TCNDetector(nn.Module):
 class GRUDetector(nn.Module):
     """GRU ``(B, T, F)`` (+ hidden state) -> ``(B, T, S, C)``, and step by step."""
 
-    def __init__(self, hidden: int = 64, n_features: int = len(FEATURES)) -> None:
+    def __init__(self, hidden: int = 64, n_features: int = len(FEATURES),
+                 n_classes: int = N_CLASSES) -> None:
         super().__init__()
+        self.n_classes = int(n_classes)
         self.inp = nn.Linear(n_features, hidden)
         self.gru = nn.GRU(hidden, hidden, batch_first=True)
-        self.out = nn.Linear(hidden, _NS * _NC)
+        self.out = nn.Linear(hidden, _NS * self.n_classes)
 
     def forward(self, x: torch.Tensor, h0: torch.Tensor | None = None,
                 return_state: bool = False):
         y, h = self.gru(torch.tanh(self.inp(x)), h0)
-        logits = self.out(y).unflatten(-1, (_NS, _NC))
+        logits = self.out(y).unflatten(-1, (_NS, self.n_classes))
         return (logits, h) if return_state else logits
 
     def stream_init(self, n: int) -> torch.Tensor:

@@ -124,7 +124,7 @@ class ClassifierFTC:
         fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)) \
             & ~mask & ~rule0[:, None]
         if fire.any():
-            best = probs[..., 1:].argmax(axis=-1) + 1
+            best = self.bundle.class_codes[probs[..., 1:].argmax(axis=-1) + 1]
             types = np.where(fire, best, types)
             self.fdi.isolate(gs, fire)
         new[:, self._nc:self._nc + _S] = run

@@ -39,7 +39,7 @@ from training.fdi.data import _versions
 from training.fdi.dataset import LagWindows, Normaliser, SequenceCrops, load_arrays
 from training.fdi.decision import tune_rule
 from training.fdi.episodes import DataError
-from training.fdi.features import N_CLASSES, SENSORS, invalid_readings
+from training.fdi.features import N_CLASSES, invalid_readings
 from training.fdi.inference import predict_episodes, save_detector
 from training.fdi.models import MODEL_KINDS, ModelError, build_model
 from training.fields import field_docs
@@ -306,7 +306,7 @@ def train(a: Args) -> dict[str, Any]:
     extra = {"args": saved, "versions": _versions(), "best_val_loss": best,
              "epochs_run": epoch + 1, "train_wall_s": train_s, "load_wall_s": load_s,
              "tune_wall_s": tune_s, "tuning": tune_report,
-             "dataset_manifest": _manifest_hash(a.data), "sensors": list(SENSORS)}
+             "dataset_manifest": _manifest_hash(a.data)}
     save_detector(out, model, a.model, _hp(a), norm, rule, extra)
     return read_json_object(out / "config.json", "config", ModelError)
 
