@@ -98,3 +98,39 @@ def test_off_policy_runs_train_and_load_the_safe_way(algo, tmp_path):
     a, _ = pol.predict(np.array([[0.015, 1.0, 10.0]]), episode_start=np.ones(1, bool))
     assert a.shape == (1, 1) and -1 <= a[0, 0] <= 1
     assert (out / "checkpoints").is_dir() and any((out / "checkpoints").glob("*replay*"))
+
+
+@pytest.mark.parametrize("name", ["ppo", "sac", "td3"])
+def test_algorithm_table_entries_act_like_their_sb3_models(name):
+    """Each table entry's BC head is the model's deterministic action, its output layer
+    zeroed gives a zero action (a residual's start), and a target actor follows."""
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+    import torch
+
+    from training.rl.algorithms import ALGORITHMS
+    from training.rl.train import _zero_correction
+
+    entry = ALGORITHMS[name]
+    assert entry.model_class() is getattr(sb3, name.upper())
+    env = gym.make("MaglevEMS-v0")
+    kw = {"net_arch": {"pi": [8], "vf": [8]}} if entry.actor_critic else {"net_arch": [8]}
+    extra = {} if not entry.off_policy else {"buffer_size": 100, "learning_starts": 10}
+    model = entry.model_class()("MlpPolicy", env, seed=0, device="cpu", policy_kwargs=kw,
+                                **extra)
+    assert isinstance(model.policy, entry.policy_class())
+    obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    with torch.no_grad():
+        head = entry.bc_action(model, torch.as_tensor(obs)).numpy()
+    act, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(np.clip(head, -1, 1), act, rtol=1e-6, atol=1e-7)
+    assert {id(p) for p in entry.bc_module(model).parameters()} >= \
+        {id(p) for p in entry.output_layer(model).parameters()}
+    _zero_correction(model, name)
+    act0, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(act0, 0.0)
+    if entry.target_actor:
+        for a, b in zip(model.actor.parameters(), model.actor_target.parameters(), strict=True):
+            assert torch.equal(a, b)
+    assert entry.off_policy == hasattr(model, "replay_buffer")
+    assert (entry.actor_params is not None) == entry.actor_critic

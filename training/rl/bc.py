@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from maglev_gym.evaluation import make_policy
+from training.rl.algorithms import ALGORITHMS
 from training.rl.pipeline import Pipeline, PipelineConfig
 
 __all__ = ["collect", "fit", "deterministic_action"]
@@ -64,11 +65,7 @@ def collect(make_raw_env, config: PipelineConfig, baseline: str, steps: int, noi
 
 def deterministic_action(model: Any, algo: str, obs: torch.Tensor) -> torch.Tensor:
     """The network's deterministic action (differentiable), before the env's clip."""
-    if algo == "ppo":
-        return model.policy.get_distribution(obs).distribution.mean
-    if algo == "sac":
-        return model.actor(obs, deterministic=True)
-    return model.actor(obs)
+    return ALGORITHMS[algo].bc_action(model, obs)
 
 
 def fit(model: Any, algo: str, vecnormalize: Any, feats: np.ndarray, acts: np.ndarray,
@@ -81,7 +78,7 @@ def fit(model: Any, algo: str, vecnormalize: Any, feats: np.ndarray, acts: np.nd
         x = feats
     xt = torch.as_tensor(x, dtype=torch.float32)
     yt = torch.as_tensor(acts, dtype=torch.float32)
-    net = model.policy if algo == "ppo" else model.actor
+    net = ALGORITHMS[algo].bc_module(model)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     g = torch.Generator().manual_seed(seed)
     losses = []
@@ -98,6 +95,5 @@ def fit(model: Any, algo: str, vecnormalize: Any, feats: np.ndarray, acts: np.nd
             tot += float(loss.detach()) * len(idx)
         losses.append(tot / len(xt))
     net.eval()
-    if algo == "td3":
-        model.actor_target.load_state_dict(model.actor.state_dict())
+    ALGORITHMS[algo].sync_target(model)
     return losses

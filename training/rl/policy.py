@@ -32,6 +32,7 @@ from gymnasium import spaces
 
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import atomic_path, read_json_object, write_json
+from training.rl.algorithms import ALGORITHMS, ALGOS
 from training.rl.pipeline import Pipeline, PipelineConfig
 
 __all__ = ["SB3Policy", "PolicyLoadError", "ALGOS", "ACTIVATIONS", "save_policy_dir",
@@ -43,16 +44,6 @@ ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU
 
 class PolicyLoadError(MaglevGymError, ValueError):
     """A policy directory or zip that cannot be loaded (names the file and the problem)."""
-
-
-def _algos() -> dict[str, Any]:
-    from stable_baselines3 import PPO, SAC, TD3
-
-    return {"ppo": PPO, "sac": SAC, "td3": TD3}
-
-
-ALGOS = ("ppo", "sac", "td3")
-"""Algorithms a policy directory may name."""
 
 
 def policy_kwargs_from_json(d: dict[str, Any]) -> dict[str, Any]:
@@ -72,11 +63,7 @@ def policy_kwargs_from_json(d: dict[str, Any]) -> dict[str, Any]:
 
 def _build_network(algo: str, n_features: int, policy_kwargs: dict[str, Any]):
     """An untrained SB3 policy network of ``algo`` for ``n_features`` inputs (CPU, eval)."""
-    from stable_baselines3.common.policies import ActorCriticPolicy
-    from stable_baselines3.sac.policies import SACPolicy
-    from stable_baselines3.td3.policies import TD3Policy
-
-    cls = {"ppo": ActorCriticPolicy, "sac": SACPolicy, "td3": TD3Policy}[algo]
+    cls = ALGORITHMS[algo].policy_class()
     obs_space = spaces.Box(-5.0, 5.0, shape=(n_features,), dtype=np.float32)
     act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
     net = cls(obs_space, act_space, lambda _: 0.0, **policy_kwargs_from_json(policy_kwargs))
@@ -270,7 +257,7 @@ def load_sb3_zip(path: str | Path, params: Any = None, dt: float = 1e-3) -> Any:
     model, errors = None, []
     for a in algos:
         try:
-            model = _algos()[a].load(z, device="cpu")
+            model = ALGORITHMS[a].model_class().load(z, device="cpu")
             break
         except Exception as exc:  # SB3 raises many kinds for a zip of another algorithm
             errors.append(f"{a}: {type(exc).__name__}: {exc}")

@@ -39,6 +39,7 @@ import numpy as np
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object, write_json
 from training.fields import field_docs
+from training.rl.algorithms import ALGORITHMS
 
 __all__ = ["Args", "TrainError", "parse_args", "train", "main", "package_versions"]
 
@@ -155,8 +156,8 @@ def check_args(args: Args) -> Args:
     Raises:
         TrainError: a value out of its range (named with the range).
     """
-    if args.algo not in ("ppo", "sac", "td3"):
-        raise TrainError(f"--algo {args.algo!r} unknown; allowed: ['ppo', 'sac', 'td3']")
+    if args.algo not in ALGORITHMS:
+        raise TrainError(f"--algo {args.algo!r} unknown; allowed: {list(ALGORITHMS)}")
     for name in ("timesteps", "n_envs", "frame_stack", "n_steps", "batch_size", "n_epochs",
                  "buffer_size", "eval_freq", "eval_episodes", "checkpoint_freq", "threads",
                  "gradient_steps", "bc_steps", "bc_epochs"):
@@ -256,7 +257,7 @@ def _seeds(seed: int) -> tuple[int, int, int]:
 
 def _policy_kwargs(args: Args) -> dict[str, Any]:
     widths = [int(w) for w in args.net_arch.split(",")]
-    if args.algo == "ppo":
+    if ALGORITHMS[args.algo].actor_critic:
         return {"net_arch": {"pi": widths, "vf": widths}, "activation": args.activation,
                 "log_std_init": args.log_std_init}
     return {"net_arch": widths, "activation": args.activation}
@@ -300,18 +301,12 @@ def _zero_correction(model, algo: str) -> None:
     """Make the network's deterministic output exactly 0 (a residual starts at the baseline)."""
     import torch
 
+    entry = ALGORITHMS[algo]
     with torch.no_grad():
-        if algo == "ppo":
-            model.policy.action_net.weight.zero_()
-            model.policy.action_net.bias.zero_()
-        elif algo == "sac":
-            model.actor.mu.weight.zero_()
-            model.actor.mu.bias.zero_()
-        else:
-            last = [m for m in model.actor.mu if isinstance(m, torch.nn.Linear)][-1]
-            last.weight.zero_()
-            last.bias.zero_()
-            model.actor_target.load_state_dict(model.actor.state_dict())
+        last = entry.output_layer(model)
+        last.weight.zero_()
+        last.bias.zero_()
+        entry.sync_target(model)
 
 
 def _latest_checkpoint(ckpt: Path) -> tuple[Path, Path, int] | None:
@@ -326,7 +321,6 @@ def _latest_checkpoint(ckpt: Path) -> tuple[Path, Path, int] | None:
 def train(args: Args) -> dict[str, Any]:
     """Run (or resume) one training part; returns the run summary (also ``run.json``)."""
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from stable_baselines3.common.logger import configure
 
@@ -356,7 +350,8 @@ def train(args: Args) -> dict[str, Any]:
                 "versions": package_versions()}, out / ("config.json" if not args.resume
                                                          else "config_resume.json"))
     venv, VecNormalize = make_train_env(args, env_seed)
-    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+    entry = ALGORITHMS[args.algo]
+    algo_cls = entry.model_class()
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if args.resume else None
     if args.resume and latest is None:
@@ -368,19 +363,19 @@ def train(args: Args) -> dict[str, Any]:
         vn = VecNormalize.load(str(latest[1]), venv)
         model = algo_cls.load(latest[0], env=vn, device="cpu")
         buf = ckpt_dir / f"model_replay_buffer_{latest[2]}_steps.pkl"
-        if args.algo != "ppo" and buf.is_file():
+        if entry.off_policy and buf.is_file():
             model.load_replay_buffer(buf)
     else:
         vn = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0,
                           gamma=args.gamma)
         common = {"learning_rate": args.learning_rate, "gamma": args.gamma, "seed": model_seed,
                   "device": "cpu", "policy_kwargs": policy_kwargs_from_json(pk), "verbose": 0}
-        if args.algo == "ppo":
-            model = PPO("MlpPolicy", vn, n_steps=args.n_steps, batch_size=args.batch_size,
+        if not entry.off_policy:
+            model = algo_cls("MlpPolicy", vn, n_steps=args.n_steps, batch_size=args.batch_size,
                         n_epochs=args.n_epochs, gae_lambda=args.gae_lambda,
                         clip_range=args.clip_range, ent_coef=args.ent_coef, **common)
         else:
-            extra = {"ent_coef": args.sac_ent_coef} if args.algo == "sac" else {}
+            extra = {"ent_coef": args.sac_ent_coef} if entry.entropy_coef else {}
             model = algo_cls("MlpPolicy", vn, buffer_size=args.buffer_size,
                              learning_starts=args.learning_starts, batch_size=args.batch_size,
                              gradient_steps=args.gradient_steps, train_freq=1, tau=args.tau,
@@ -413,12 +408,11 @@ def train(args: Args) -> dict[str, Any]:
         """PPO: freeze the actor (pi layers, action net, log std) until ``actor_warmup``."""
 
         def _params(self):
-            pol = model.policy
-            return [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(),
-                    pol.log_std]
+            return entry.actor_params(model)
 
         def _on_training_start(self) -> None:
-            self.frozen = args.algo == "ppo" and model.num_timesteps < args.actor_warmup
+            self.frozen = entry.actor_params is not None \
+                and model.num_timesteps < args.actor_warmup
             for p in self._params() if self.frozen else ():
                 p.requires_grad_(False)
 
@@ -438,7 +432,7 @@ def train(args: Args) -> dict[str, Any]:
             n = self.num_timesteps
             model.save(ckpt_dir / f"model_{n}_steps.zip")
             vn.save(str(ckpt_dir / f"model_vecnormalize_{n}_steps.pkl"))
-            if args.algo != "ppo":
+            if entry.off_policy:
                 model.save_replay_buffer(ckpt_dir / f"model_replay_buffer_{n}_steps.pkl")
 
         def _on_step(self) -> bool:
