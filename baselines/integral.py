@@ -51,7 +51,7 @@ from baselines.controllers import (
     ControllerError,
     observation_batch,
 )
-from baselines.fdi.ftc import _GS_KEYS, FaultTolerantGap, FTCController
+from baselines.fdi.ftc import GS_KEYS, FaultTolerantGap, FTCController
 from baselines.gains import GAIN_FIELDS, GAIN_UNITS, ClassicalGains, discrete_coefficients
 from baselines.gap_source import GapSource
 from maglev_gym.io import read_json_object
@@ -468,6 +468,6 @@ def integral_ftc_controller(gains: IntegralGains | str | Path = "paper-i",
     """
     if not isinstance(gains, IntegralGains):
         gains = load_integral_gains(gains)
-    gs_kw = {k: kwargs.pop(k) for k in _GS_KEYS if k in kwargs}
+    gs_kw = {k: kwargs.pop(k) for k in GS_KEYS if k in kwargs}
     gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
     return IntegralFTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)

@@ -27,7 +27,7 @@ import numpy as np
 def _gen(episodes: int) -> tuple[float, float]:
     from baselines.fdi import paper_ftc
     from maglev_gym.evaluation.rollout import rollout_vector
-    from training.fdi.data import _write_parquet, fly_chunk
+    from training.fdi.data import fly_chunk, write_parquet
     from training.fdi.episodes import EpisodeConfig, episode_spec
 
     specs = [episode_spec("train", i, EpisodeConfig()) for i in range(episodes)]
@@ -39,8 +39,8 @@ def _gen(episodes: int) -> tuple[float, float]:
     t = time.perf_counter()
     steps, eps = fly_chunk(specs)
     with tempfile.TemporaryDirectory() as d:
-        _write_parquet(steps, Path(d) / "s.parquet")
-        _write_parquet(eps, Path(d) / "e.parquet")
+        write_parquet(steps, Path(d) / "s.parquet")
+        write_parquet(eps, Path(d) / "e.parquet")
     gen = time.perf_counter() - t
     n = steps.num_rows
     return n / gen, n / anchor

@@ -13,6 +13,7 @@ import scipy.linalg
 import scipy.signal
 
 from baselines import analysis as an
+from baselines.analysis import deterministic
 from baselines.controllers import PAPER_GAINS, ClassicalGains
 from maglev_gym.linear import linear_model
 from maglev_gym.sensors import SensorSpec
@@ -77,7 +78,7 @@ def _simulate(cl, b, c, w, d=None):
     """Simulate one design x+ = A x + b w, y = c x (+ d w) with the numba kernel."""
     gap = np.empty((1, w.size))
     y = np.empty((1, w.size))
-    an._simulate_batch(cl.A[:1].copy(), b[None].copy(), c[None].copy(), w, gap, y)
+    deterministic._simulate_batch(cl.A[:1].copy(), b[None].copy(), c[None].copy(), w, gap, y)
     return y[0, 2000:] + (0.0 if d is None else d * w[2000:])
 
 
@@ -228,7 +229,7 @@ def test_deterministic_batch_equals_dlsim():
     det = an.deterministic_batch(DESIGNS[:3], return_traces=True)
     cl = an.closed_loop(DESIGNS[:3])
     t = det["t"]
-    w = an._step_mean_velocity(t, 1e-3, an.DEFAULT_DETERMINISTIC_TRACK)
+    w = deterministic._step_mean_velocity(t, 1e-3, an.DEFAULT_DETERMINISTIC_TRACK)
     for p in range(3):
         C = np.vstack([np.eye(5)[2], cl.C_u[p]])
         _, y, _ = scipy.signal.dlsim((cl.A[p], cl.B_w[p][:, None], C, np.zeros((2, 1)), 1e-3),

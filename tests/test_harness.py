@@ -266,6 +266,20 @@ def test_no_import_cycles():
             visit(n)
 
 
+def test_no_module_imports_another_modules_private_names():
+    """What one module takes from another is public there (no ``from x import _y``)."""
+    found = []
+    for top in ("maglev_gym", "baselines", "training", "benchmarks"):
+        for path in (ROOT / top).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module \
+                        and node.module.split(".")[0] in ("maglev_gym", "baselines", "training"):
+                    found += [f"{path.relative_to(ROOT)}: from {node.module} import {a.name}"
+                              for a in node.names
+                              if a.name.startswith("_") and not a.name.startswith("__")]
+    assert found == []
+
+
 # ------------------------------------------------- per-env scenarios, streaming
 def _close(a, b) -> bool:
     if isinstance(a, float) and isinstance(b, float):

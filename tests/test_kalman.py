@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.analysis import _step_mean_velocity, plant_model
+from baselines.analysis import plant_model
+from baselines.analysis.deterministic import _step_mean_velocity
 from baselines.controllers import ClassicalController, GapSource
 from baselines.kalman import FilterPyKalman, KalmanError, SteadyStateKalman, default_W
 from maglev_gym.params import EMSParams

@@ -13,6 +13,7 @@ import pytest
 
 from baselines import analysis as an
 from baselines.analysis import integral as ai
+from baselines.analysis.frequency import margins_reference
 from baselines.controllers import PAPER_GAINS, ClassicalController
 from baselines.fdi import FaultTolerantGap, FTCController, paper_ftc
 from baselines.gains import ControllerError
@@ -188,8 +189,8 @@ def test_margins_match_python_control(time_):
     for p, x in enumerate(designs):
         g = IntegralGains.from_array(x)
         L_o, L_i = ai.loop_tfs_integral(g, time=time_)
-        pm, wgc, _ = an._margins_reference(L_o, time_, 1e-3)
-        _, wgc_i, _ = an._margins_reference(L_i, time_, 1e-3)
+        pm, wgc, _ = margins_reference(L_o, time_, 1e-3)
+        _, wgc_i, _ = margins_reference(L_i, time_, 1e-3)
         assert m["pm"][p] == pytest.approx(pm, abs=1e-3)
         assert m["outer_wgc"][p] == pytest.approx(wgc, rel=1e-5)
         assert m["inner_wgc"][p] == pytest.approx(wgc_i, rel=1e-5)

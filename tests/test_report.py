@@ -15,6 +15,7 @@ import pytest
 from baselines import report
 from baselines.analysis import Requirements, analyse, check_requirements, noise_rms_batch
 from baselines.controllers import PAPER_GAINS
+from baselines.report.markdown import fmt_num
 from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
 from maglev_gym.evaluation.metrics import window_rms
@@ -89,7 +90,7 @@ def test_linear_column_equals_analyse(run, linear):
                                "(u_noise_rms)", 1.0)):
         row = _row(data, key)
         assert row["linear"] == pytest.approx(linear[key], rel=1e-9)
-        assert _md_row(md, label)[4] == report._num(linear[key] * scale)
+        assert _md_row(md, label)[4] == fmt_num(linear[key] * scale)
     assert data["linear"]["zddot_rms"] == pytest.approx(linear["zddot_rms"], rel=1e-12)
 
 
@@ -181,7 +182,7 @@ def test_helpers():
     assert m == 2.0 and se == pytest.approx(1.0)
     assert math.isnan(report.mean_se([1.0])[1])
     assert math.isnan(report.rel_diff(1.0, 0.0))
-    assert report._num(float("nan")) == "-" and report._num(1234.5) == "1234"
+    assert fmt_num(float("nan")) == "-" and fmt_num(1234.5) == "1234"
     with pytest.raises(report.ReportError):
         report.build_report(seeds=0)
     with pytest.raises(report.ReportError):
@@ -192,7 +193,7 @@ def test_helpers():
 
 # ------------------------------------------------ package: one module per job
 REPORT_MODULES = ["runner", "markdown", "reproduction", "agreement", "fault_tolerance",
-                  "false_alarms", "catalogue", "predict", "provenance", "build", "cli"]
+                  "false_alarms", "catalogue", "predict", "build", "cli"]
 
 
 @pytest.mark.parametrize("module", REPORT_MODULES)

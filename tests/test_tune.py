@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from baselines import analysis as an
+from baselines.analysis import deterministic
 from baselines.controllers import PAPER_GAINS, load_controller
 from baselines.kalman import SteadyStateKalman, default_W
 from baselines.tuning.algorithm import optimise
@@ -152,7 +153,7 @@ def _simulate_full_loop(kp: KalmanProblem, W: np.ndarray, n: int, noise: bool, s
     if noise:
         w = rng.normal(0.0, np.sqrt(kp.q / kp.dt), n)
     else:
-        w = an._step_mean_velocity(np.arange(n) * kp.dt, kp.dt, kp.deterministic_track)
+        w = deterministic._step_mean_velocity(np.arange(n) * kp.dt, kp.dt, kp.deterministic_track)
     u_prev = p.u_o
     for k in range(n):
         ng, nb, ni = (rng.normal(0, [s.gap_noise, s.flux_noise, s.current_noise])
@@ -305,13 +306,16 @@ def test_checkpoint_of_the_former_module_still_loads(tmp_path, cproblem, monkeyp
     from baselines.tuning import algorithm, run
     from baselines.tuning.algorithm import CHECKPOINT
 
-    assert run._SeededSampling is algorithm._SeededSampling
+    assert run._SeededSampling is algorithm._SeededSampling is algorithm.SeededSampling
     x0 = cproblem.x_from_gains(PAPER_GAINS)
     ck = tmp_path / CHECKPOINT
-    with monkeypatch.context() as m:  # pickle the class under its former module
-        m.setattr(algorithm._SeededSampling, "__module__", "baselines.tuning.run")
+    cls = algorithm.SeededSampling
+    try:  # pickle the class under its former module and name
+        cls.__module__, cls.__qualname__ = "baselines.tuning.run", "_SeededSampling"
         optimise(cproblem, 8, 1, seed=0, checkpoint=ck, initial_x=x0)
-    assert b"baselines.tuning.run" in ck.read_bytes()
+    finally:
+        cls.__module__, cls.__qualname__ = "baselines.tuning.algorithm", "SeededSampling"
+    assert b"baselines.tuning.run" in ck.read_bytes() and b"_SeededSampling" in ck.read_bytes()
     resumed = optimise(cproblem, 8, 2, seed=0, checkpoint=ck, resume=True, initial_x=x0)
     straight = optimise(cproblem, 8, 2, seed=0, initial_x=x0)
     assert resumed.resumed_from == 1

@@ -88,11 +88,8 @@ crossovers and bandwidths, batched and the python-control reference:
 :func:`check_requirements`).
 """
 
-# the names of __all__, then (``x as x``) what was importable from here before the
-# split: the constants TWO_PI and INNER_HOLDS, and the private helpers that other
-# modules and the tests use
+# the names of __all__, and the constants TWO_PI and INNER_HOLDS
 from baselines.analysis.closed_loop import ClosedLoop, closed_loop, closed_loop_ss, poles_batch
-from baselines.analysis.closed_loop import _stable as _stable
 from baselines.analysis.common import (
     DEFAULT_DETERMINISTIC_TRACK,
     DEFAULT_STOCHASTIC_TRACK,
@@ -100,19 +97,9 @@ from baselines.analysis.common import (
     AnalysisError,
 )
 from baselines.analysis.common import TWO_PI as TWO_PI
-from baselines.analysis.common import _check_time as _check_time
-from baselines.analysis.deterministic import _deterministic_continuous as _deterministic_continuous
-from baselines.analysis.deterministic import _response_figures as _response_figures
-from baselines.analysis.deterministic import _simulate_batch as _simulate_batch
-from baselines.analysis.deterministic import _step_mean_velocity as _step_mean_velocity
 from baselines.analysis.deterministic import deterministic_batch
 from baselines.analysis.figures import analyse, figures_batch
 from baselines.analysis.frequency import INNER_HOLDS as INNER_HOLDS
-from baselines.analysis.frequency import _bisect as _bisect
-from baselines.analysis.frequency import _crossings as _crossings
-from baselines.analysis.frequency import _Loops as _Loops
-from baselines.analysis.frequency import _margins_from_loop as _margins_from_loop
-from baselines.analysis.frequency import _margins_reference as _margins_reference
 from baselines.analysis.frequency import gain_margins_scan, loop_tfs, margins_batch
 from baselines.analysis.integral import (
     closed_loop_integral,
@@ -132,9 +119,7 @@ from baselines.analysis.lyapunov import (
     stochastic_rms_batch,
 )
 from baselines.analysis.plant import PlantModel, plant_model
-from baselines.analysis.plant import _ss2tf_siso as _ss2tf_siso
 from baselines.analysis.requirements import Requirements, check_requirements
-from baselines.analysis.requirements import _unwrap as _unwrap
 from maglev_gym.track import transition_end
 
 __all__ = [

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analysis.common import _check_time
+from baselines.analysis.common import check_time
 from baselines.analysis.plant import plant_model
 from baselines.controllers import ClassicalGains, continuous_coefficients, discrete_coefficients
 from maglev_gym.params import EMSParams
@@ -43,7 +43,7 @@ def closed_loop(
     method: str = "tustin",
 ) -> ClosedLoop:
     """Batched closed-loop matrices (see :class:`ClosedLoop` and the module docstring)."""
-    _check_time(time)
+    check_time(time)
     p = params or EMSParams()
     pm = plant_model(p, float(dt))
     if time == "discrete":
@@ -114,6 +114,6 @@ def poles_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
     return ev, stable
 
 
-def _stable(cl: ClosedLoop) -> np.ndarray:
+def stable_mask(cl: ClosedLoop) -> np.ndarray:
     ev = np.linalg.eigvals(cl.A)
     return np.abs(ev).max(axis=1) < 1.0 if cl.time == "discrete" else ev.real.max(axis=1) < 0.0

@@ -26,6 +26,6 @@ class AnalysisError(MaglevGymError, ValueError):
     """Bad argument to an analysis function."""
 
 
-def _check_time(time: str) -> None:
+def check_time(time: str) -> None:
     if time not in TIMES:
         raise AnalysisError(f"time {time!r} unknown; allowed: {TIMES}")

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from baselines.analysis.closed_loop import ClosedLoop, _stable, closed_loop
+from baselines.analysis.closed_loop import ClosedLoop, closed_loop, stable_mask
 from baselines.analysis.common import DEFAULT_DETERMINISTIC_TRACK, AnalysisError
 from baselines.controllers import ClassicalGains
 from maglev_gym.evaluation.metrics import settling_instants
@@ -98,7 +98,7 @@ def deterministic_of(cl: ClosedLoop, track: TrackSpec = DEFAULT_DETERMINISTIC_TR
     u = np.empty((P, n))
     _simulate_batch(np.ascontiguousarray(cl.A), np.ascontiguousarray(cl.B_w),
                     np.ascontiguousarray(cl.C_u), w, gap, u)
-    ok = _stable(cl)
+    ok = stable_mask(cl)
     gap[~ok] = np.inf
     u[~ok] = np.inf
     out = _response_figures(t, gap, u, track, settle_frac)
@@ -107,7 +107,7 @@ def deterministic_of(cl: ClosedLoop, track: TrackSpec = DEFAULT_DETERMINISTIC_TR
     return out
 
 
-def _deterministic_continuous(gains: ClassicalGains, params: EMSParams | None, dt: float,
+def deterministic_continuous(gains: ClassicalGains, params: EMSParams | None, dt: float,
                               track: TrackSpec, settle_frac: float, duration: float | None,
                               substeps: int = 10) -> dict[str, float]:
     """Continuous closed loop's response (``control.forced_response`` on a fine grid)."""

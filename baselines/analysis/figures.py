@@ -12,14 +12,14 @@ from baselines.analysis.common import (
     DEFAULT_DETERMINISTIC_TRACK,
     DEFAULT_STOCHASTIC_TRACK,
     TWO_PI,
-    _check_time,
+    check_time,
 )
-from baselines.analysis.deterministic import _deterministic_continuous, deterministic_batch
+from baselines.analysis.deterministic import deterministic_batch, deterministic_continuous
 from baselines.analysis.frequency import (
-    _margins_reference,
     gain_margins_scan,
     loop_tfs,
     margins_batch,
+    margins_reference,
 )
 from baselines.analysis.lyapunov import noise_rms_batch, stochastic_rms_batch
 from baselines.controllers import ClassicalGains, ControllerError, as_gains_array
@@ -71,7 +71,7 @@ def analyse(
     Phase margin from ``control.stability_margins`` on :func:`loop_tfs`, gain
     margins from the closed-loop pole scan :func:`gain_margins_scan`, closed-loop
     -3 dB bandwidth by root finding on python-control's frequency response of
-    ``L/(1+L)`` (:func:`~baselines.analysis.frequency._margins_reference`), RMS
+    ``L/(1+L)`` (:func:`~baselines.analysis.frequency.margins_reference`), RMS
     from ``control.lyap``/``dlyap``,
     deterministic response from the batched simulation (discrete) or
     ``control.forced_response`` (continuous).
@@ -85,7 +85,7 @@ def analyse(
     """
     import control
 
-    _check_time(time)
+    check_time(time)
     if not isinstance(gains, ClassicalGains):
         raise ControllerError(f"analyse takes one ClassicalGains, got {type(gains).__name__}")
     p = params or EMSParams()
@@ -97,8 +97,8 @@ def analyse(
     stable = bool(np.abs(poles).max() < 1 if discrete else poles.real.max() < 0)
     out: dict[str, Any] = {"time": time, "poles": poles, "stable": stable}
     L_o, L_i = loop_tfs(gains, p, dt, time, method, inner_hold)
-    pm, wgc, bw_o = _margins_reference(L_o, time, dt)
-    _, wgc_i, bw_i = _margins_reference(L_i, time, dt)
+    pm, wgc, bw_o = margins_reference(L_o, time, dt)
+    _, wgc_i, bw_i = margins_reference(L_i, time, dt)
     gmr = gain_margins_scan(gains, p, dt, time, method)
     out.update(pm=pm, gm_lower=gmr["gm_lower"], gm_upper=gmr["gm_upper"], outer_wgc=wgc,
                inner_wgc=wgc_i, outer_crossover_hz=wgc / TWO_PI,
@@ -122,5 +122,5 @@ def analyse(
                                   settle_frac=settle_frac)
         out.update({k: float(v[0]) for k, v in det.items()})
     else:
-        out.update(_deterministic_continuous(gains, p, dt, deterministic_track, settle_frac, None))
+        out.update(deterministic_continuous(gains, p, dt, deterministic_track, settle_frac, None))
     return out

@@ -1,11 +1,11 @@
 """Frequency domain: the outer and inner loops, margins, crossovers, bandwidths.
 
-Batched (:class:`_Loops`, :func:`margins_batch`) and the python-control
+Batched (:class:`Loops`, :func:`margins_batch`) and the python-control
 
 __all__ = ["INNER_HOLDS", "margins_batch", "loop_tfs", "gain_margins_scan"]
 
 
-reference for one design (:func:`loop_tfs`, :func:`_margins_reference`,
+reference for one design (:func:`loop_tfs`, :func:`margins_reference`,
 :func:`gain_margins_scan`).
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from baselines.analysis.closed_loop import poles_batch
-from baselines.analysis.common import TWO_PI, AnalysisError, _check_time
+from baselines.analysis.common import TWO_PI, AnalysisError, check_time
 from baselines.analysis.plant import plant_model
 from baselines.controllers import (
     ClassicalGains,
@@ -31,12 +31,12 @@ from maglev_gym.params import EMSParams
 INNER_HOLDS = ("open", "closed", "gap_fixed")
 
 
-class _Loops:
+class Loops:
     """Vectorised evaluation of the loop transfer functions at arbitrary points."""
 
     def __init__(self, gains: Any, params: EMSParams | None, dt: float, time: str, method: str,
                  inner_hold: str) -> None:
-        _check_time(time)
+        check_time(time)
         if inner_hold not in INNER_HOLDS:
             raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
         pm = plant_model(params or EMSParams(), float(dt))
@@ -185,13 +185,13 @@ def margins_batch(
         such frequency, ``pm`` ``inf`` where there is no gain crossover.
     """
     _, stable = poles_batch(gains, params, dt, time, method)
-    return margins_of(_Loops(gains, params, dt, time, method, inner_hold), stable, dt, time,
+    return margins_of(Loops(gains, params, dt, time, method, inner_hold), stable, dt, time,
                       n_freq, w_min, w_max)
 
 
-def margins_of(loops: _Loops, stable: np.ndarray, dt: float, time: str, n_freq: int = 600,
+def margins_of(loops: Loops, stable: np.ndarray, dt: float, time: str, n_freq: int = 600,
                w_min: float = 1e-2, w_max: float | None = None) -> dict[str, np.ndarray]:
-    """:func:`margins_batch` of built loops (any outer controller's :class:`_Loops`) and
+    """:func:`margins_batch` of built loops (any outer controller's :class:`Loops`) and
     their closed-loop stability flags."""
     P = loops.c["a_A"].shape[0]
     if w_max is None:
@@ -229,10 +229,10 @@ def loop_tfs(gains: ClassicalGains, params: EMSParams | None = None, dt: float =
     python-control's state-space algebra (well conditioned; the discrete
     polynomial form of ``L_o`` has poles clustered at ``z = 1`` and is not).
     """
-    _check_time(time)
+    check_time(time)
     if inner_hold not in INNER_HOLDS:
         raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
-    plant, fixed = _plant_blocks(params, dt, time)
+    plant, fixed = plant_blocks(params, dt, time)
     if time == "discrete":
         pa, pi = pa_tf(gains, dt, method), pi_tf(gains, dt, method)
     else:
@@ -240,7 +240,7 @@ def loop_tfs(gains: ClassicalGains, params: EMSParams | None = None, dt: float =
     return loops_of_blocks(plant, fixed, pa, pi, inner_hold)
 
 
-def _plant_blocks(params: EMSParams | None, dt: float, time: str):
+def plant_blocks(params: EMSParams | None, dt: float, time: str):
     """The plant ``u -> [i, b, gap]`` and the gap-fixed coil ``u -> b`` (python-control,
     ZOH at ``dt`` in discrete time)."""
     import control
@@ -280,7 +280,7 @@ def loops_of_blocks(plant, fixed, outer, pi, inner_hold: str = "open"):
     return L_o, L_i
 
 
-def _margins_reference(L, time: str, dt: float) -> tuple[float, float, float]:
+def margins_reference(L, time: str, dt: float) -> tuple[float, float, float]:
     """``(pm, wgc, bw3db)`` of a loop with python-control.
 
     Continuous: ``control.stability_margins`` (polynomial method). Discrete: on

@@ -21,20 +21,20 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analysis.closed_loop import ClosedLoop, _stable
+from baselines.analysis.closed_loop import ClosedLoop, stable_mask
 from baselines.analysis.common import (
     DEFAULT_DETERMINISTIC_TRACK,
     DEFAULT_STOCHASTIC_TRACK,
     AnalysisError,
-    _check_time,
+    check_time,
 )
 from baselines.analysis.deterministic import deterministic_of
 from baselines.analysis.frequency import (
     INNER_HOLDS,
-    _Loops,
-    _plant_blocks,
+    Loops,
     loops_of_blocks,
     margins_of,
+    plant_blocks,
 )
 from baselines.analysis.lyapunov import sensor_noise_rms_of
 from baselines.analysis.plant import plant_model
@@ -65,7 +65,7 @@ def closed_loop_integral(gains: Any, params: EMSParams | None = None, dt: float 
     As :func:`~baselines.analysis.closed_loop.closed_loop`: ``X' = A X + B_w zt_dot +
     B_n n``, ``u - u_o = C_u X + D_n n``, noise ``n = [n_gap, n_flux]``.
     """
-    _check_time(time)
+    check_time(time)
     p = params or EMSParams()
     pm = plant_model(p, float(dt))
     if time == "discrete":
@@ -130,7 +130,7 @@ def poles_integral_batch(gains: Any, params: EMSParams | None = None, dt: float 
                          ) -> tuple[np.ndarray, np.ndarray]:
     """Closed-loop poles ``(P, 6)`` and stability flags ``(P,)``."""
     cl = closed_loop_integral(gains, params, dt, time, method)
-    return np.linalg.eigvals(cl.A), _stable(cl)
+    return np.linalg.eigvals(cl.A), stable_mask(cl)
 
 
 def stochastic_rms_integral_batch(gains: Any, params: EMSParams | None = None, dt: float = 1e-3,
@@ -151,7 +151,7 @@ def sensor_noise_rms_integral_batch(gains: Any, params: EMSParams | None = None,
                                track)
 
 
-class _IntegralLoops(_Loops):
+class _IntegralLoops(Loops):
     """The loops with ``PA + G_I/s`` as the outer controller."""
 
     def __init__(self, gains: Any, params: EMSParams | None, dt: float, time: str, method: str,
@@ -221,10 +221,10 @@ def loop_tfs_integral(gains: IntegralGains, params: EMSParams | None = None, dt:
     from baselines.gains import pi_tf
     from baselines.integral import integral_tf
 
-    _check_time(time)
+    check_time(time)
     if inner_hold not in INNER_HOLDS:
         raise AnalysisError(f"inner_hold {inner_hold!r} unknown; allowed: {INNER_HOLDS}")
-    plant, fixed = _plant_blocks(params, dt, time)
+    plant, fixed = plant_blocks(params, dt, time)
     if time == "discrete":
         outer, pi = integral_tf(gains, dt, method), pi_tf(gains.cascade, dt, method)
     else:

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analysis.closed_loop import ClosedLoop, _stable, closed_loop
+from baselines.analysis.closed_loop import ClosedLoop, closed_loop, stable_mask
 from baselines.analysis.common import DEFAULT_STOCHASTIC_TRACK
 from maglev_gym.params import EMSParams
 from maglev_gym.sensors import SensorSpec
@@ -63,7 +63,7 @@ def stochastic_rms_batch(
     w = q / dt if discrete else q
     Q = w * cl.B_w[:, :, None] * cl.B_w[:, None, :]
     X = lyap_batch(cl.A, Q, discrete)
-    ok = _stable(cl)
+    ok = stable_mask(cl)
     out = {
         "zddot_rms": np.einsum("i,pij,j->p", cl.c_acc, X, cl.c_acc),
         "i_rms": X[:, 0, 0],
@@ -121,7 +121,7 @@ def sensor_noise_rms_of(cl: ClosedLoop, sensors: SensorSpec | None = None,
         "u_rms": (np.einsum("pi,pij,pj->p", cl.C_u, X, cl.C_u)
                   + np.einsum("pa,ab,pb->p", cl.D_n, S, cl.D_n)),
     }
-    ok = _stable(cl)
+    ok = stable_mask(cl)
     return {k: np.where(ok, np.sqrt(np.abs(v)), np.inf) for k, v in var.items()}
 
 

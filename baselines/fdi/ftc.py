@@ -346,7 +346,7 @@ class FTCController(ClassicalController):
         return self.fdi.signals(self.gap_source_state(state))
 
 
-_GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
+GS_KEYS: tuple[str, ...] = ("isolate_flux_current", "suspect_exclusion", "b_min", "gap_clip",
                              "kalman", "sensors", "r_learn", "r_tau", "external_isolation")
 """Keyword arguments of :func:`ftc_controller` that go to :class:`FaultTolerantGap`."""
 
@@ -391,7 +391,7 @@ def ftc_controller(gains: ClassicalGains | str | Path, params: EMSParams | None 
                 f"{type(gains).__name__}"
             )
         gains = load_gains(gains)
-    gs_kw = {k: kwargs.pop(k) for k in _GS_KEYS if k in kwargs}
+    gs_kw = {k: kwargs.pop(k) for k in GS_KEYS if k in kwargs}
     gs = FaultTolerantGap(params, dt, thresholds=thresholds, **gs_kw)
     return FTCController(gains, params=params, dt=dt, gap_source=gs, **kwargs)
 

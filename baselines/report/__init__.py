@@ -75,8 +75,7 @@ the cached :class:`Runner`, :func:`mean_se`, :func:`rel_diff`),
 section (:mod:`~baselines.report.reproduction`,
 :mod:`~baselines.report.agreement`, :mod:`~baselines.report.fault_tolerance`,
 :mod:`~baselines.report.false_alarms`, :mod:`~baselines.report.catalogue`,
-:mod:`~baselines.report.predict`), :mod:`~baselines.report.provenance` (date,
-commit, versions, platform), :mod:`~baselines.report.build`
+:mod:`~baselines.report.predict`), :mod:`~baselines.report.build`
 (:func:`build_report`) and :mod:`~baselines.report.cli` (:func:`main`, run by
 ``python -m baselines.report``).
 """
@@ -85,9 +84,7 @@ from baselines.report.agreement import linear_sensor_noise_rms
 from baselines.report.build import build_report
 from baselines.report.cli import main
 from baselines.report.fault_tolerance import FAILURE_SCENARIOS, max_deviation_after_onset
-from baselines.report.markdown import _num as _num
 from baselines.report.predict import predict_cost
-from baselines.report.provenance import provenance
 from baselines.report.reproduction import SOURCE_FIGURES
 from baselines.report.runner import (
     CONTROLLERS,
@@ -121,7 +118,6 @@ __all__ = [
     "rel_diff",
     "max_deviation_after_onset",
     "predict_cost",
-    "provenance",
     "build_report",
     "main",
 ]

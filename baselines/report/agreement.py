@@ -9,7 +9,7 @@ import numpy as np
 
 from baselines.analysis import sensor_noise_rms_batch
 from baselines.controllers import PAPER_GAINS, ClassicalGains
-from baselines.report.markdown import _SCALE, _UNITS, _num, _pct, _pm, _table
+from baselines.report.markdown import SCALE, UNITS, fmt_num, fmt_pct, fmt_pm, md_table
 from baselines.report.runner import DT, NO_TRACK, STOCHASTIC_KEYS, Runner, mean_se, rel_diff
 from maglev_gym.evaluation.evaluate import NOISELESS
 from maglev_gym.evaluation.metrics import TRANSIENT
@@ -38,7 +38,7 @@ def linear_sensor_noise_rms(gains: ClassicalGains = PAPER_GAINS,
             "gap_rms": float(f["gap_rms"][0]), "u_noise_rms": float(f["u_rms"][0])}
 
 
-def _agreement(runner: Runner, seeds: list[int], linear: dict[str, Any],
+def agreement_rows(runner: Runner, seeds: list[int], linear: dict[str, Any],
                lin_noise: dict[str, float]) -> list[dict[str, Any]]:
     rough, _ = runner.run("paper", "nominal-rough", seeds)
     rough_q, _ = runner.run("paper", "nominal-rough", seeds, NOISELESS)
@@ -63,15 +63,15 @@ def _agreement(runner: Runner, seeds: list[int], linear: dict[str, Any],
     return rows
 
 
-def _format_agreement(rows: list[dict[str, Any]], linear_includes_noise: bool) -> str:
+def format_agreement(rows: list[dict[str, Any]], linear_includes_noise: bool) -> str:
     head = ["figure", "unit", "input", "linear (discrete Lyapunov)",
             "nonlinear (mean ± s.e.)", "rel. diff", "diff / s.e."]
     body = []
     for r in rows:
-        sc = _SCALE.get(r["figure"], 1.0)
-        body.append([r["figure"], _UNITS[r["figure"]], r["input"], _num(r["linear"] * sc, 4),
-                     _pm(r["nonlinear_mean"] * sc, r["nonlinear_se"] * sc, 4),
-                     _pct(r["rel_diff"]), _num(r["diff_in_se"], 2)])
+        sc = SCALE.get(r["figure"], 1.0)
+        body.append([r["figure"], UNITS[r["figure"]], r["input"], fmt_num(r["linear"] * sc, 4),
+                     fmt_pm(r["nonlinear_mean"] * sc, r["nonlinear_se"] * sc, 4),
+                     fmt_pct(r["rel_diff"]), fmt_num(r["diff_in_se"], 2)])
     by = {(r["figure"], r["input"]): r for r in rows}
     sentences = []
     for key in STOCHASTIC_KEYS:
@@ -86,18 +86,18 @@ def _format_agreement(rows: list[dict[str, Any]], linear_includes_noise: bool) -
                    "candidates: the nonlinear magnet (force ~ (I/G)^2, flux ~ I/G) and the "
                    "per-episode estimator (the mean of per-episode RMS is biased low by "
                    "Jensen's inequality; pooled RMS over all episodes "
-                   f"{_num(a['nonlinear_pooled'] * _SCALE.get(key, 1.0), 4)})")
+                   f"{fmt_num(a['nonlinear_pooled'] * SCALE.get(key, 1.0), 4)})")
         else:
             why = "(standard error not available with one seed)"
         add = math.hypot(a["nonlinear_mean"], n["nonlinear_mean"])
         sentences.append(
-            f"- `{key}`: rail only, nonlinear vs linear {_pct(a['rel_diff'])} ({why}). With "
+            f"- `{key}`: rail only, nonlinear vs linear {fmt_pct(a['rel_diff'])} ({why}). With "
             "sensor noise on the nonlinear figure changes by "
-            f"{_pct(rel_diff(c['nonlinear_mean'], a['nonlinear_mean']))} (linear: "
-            f"{_pct(rel_diff(c['linear'], a['linear']))}; different realisations, since "
+            f"{fmt_pct(rel_diff(c['nonlinear_mean'], a['nonlinear_mean']))} (linear: "
+            f"{fmt_pct(rel_diff(c['linear'], a['linear']))}; different realisations, since "
             "the noise changes the loop); root-sum-square of the two separate nonlinear runs "
-            f"{_num(add * _SCALE.get(key, 1.0), 4)} vs the combined run "
-            f"{_num(c['nonlinear_mean'] * _SCALE.get(key, 1.0), 4)} (independent inputs add "
+            f"{fmt_num(add * SCALE.get(key, 1.0), 4)} vs the combined run "
+            f"{fmt_num(c['nonlinear_mean'] * SCALE.get(key, 1.0), 4)} (independent inputs add "
             "in variance).")
     n_seeds = rows[0]["n_seeds"]
     lines = [
@@ -115,7 +115,7 @@ def _format_agreement(rows: list[dict[str, Any]], linear_includes_noise: bool) -
         f"{TRANSIENT:g} s ± its standard error (std/sqrt(n)); rel. diff = "
         "(nonlinear - linear) / linear.",
         "",
-        _table(head, body, "lllrrrr"),
+        md_table(head, body, "lllrrrr"),
         "",
         "What remains (generated):",
         "",

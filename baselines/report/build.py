@@ -12,13 +12,12 @@ import numpy as np
 
 from baselines.analysis import Requirements, analyse
 from baselines.controllers import PAPER_GAINS
-from baselines.report.agreement import _agreement, _format_agreement, linear_sensor_noise_rms
-from baselines.report.catalogue import _catalogue, _format_catalogue
-from baselines.report.false_alarms import _false_alarms
-from baselines.report.fault_tolerance import _fault_tolerance, _format_fault_tolerance
-from baselines.report.predict import _format_predict, predict_cost
-from baselines.report.provenance import provenance
-from baselines.report.reproduction import _format_reproduction, _reproduction
+from baselines.report.agreement import agreement_rows, format_agreement, linear_sensor_noise_rms
+from baselines.report.catalogue import catalogue_rows, format_catalogue
+from baselines.report.false_alarms import false_alarm_figures
+from baselines.report.fault_tolerance import fault_tolerance_rows, format_fault_tolerance
+from baselines.report.predict import format_predict, predict_cost
+from baselines.report.reproduction import format_reproduction, reproduction_rows
 from baselines.report.runner import (
     CONTROLLERS,
     DEFAULT_FA_SEEDS,
@@ -27,10 +26,11 @@ from baselines.report.runner import (
     FA_SEED_OFFSET,
     ReportError,
     Runner,
-    _log,
+    log_progress,
 )
 from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.metrics import TRANSIENT
+from maglev_gym.provenance import DEFAULT_PACKAGES, provenance
 from maglev_gym.scenarios import ScenarioError, get_scenario, list_scenarios
 from maglev_gym.sensors import SensorSpec
 from maglev_gym.track import TrackSpec
@@ -51,7 +51,7 @@ def _jsonable_linear(lin: dict[str, Any]) -> dict[str, Any]:
 def build_report(seeds: int = DEFAULT_SEEDS, fa_seeds: int = DEFAULT_FA_SEEDS,
                  scenarios: Sequence[str] | None = None, vector: bool = False,
                  transient: float = TRANSIENT, predict_calls: int = 2000,
-                 predict_repeats: int = 7, log: Callable[[str], None] = _log
+                 predict_repeats: int = 7, log: Callable[[str], None] = log_progress
                  ) -> tuple[str, dict[str, Any]]:
     """Compute every table (package docstring).
 
@@ -98,15 +98,15 @@ def build_report(seeds: int = DEFAULT_SEEDS, fa_seeds: int = DEFAULT_FA_SEEDS,
     requirements = Requirements()
 
     log("[1/5] reproduction runs")
-    repro, repro_extra = _reproduction(runner, seed_list, linear, requirements)
+    repro, repro_extra = reproduction_rows(runner, seed_list, linear, requirements)
     log("[2/5] stochastic agreement")
-    agree = _agreement(runner, seed_list, linear, lin_noise)
+    agree = agreement_rows(runner, seed_list, linear, lin_noise)
     log("[3/5] fault tolerance")
-    ft = _fault_tolerance(runner, seed_list)
+    ft = fault_tolerance_rows(runner, seed_list)
     log(f"[3/5] false alarms ({fa_seeds} fresh seeds per track)")
-    fa = _false_alarms(runner, fa_list)
+    fa = false_alarm_figures(runner, fa_list)
     log(f"[4/5] catalogue ({len(scen)} scenarios x {len(CONTROLLERS)} controllers)")
-    cat = _catalogue(runner, scen, seed_list)
+    cat = catalogue_rows(runner, scen, seed_list)
     log("[5/5] predict() cost")
     cost = []
     for ctrl in CONTROLLERS:
@@ -121,11 +121,11 @@ def build_report(seeds: int = DEFAULT_SEEDS, fa_seeds: int = DEFAULT_FA_SEEDS,
         f"{', vector env' if vector else ''}); every number below is computed by the code, "
         "none typed by hand. Run configuration (seeds, versions, date, commit) in the "
         "JSON's `config`.",
-        _format_reproduction(repro, repro_extra, linear, linear_cont, seeds, half_q),
-        _format_agreement(agree, linear_includes_noise=False),
-        _format_fault_tolerance(ft, fa),
-        _format_catalogue(cat),
-        _format_predict(cost),
+        format_reproduction(repro, repro_extra, linear, linear_cont, seeds, half_q),
+        format_agreement(agree, linear_includes_noise=False),
+        format_fault_tolerance(ft, fa),
+        format_catalogue(cat),
+        format_predict(cost),
     ]) + "\n"
     config = {
         "seeds": seed_list[:1] + seed_list[-1:], "n_seeds": seeds,
@@ -133,7 +133,7 @@ def build_report(seeds: int = DEFAULT_SEEDS, fa_seeds: int = DEFAULT_FA_SEEDS,
         "scenarios": scen, "controllers": list(CONTROLLERS), "vector": vector,
         "transient": transient, "dt": DT, "gains": PAPER_GAINS.to_dict(),
         "requirements": requirements.to_dict(), "sensors": SensorSpec().to_dict(),
-        **provenance(),
+        **provenance((*DEFAULT_PACKAGES, "control")),
         "argv": sys.argv, "n_runs": runner.n_runs,
         "compute_s": time.perf_counter() - t_start,
     }

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from baselines.report.markdown import _num, _table
+from baselines.report.markdown import fmt_num, md_table
 from baselines.report.runner import CONTROLLERS, Runner
 
 _CAT_KEYS: tuple[tuple[str, str, float], ...] = (
@@ -15,7 +15,7 @@ _CAT_KEYS: tuple[tuple[str, str, float], ...] = (
 )
 
 
-def _catalogue(runner: Runner, scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
+def catalogue_rows(runner: Runner, scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
     out = []
     for i, sc in enumerate(scenarios):
         runner.log(f"[catalogue {i + 1}/{len(scenarios)}] {sc}")
@@ -24,7 +24,7 @@ def _catalogue(runner: Runner, scenarios: list[str], seeds: list[int]) -> list[d
     return out
 
 
-def _format_catalogue(results: list[dict[str, Any]]) -> str:
+def format_catalogue(results: list[dict[str, Any]]) -> str:
     head = ["scenario", "controller"] + [h for _, h, _ in _CAT_KEYS]
     body = []
     for r in results:
@@ -35,7 +35,7 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
             if key in ("survived", "isolation_correct"):
                 cells.append("-" if v is None else f"{v:.2f}")
             else:
-                cells.append(_num(None if v is None else v * sc))
+                cells.append(fmt_num(None if v is None else v * sc))
         body.append(cells)
     n = results[0]["metrics"]["n_seeds"] if results else 0
     lines = [
@@ -49,7 +49,7 @@ def _format_catalogue(results: list[dict[str, Any]]) -> str:
         "calibration seeds, so their false-alarm figures are in-sample (see table 3 for "
         "fresh seeds).",
         "",
-        _table(head, body, "ll" + "r" * len(_CAT_KEYS)),
+        md_table(head, body, "ll" + "r" * len(_CAT_KEYS)),
     ]
     return "\n".join(lines)
 

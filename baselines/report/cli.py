@@ -15,7 +15,7 @@ from baselines.report.runner import (
     DEFAULT_SEEDS,
     FA_SEED_OFFSET,
     ReportError,
-    _log,
+    log_progress,
 )
 from maglev_gym.evaluation.metrics import TRANSIENT
 from maglev_gym.io import atomic_write_text, write_json
@@ -82,5 +82,5 @@ def main(argv: Sequence[str] | None = None) -> tuple[str, dict[str, Any]]:
               "date, commit) is under its \"config\" key")
     else:
         print("(no --json: the run's configuration is recorded only in the JSON output)")
-    _log(f"report done in {time.perf_counter() - t0:.1f} s")
+    log_progress(f"report done in {time.perf_counter() - t0:.1f} s")
     return md, data

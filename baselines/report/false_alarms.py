@@ -6,11 +6,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from baselines.report.markdown import _num, _table
+from baselines.report.markdown import fmt_num, md_table
 from baselines.report.runner import NOMINAL_BOTH, Runner
 
 
-def _false_alarms(runner: Runner, fa_seeds: list[int]) -> dict[str, Any]:
+def false_alarm_figures(runner: Runner, fa_seeds: list[int]) -> dict[str, Any]:
     tracks = []
     for sc in ("nominal-rough", "nominal-gradient", NOMINAL_BOTH):
         res, _ = runner.run("paper-ftc", sc, fa_seeds)
@@ -28,27 +28,27 @@ def _false_alarms(runner: Runner, fa_seeds: list[int]) -> dict[str, Any]:
             "alarms_per_hour": alarms / seconds * 3600.0 if seconds else math.nan}
 
 
-def _format_false_alarms(fa: dict[str, Any]) -> list[str]:
+def format_false_alarms(fa: dict[str, Any]) -> list[str]:
     """The false-alarm lines of table 3 (after the fault table, without a heading)."""
-    fa_body = [[f"`{t['scenario']}`", str(t["n_seeds"]), _num(t["episode_seconds"], 4),
+    fa_body = [[f"`{t['scenario']}`", str(t["n_seeds"]), fmt_num(t["episode_seconds"], 4),
                 str(t["alarms"]), str(t["episodes_with_alarm"]), str(t["isolations"])]
                for t in fa["tracks"]]
     fa_body.append(["**total**", str(sum(t["n_seeds"] for t in fa["tracks"])),
-                    _num(fa["episode_seconds"], 4), str(fa["alarms"]),
+                    fmt_num(fa["episode_seconds"], 4), str(fa["alarms"]),
                     str(sum(t["episodes_with_alarm"] for t in fa["tracks"])),
                     str(sum(t["isolations"] for t in fa["tracks"]))])
-    rate = (f"0 alarms in {_num(fa['episode_seconds'], 4)} episode-seconds; the resolution of "
-            f"this check is one alarm in that time, {_num(3600.0 / fa['episode_seconds'], 3)} "
+    rate = (f"0 alarms in {fmt_num(fa['episode_seconds'], 4)} episode-seconds; the resolution of "
+            f"this check is one alarm in that time, {fmt_num(3600.0 / fa['episode_seconds'], 3)} "
             "per hour of operation" if fa["alarms"] == 0 else
-            f"{fa['alarms']} alarms in {_num(fa['episode_seconds'], 4)} episode-seconds, "
-            f"{_num(fa['alarms_per_hour'], 3)} per hour of operation")
+            f"{fa['alarms']} alarms in {fmt_num(fa['episode_seconds'], 4)} episode-seconds, "
+            f"{fmt_num(fa['alarms_per_hour'], 3)} per hour of operation")
     return [
         f"False alarms of `paper-ftc` on fault-free runs, fresh seeds {fa['seeds'][0]}.."
         f"{fa['seeds'][1]} (the thresholds were calibrated on seeds 0-127 and validated on "
         "100000-100127 by `baselines.calibrate_fdi`); an alarm = a rising edge of the "
         "latched alarm, isolations = episodes ending with a sensor isolated:",
         "",
-        _table(["track", "episodes", "episode-seconds", "alarms", "episodes with alarm",
+        md_table(["track", "episodes", "episode-seconds", "alarms", "episodes with alarm",
                 "isolations"], fa_body),
         "",
         f"Total: {rate}.",

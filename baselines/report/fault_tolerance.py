@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from baselines.report.false_alarms import _format_false_alarms
-from baselines.report.markdown import _num, _table
+from baselines.report.false_alarms import format_false_alarms
+from baselines.report.markdown import fmt_num, md_table
 from baselines.report.runner import CONTROLLERS, ReportError, Runner
 from maglev_gym.evaluation import EpisodeRecord
 
@@ -39,7 +39,7 @@ def max_deviation_after_onset(faulty: EpisodeRecord, fault_free: EpisodeRecord) 
     return float(np.max(np.abs(faulty.gap[:n][mask] - fault_free.gap[:n][mask])))
 
 
-def _fault_tolerance(runner: Runner, seeds: list[int]) -> list[dict[str, Any]]:
+def fault_tolerance_rows(runner: Runner, seeds: list[int]) -> list[dict[str, Any]]:
     rows = []
     for sc_fault, sc_free in FAILURE_SCENARIOS.items():
         for ctrl in CONTROLLERS:
@@ -67,7 +67,7 @@ def _fault_tolerance(runner: Runner, seeds: list[int]) -> list[dict[str, Any]]:
     return rows
 
 
-def _format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> str:
+def format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> str:
     head = ["scenario", "controller", "survived", "detection delay [ms] mean (min-max)",
             "isolation correct", "max abs(G - G_fault-free) after onset [mm] mean (max)",
             "outcomes"]
@@ -76,17 +76,18 @@ def _format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> s
         if r["isolation_correct"] is None:
             delay, iso = "- (no FDI)", "-"
         elif r["detected"] == 0:
-            delay, iso = "missed", _num(r["isolation_correct"], 2)
+            delay, iso = "missed", fmt_num(r["isolation_correct"], 2)
         else:
-            delay = (f"{_num(r['detection_delay_mean'] * 1e3)} "
-                     f"({_num(r['detection_delay_min'] * 1e3)}-"
-                     f"{_num(r['detection_delay_max'] * 1e3)})")
+            delay = (f"{fmt_num(r['detection_delay_mean'] * 1e3)} "
+                     f"({fmt_num(r['detection_delay_min'] * 1e3)}-"
+                     f"{fmt_num(r['detection_delay_max'] * 1e3)})")
             if r["detected"] < r["n_seeds"]:
                 delay += f", {r['n_seeds'] - r['detected']} missed"
             iso = f"{r['isolation_correct']:.2f}"
         out = ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))
         body.append([f"`{r['scenario']}`", r["controller"], f"{r['survived']:.2f}", delay, iso,
-                     f"{_num(r['max_dev_mean'] * 1e3)} ({_num(r['max_dev_max'] * 1e3)})", out])
+                     f"{fmt_num(r['max_dev_mean'] * 1e3)} "
+                     f"({fmt_num(r['max_dev_max'] * 1e3)})", out])
     n = rows[0]["n_seeds"]
     lines = [
         "### 3. Fault tolerance: the source's gap-sensor failure (spec section 10)",
@@ -99,8 +100,8 @@ def _format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> s
         "fault-free scenario with the same track and seed (identical rail and sensor noise "
         "up to the onset); for a lost suspension it stops at the termination.",
         "",
-        _table(head, body, "llrrrrl"),
+        md_table(head, body, "llrrrrl"),
         "",
-        *_format_false_alarms(fa),
+        *format_false_alarms(fa),
     ]
     return "\n".join(lines)

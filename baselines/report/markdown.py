@@ -6,13 +6,13 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-_UNITS = {"zddot_rms": "m/s^2", "i_rms": "A", "gap_rms": "mm", "gap_peak": "mm",
+UNITS = {"zddot_rms": "m/s^2", "i_rms": "A", "gap_rms": "mm", "gap_peak": "mm",
           "u_peak": "V", "settling_time": "s", "u_noise_rms": "V", "pm": "deg",
           "inner_crossover_hz": "Hz", "outer_crossover_hz": "Hz"}
-_SCALE = {"gap_rms": 1e3, "gap_peak": 1e3}
+SCALE = {"gap_rms": 1e3, "gap_peak": 1e3}
 
 
-def _num(x: Any, digits: int = 3) -> str:
+def fmt_num(x: Any, digits: int = 3) -> str:
     if x is None:
         return "-"
     x = float(x)
@@ -25,17 +25,17 @@ def _num(x: Any, digits: int = 3) -> str:
     return f"{x:.{digits}g}" if abs(x) < 10 ** digits else f"{x:.0f}"
 
 
-def _pm(mean: float, se: float, digits: int = 3) -> str:
+def fmt_pm(mean: float, se: float, digits: int = 3) -> str:
     if not math.isfinite(se):
-        return _num(mean, digits)
-    return f"{_num(mean, digits)} ± {_num(se, 2)}"
+        return fmt_num(mean, digits)
+    return f"{fmt_num(mean, digits)} ± {fmt_num(se, 2)}"
 
 
-def _pct(x: float) -> str:
+def fmt_pct(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{100 * x:+.1f} %"
 
 
-def _table(head: Sequence[str], rows: Sequence[Sequence[str]], align: str = "") -> str:
+def md_table(head: Sequence[str], rows: Sequence[Sequence[str]], align: str = "") -> str:
     align = align or "l" + "r" * (len(head) - 1)
     sep = ["---:" if a == "r" else ":---:" if a == "c" else "---" for a in align]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join(sep) + " |"]
@@ -43,7 +43,7 @@ def _table(head: Sequence[str], rows: Sequence[Sequence[str]], align: str = "") 
     return "\n".join(lines)
 
 
-def _limit_text(limit: Any, scale: float = 1.0) -> str:
+def limit_text(limit: Any, scale: float = 1.0) -> str:
     if isinstance(limit, tuple):
-        return f"{_num(limit[0] * scale)} - {_num(limit[1] * scale)}"
-    return f"< {_num(limit * scale)}"
+        return f"{fmt_num(limit[0] * scale)} - {fmt_num(limit[1] * scale)}"
+    return f"< {fmt_num(limit * scale)}"

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.report.markdown import _num, _table
+from baselines.report.markdown import fmt_num, md_table
 from baselines.report.runner import DT, ReportError
 from maglev_gym.scenarios import get_scenario
 
@@ -70,8 +70,8 @@ def predict_cost(policy: Any, calls: int = 2000, repeats: int = 7,
             "us_per_call_repeats": times, "calls": calls, "repeats": repeats}
 
 
-def _format_predict(rows: list[dict[str, Any]]) -> str:
-    body = [[r["controller"], _num(r["us_per_call_median"]), _num(r["us_per_call_min"]),
+def format_predict(rows: list[dict[str, Any]]) -> str:
+    body = [[r["controller"], fmt_num(r["us_per_call_median"]), fmt_num(r["us_per_call_min"]),
              f"{r['repeats']} x {r['calls']}"] for r in rows]
     return "\n".join([
         "### 5. predict() cost",
@@ -80,6 +80,6 @@ def _format_predict(rows: list[dict[str, Any]]) -> str:
         "(`obs` shape `(1, 3)`), replaying recorded observations; median and minimum over "
         "the repeats, on the machine of this run (see the JSON's `config.platform`).",
         "",
-        _table(["controller", "us/call (median)", "us/call (min)", "repeats x calls"], body),
+        md_table(["controller", "us/call (median)", "us/call (min)", "repeats x calls"], body),
     ])
 

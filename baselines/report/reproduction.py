@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from baselines.analysis import Requirements, check_requirements
-from baselines.report.markdown import _SCALE, _UNITS, _limit_text, _num, _table
+from baselines.report.markdown import SCALE, UNITS, fmt_num, limit_text, md_table
 from baselines.report.runner import (
     DETERMINISTIC_KEYS,
     DT,
@@ -47,7 +47,7 @@ _REQ_ROWS: tuple[tuple[str, str, str, str], ...] = (
 )
 
 
-def _reproduction(runner: Runner, seeds: list[int], linear: dict[str, Any],
+def reproduction_rows(runner: Runner, seeds: list[int], linear: dict[str, Any],
                   requirements: Requirements) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Rows of table 1 and the figures they were judged on."""
     rough, _ = runner.run("paper", "nominal-rough", seeds, keep=True)  # kept for table 3
@@ -77,7 +77,7 @@ def _reproduction(runner: Runner, seeds: list[int], linear: dict[str, Any],
         value, limit, met = verdict[req]
         src = SOURCE_FIGURES.get(key)
         rows.append({
-            "requirement": req, "key": key, "quantity": label, "unit": _UNITS[key],
+            "requirement": req, "key": key, "quantity": label, "unit": UNITS[key],
             "limit": limit, "source": src[0] if src else None,
             "source_text": src[1] if src else "-",
             "linear": linear[key], "nonlinear": nl.get(key), "nonlinear_noiseless": nl_q.get(key),
@@ -88,7 +88,7 @@ def _reproduction(runner: Runner, seeds: list[int], linear: dict[str, Any],
                        ("u_noise_rms", "RMS control voltage from sensor noise (u_noise_rms)")):
         src = SOURCE_FIGURES[key]
         rows.append({
-            "requirement": None, "key": key, "quantity": label, "unit": _UNITS[key],
+            "requirement": None, "key": key, "quantity": label, "unit": UNITS[key],
             "limit": None, "source": src[0], "source_text": src[1], "linear": linear[key],
             "nonlinear": nl[key], "nonlinear_noiseless": nl_q.get(key) if key == "i_rms"
             else None, "basis": None, "value_judged": None, "met": None,
@@ -100,7 +100,7 @@ def _reproduction(runner: Runner, seeds: list[int], linear: dict[str, Any],
     return rows, extra
 
 
-def _format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
+def format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
                          linear: dict[str, Any], linear_cont: dict[str, Any],
                          n_seeds: int, half_q: dict[str, float]) -> str:
     head = ["quantity", "unit", "limit", "source", "ours: linear (discrete, 1 ms)",
@@ -108,12 +108,12 @@ def _format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
             "judged on", "met"]
     body = []
     for r in rows:
-        sc = _SCALE.get(r["key"], 1.0)
-        lim = "-" if r["limit"] is None else _limit_text(r["limit"], sc)
-        nl = _num(None if r["nonlinear"] is None else r["nonlinear"] * sc)
-        nlq = _num(None if r["nonlinear_noiseless"] is None else r["nonlinear_noiseless"] * sc)
+        sc = SCALE.get(r["key"], 1.0)
+        lim = "-" if r["limit"] is None else limit_text(r["limit"], sc)
+        nl = fmt_num(None if r["nonlinear"] is None else r["nonlinear"] * sc)
+        nlq = fmt_num(None if r["nonlinear_noiseless"] is None else r["nonlinear_noiseless"] * sc)
         if r["key"] == "settling_time":
-            nlq += f" ({_num(extra['nonlinear_noiseless']['settling_time_no_floor'])} " \
+            nlq += f" ({fmt_num(extra['nonlinear_noiseless']['settling_time_no_floor'])} " \
                    "without the 1 mm floor)"
         if r["key"] == "u_noise_rms":
             nl += " (no track)"
@@ -126,7 +126,7 @@ def _format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
             if r["basis"] == "nonlinear" and r["met_noiseless"] != r["met"]:
                 met += f" (noiseless: {'met' if r['met_noiseless'] else 'missed'})"
         body.append([r["quantity"], r["unit"], lim, r["source_text"],
-                     _num(r["linear"] * sc), nl if r["basis"] != "linear" else "-",
+                     fmt_num(r["linear"] * sc), nl if r["basis"] != "linear" else "-",
                      nlq if r["basis"] != "linear" else "-", judged, met])
     verdict = extra["verdict"]
     n_met = sum(bool(v[2]) for v in verdict.values())
@@ -148,28 +148,29 @@ def _format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
         "requirements on the nonlinear env with sensor noise on; bounds as in spec section 6 "
         "(`Requirements()` defaults, bandwidth = loop crossover frequency).",
         "",
-        _table(head, body, "llllrrrll"),
+        md_table(head, body, "llllrrrll"),
         "",
         "Notes (generated):",
         "",
         f"- `u_noise_rms`, nonlinear: RMS of `u - u_o` after {TRANSIENT:g} s in a run with no "
         "track input (track mode `none`) and default sensor noise, so every voltage "
         f"variation is caused by sensor noise (± standard error "
-        f"{_num(extra['u_noise_rms_se'], 2)} V over {n_seeds} seeds); linear: discrete "
+        f"{fmt_num(extra['u_noise_rms_se'], 2)} V over {n_seeds} seeds); linear: discrete "
         "Lyapunov equation driven by white gap and flux noise of the env's per-sample std.",
         f"- Inner loop measured as the closed-loop -3 dB bandwidth instead of the crossover: "
-        f"{_num(linear['inner_bw3db_hz'])} Hz, also below the 50-100 Hz band; the bound is "
+        f"{fmt_num(linear['inner_bw3db_hz'])} Hz, also below the 50-100 Hz band; the bound is "
         "kept as specified and reported missed.",
         f"- Continuous-time linear analysis of the same design: zddot_rms "
-        f"{_num(linear_cont['zddot_rms'])} m/s^2, i_rms {_num(linear_cont['i_rms'])} A, "
-        f"u_noise_rms {_num(linear_cont['u_noise_rms'])} V, PM {_num(linear_cont['pm'])} deg, "
-        f"inner crossover {_num(linear_cont['inner_crossover_hz'])} Hz: sampling at 1 ms does "
+        f"{fmt_num(linear_cont['zddot_rms'])} m/s^2, i_rms {fmt_num(linear_cont['i_rms'])} A, "
+        f"u_noise_rms {fmt_num(linear_cont['u_noise_rms'])} V, "
+        f"PM {fmt_num(linear_cont['pm'])} deg, "
+        f"inner crossover {fmt_num(linear_cont['inner_crossover_hz'])} Hz: sampling at 1 ms does "
         "not explain the gap to the source's figures.",
-        f"- Ride quality: ours {_num(linear['zddot_rms'])} m/s^2 (linear) against the source's "
+        f"- Ride quality: ours {fmt_num(linear['zddot_rms'])} m/s^2 (linear) against the source's "
         f"{SOURCE_FIGURES['zddot_rms'][1]}. RMS scales with the square root of the roughness "
         "intensity; with half our intensity (`q = pi^2 A_r V_v`, e.g. a single- vs "
         "double-sided PSD factor of 2) the linear figures would be zddot_rms "
-        f"{_num(half_q['zddot_rms'])} m/s^2 and i_rms {_num(half_q['i_rms'])} A. This is a "
+        f"{fmt_num(half_q['zddot_rms'])} m/s^2 and i_rms {fmt_num(half_q['i_rms'])} A. This is a "
         "hypothesis about the source's convention; our default (spec section 5, "
         "`q = 2 pi^2 A_r V_v`) is kept.",
         "- Control noise: the source does not state its sensor noise levels; ours (env "

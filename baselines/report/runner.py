@@ -71,7 +71,7 @@ class ReportError(MaglevGymError, ValueError):
     """Bad argument to the report generator."""
 
 
-def _log(msg: str) -> None:
+def log_progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
@@ -110,7 +110,7 @@ class Runner:
     vector: bool = False
     transient: float = TRANSIENT
     dt: float = DT
-    log: Callable[[str], None] = _log
+    log: Callable[[str], None] = log_progress
     _policies: dict[str, Any] = field(default_factory=dict)
     _cache: dict[tuple, tuple[dict[str, Any], dict[int, EpisodeRecord] | None]] = field(
         default_factory=dict)

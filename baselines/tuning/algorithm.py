@@ -40,7 +40,7 @@ from pymoo.termination.max_gen import MaximumGenerationTermination
 
 from baselines.tuning.controller_problem import ControllerProblem, TuningError
 from baselines.tuning.kalman_problem import KalmanProblem
-from baselines.tuning.selection import _ref_point, hypervolume
+from baselines.tuning.selection import hypervolume, reference_point
 from maglev_gym.io import atomic_write_bytes, to_jsonable
 
 __all__ = [
@@ -80,7 +80,7 @@ def make_algorithm(pop_size: int, n_var: int, initial_x: np.ndarray | None = Non
         raise TuningError(f"population size {pop_size!r} must be an integer >= 4")
     sampling: Any = FloatRandomSampling()
     if initial_x is not None:
-        sampling = _SeededSampling(np.atleast_2d(initial_x))
+        sampling = SeededSampling(np.atleast_2d(initial_x))
     return NSGA2(
         pop_size=pop_size,
         sampling=sampling,
@@ -90,7 +90,7 @@ def make_algorithm(pop_size: int, n_var: int, initial_x: np.ndarray | None = Non
     )
 
 
-class _SeededSampling(FloatRandomSampling):
+class SeededSampling(FloatRandomSampling):
     """Random sampling with given designs in the first rows (clipped to the bounds)."""
 
     def __init__(self, x0: np.ndarray) -> None:
@@ -102,6 +102,9 @@ class _SeededSampling(FloatRandomSampling):
         m = min(len(self.x0), n_samples)
         X[:m] = np.clip(self.x0[:m], problem.xl, problem.xu)
         return X
+
+
+_SeededSampling = SeededSampling  # the class's name in checkpoints (pickled by name)
 
 
 class RunResult:
@@ -230,7 +233,7 @@ def optimise(
         raise TuningError(f"seed {seed!r} must be an integer >= 0")
     meta = {"problem": to_jsonable(problem.describe()), "pop_size": pop_size, "seed": seed,
             "initial_x": None if initial_x is None else to_jsonable(np.asarray(initial_x))}
-    ref = _ref_point(problem)
+    ref = reference_point(problem)
     t0 = time.perf_counter()
     path = Path(checkpoint) if checkpoint is not None else None
     history: list[dict[str, Any]] = []

@@ -32,10 +32,10 @@ from baselines.tuning.controller_problem import (
 )
 from baselines.tuning.kalman_problem import W_FIELDS
 from baselines.tuning.selection import (
-    _objectives,
-    _ref_meaning,
-    _ref_point,
     hypervolume,
+    objective_names,
+    reference_meaning,
+    reference_point,
     select_controller,
     select_kalman,
 )
@@ -95,8 +95,8 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     rows = _front_rows(problem, result)
     kind = problem.describe()["kind"]
-    ref = _ref_point(problem)
-    feas_F = np.array([[r[k] for k in _objectives(kind)] for r in rows if r["feasible"]])
+    ref = reference_point(problem)
+    feas_F = np.array([[r[k] for k in objective_names(kind)] for r in rows if r["feasible"]])
     hv_raw, hv_n = hypervolume(feas_F, ref) if feas_F.size else (0.0, 0.0)
     config = {"problem": problem.describe(), "pop_size": extra.get("pop_size") if extra else None,
               "n_gen": result.n_gen, "seed": extra.get("seed") if extra else None,
@@ -110,12 +110,12 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
         config.update({k: v for k, v in extra.items() if k not in config})
     write_json(config, out / "config.json")
     write_csv(rows, out / "pareto.csv")
-    write_json({"kind": kind, "objectives": _objectives(kind), "n": len(rows),
+    write_json({"kind": kind, "objectives": objective_names(kind), "n": len(rows),
                 "n_feasible": int(sum(r["feasible"] for r in rows)), "designs": rows},
                out / "pareto.json")
     hv = {"hypervolume": hv_raw, "hypervolume_normalised": hv_n,
-          "ref_point": ref.tolist(), "objectives": _objectives(kind),
-          "ref_point_meaning": _ref_meaning(kind), "n_points": int(len(feas_F)),
+          "ref_point": ref.tolist(), "objectives": objective_names(kind),
+          "ref_point_meaning": reference_meaning(kind), "n_points": int(len(feas_F)),
           "feasible_only": True, "indicator": "pymoo.indicators.hv.HV"}
     sel_i = select_controller(rows) if kind == "controller" else select_kalman(rows)
     check = None
@@ -180,8 +180,8 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
                    "selected_missed_requirements": selected["missed_requirements"]}
                   if kind == "controller" and check is not None else {}),
                **({"fallback": extra["fallback"]} if extra and extra.get("fallback") else {}),
-               "selected_objectives": {k: sel[k] for k in _objectives(kind)},
-               "reference_objectives": {k: ref_row[k] for k in _objectives(kind)}}
+               "selected_objectives": {k: sel[k] for k in objective_names(kind)},
+               "reference_objectives": {k: ref_row[k] for k in objective_names(kind)}}
     write_json(summary, out / "summary.json")
     plot_front(kind, rows, ref_row, {**sel, **({"nonlinear_check": True} if check else {})},
                out / "front.png", problem)

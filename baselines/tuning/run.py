@@ -7,7 +7,7 @@
 * :mod:`baselines.tuning.validation`: the tuned designs on the nonlinear env.
 
 Checkpoints written before the split pickled ``baselines.tuning.run._SeededSampling``;
-the name is re-exported here so that they still load.
+that name is bound here so that they still load.
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from baselines.tuning.algorithm import (
     SBX_ETA,
     SBX_PROB,
     RunResult,
-    _SeededSampling,  # noqa: F401 (pickled by name in pre-split checkpoints)
     completed_generations,
     load_checkpoint,
     make_algorithm,
     optimise,
 )
+from baselines.tuning.algorithm import SeededSampling as _SeededSampling  # noqa: F401 (pickled)
 from baselines.tuning.outputs import (
     gains_of,
     log,

@@ -50,7 +50,7 @@ def kalman_ref_point(problem: KalmanProblem) -> np.ndarray:
     return np.array([problem.iae_max, problem.iae_max])
 
 
-def _ref_point(problem: Any) -> np.ndarray:
+def reference_point(problem: Any) -> np.ndarray:
     if isinstance(problem, ControllerProblem):
         return controller_ref_point(problem)
     if isinstance(problem, KalmanProblem):
@@ -102,11 +102,11 @@ def select_kalman(rows: Sequence[dict[str, Any]]) -> int:
     return min(pool, key=key)
 
 
-def _objectives(kind: str) -> list[str]:
+def objective_names(kind: str) -> list[str]:
     return list(CONTROLLER_OBJECTIVES if kind == "controller" else KALMAN_OBJECTIVES)
 
 
-def _ref_meaning(kind: str) -> str:
+def reference_meaning(kind: str) -> str:
     if kind == "controller":
         return ("(I_o [A], zddot_rms_max [m/s^2], u_peak_max [V]): current deviation as large "
                 "as the operating current, the ride-quality limit, the peak-voltage budget")

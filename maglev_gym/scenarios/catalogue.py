@@ -12,9 +12,9 @@ import difflib
 
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_TYPES
 from maglev_gym.scenarios.scenario import (
-    _NOMINAL_MEAN_ON,
     EPISODE_DURATION,
     FAULT_SENSORS,
+    NOMINAL_MEAN_ON,
     Scenario,
     ScenarioError,
 )
@@ -32,7 +32,7 @@ def _fault_phrase(ftype: str, sensor: str) -> str:
         "stuck": "frozen at the last pre-onset reading",
         "noise": f"extra white noise, std {m:g} {unit}",
         "dropout": "reads 0",
-        "intermittent": f"drops to 0 for ~{_NOMINAL_MEAN_ON:g} s at random (two-state Markov)",
+        "intermittent": f"drops to 0 for ~{NOMINAL_MEAN_ON:g} s at random (two-state Markov)",
         "coloured_zero": f"coloured noise around 0 {unit}, std {m:g} {unit}, 20 Hz",
     }[ftype]
 

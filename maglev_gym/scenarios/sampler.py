@@ -19,9 +19,9 @@ import numpy as np
 from maglev_gym._spec import is_real
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_REGISTRY, FAULT_TYPES
 from maglev_gym.scenarios.scenario import (
-    _NOMINAL_MEAN_ON,
     EPISODE_DURATION,
     FAULT_SENSORS,
+    NOMINAL_MEAN_ON,
     Scenario,
     ScenarioError,
 )
@@ -100,7 +100,7 @@ SEVERITY_RULES: dict[str, SeverityRule] = {
     "gain": SeverityRule("magnitude", 1.0, True, "1 - m0"),
     "noise": SeverityRule("magnitude", 0.0, False, "m0"),
     "coloured_zero": SeverityRule("magnitude", 0.0, False, "m0"),
-    "intermittent": SeverityRule("mean_on", 0.0, False, _NOMINAL_MEAN_ON),
+    "intermittent": SeverityRule("mean_on", 0.0, False, NOMINAL_MEAN_ON),
 }
 """The severity mapping, one rule per fault type (``stuck`` and ``dropout`` have none).
 

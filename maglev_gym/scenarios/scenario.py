@@ -48,7 +48,7 @@ FAULT_SENSORS: tuple[str, ...] = ("gap", "flux", "current")
 EPISODE_DURATION = 5.0
 """Duration [s] of catalogue and sampled episodes."""
 
-_NOMINAL_MEAN_ON: float = IntermittentFault.__dataclass_fields__["mean_on"].default
+NOMINAL_MEAN_ON: float = IntermittentFault.__dataclass_fields__["mean_on"].default
 
 
 @dataclass(frozen=True)

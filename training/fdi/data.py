@@ -45,7 +45,6 @@ kept, the rest generated. The same configuration gives the same bytes.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import math
 import time
 from collections.abc import Sequence
@@ -57,6 +56,7 @@ import numpy as np
 
 from maglev_gym.evaluation import StepSample, rollout_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
+from maglev_gym.provenance import package_versions
 from maglev_gym.scenarios import SPLITS
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
@@ -83,7 +83,8 @@ STEP_SCHEMA: tuple[tuple[str, str], ...] = (
 """Columns of the steps table and their types."""
 
 CATALOGUE_VERSION = 1
-_PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "pyarrow", "torch")
+PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "pyarrow", "torch")
+"""Distributions whose versions the dataset manifest and a trained model record."""
 
 
 @dataclass(frozen=True)
@@ -224,7 +225,7 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     return step_table, ep_table
 
 
-def _write_parquet(table: Any, path: Path) -> None:
+def write_parquet(table: Any, path: Path) -> None:
     import pyarrow.parquet as pq
 
     with atomic_path(path) as tmp:
@@ -237,16 +238,6 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _versions() -> dict[str, str]:
-    out = {}
-    for p in _PACKAGES:
-        try:
-            out[p] = importlib.metadata.version(p)
-        except importlib.metadata.PackageNotFoundError:
-            out[p] = "absent"
-    return out
 
 
 @dataclass(frozen=True)
@@ -273,8 +264,8 @@ def write_part(part: _Part) -> int:
     stem.mkdir(parents=True, exist_ok=True)
     specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
     steps_t, eps_t = fly_chunk(specs, part.dt, part.flyer)
-    _write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
-    _write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
+    write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
+    write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
     return int(steps_t.num_rows)
 
 
@@ -329,7 +320,7 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
                    for s, n in cfg.episodes.items()},
         "schema": {"steps": dict(STEP_SCHEMA), "signals": list(SIGNALS)},
         "dt": dt,
-        "packages": _versions(),
+        "packages": package_versions(PACKAGES),
         "files": hashes,
         "content_hash": hashlib.sha256(dumps_json(hashes).encode()).hexdigest(),
         "generated_steps_this_run": n_steps,

@@ -35,7 +35,8 @@ import torch
 from torch.nn import functional as F
 
 from maglev_gym.io import atomic_path, read_json_object, write_json
-from training.fdi.data import _versions
+from maglev_gym.provenance import package_versions
+from training.fdi.data import PACKAGES
 from training.fdi.dataset import LagWindows, Normaliser, SequenceCrops, load_arrays
 from training.fdi.decision import tune_rule
 from training.fdi.episodes import DataError
@@ -303,7 +304,7 @@ def train(a: Args) -> dict[str, Any]:
     t_tune = time.perf_counter()
     rule, tune_report = tune_rule(_val_episodes(model, va, norm))
     tune_s = time.perf_counter() - t_tune
-    extra = {"args": saved, "versions": _versions(), "best_val_loss": best,
+    extra = {"args": saved, "versions": package_versions(PACKAGES), "best_val_loss": best,
              "epochs_run": epoch + 1, "train_wall_s": train_s, "load_wall_s": load_s,
              "tune_wall_s": tune_s, "tuning": tune_report,
              "dataset_manifest": _manifest_hash(a.data)}

@@ -113,7 +113,7 @@ Training: {log['timesteps']:,} env steps in {log['wall_s_total'] / 60:.1f} min w
 {cfg['args']['threads']}); best val model at {meta.get('timesteps'):,} steps.
 Versions: torch {cfg['versions'].get('torch')}, stable-baselines3
 {cfg['versions'].get('stable_baselines3')}, gymnasium {cfg['versions'].get('gymnasium')},
-numpy {cfg['versions'].get('numpy')}, commit {cfg['versions'].get('git_commit', '?')[:10]}.
+numpy {cfg['versions'].get('numpy')}, commit {(cfg['versions'].get('git_commit') or '?')[:10]}.
 
 Figures ({episodes} episodes of each split, episode `i` seed `i`, the harness's metrics,
 RMS after 0.5 s; gap in mm):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import platform
 import signal
 import sys
 import time
@@ -38,10 +37,15 @@ import numpy as np
 
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object, write_json
+from maglev_gym.provenance import git_commit, package_versions, platform_info
 from training.fields import field_docs
 from training.rl.algorithms import ALGORITHMS
 
-__all__ = ["Args", "TrainError", "parse_args", "train", "main", "package_versions"]
+__all__ = ["Args", "TrainError", "parse_args", "train", "main", "RUN_PACKAGES"]
+
+RUN_PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "torch", "stable_baselines3",
+                "scipy")
+"""Distributions whose versions a run's ``config.json`` records."""
 
 
 class TrainError(MaglevGymError, ValueError):
@@ -228,27 +232,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return check_args(Args(**vars(p.parse_args(argv))))
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of the packages a run depends on (and the git commit when known)."""
-    import importlib.metadata as md
-    import subprocess
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for pkg in ("maglev-gym", "numpy", "numba", "gymnasium", "torch", "stable_baselines3",
-                "scipy"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = "not installed"
-    try:
-        out["git_commit"] = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        out["git_commit"] = "unknown"
-    return out
-
-
 def _seeds(seed: int) -> tuple[int, int, int]:
     """``(env seed, model seed, behaviour-cloning data seed)`` from one SeedSequence."""
     env_seed, model_seed, bc_seed = np.random.SeedSequence(seed).generate_state(3)
@@ -347,7 +330,9 @@ def train(args: Args) -> dict[str, Any]:
     write_json({"args": dataclasses.asdict(args), "env_seed": env_seed, "model_seed": model_seed,
                 "bc_seed": bc_seed,
                 "pipeline": config.to_dict(), "policy_kwargs": _policy_kwargs(args),
-                "versions": package_versions()}, out / ("config.json" if not args.resume
+                "versions": {**package_versions(RUN_PACKAGES),
+                             "platform": platform_info()["system"],
+                             "git_commit": git_commit()}}, out / ("config.json" if not args.resume
                                                          else "config_resume.json"))
     venv, VecNormalize = make_train_env(args, env_seed)
     entry = ALGORITHMS[args.algo]
