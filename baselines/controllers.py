@@ -1,4 +1,4 @@
-"""Classical cascade controller of the source (spec section 7), running: the policy.
+"""Classical cascade controller of the source (docs/model.md §8.1), running: the policy.
 
 The gains, the discretisation coefficients of the PA and PI sections and the
 gains files live in :mod:`baselines.gains` (what the analysis and the tuners
@@ -81,6 +81,9 @@ __all__ = [
     "ClassicalController",
     "STATE_FIELDS",
     "COEF_FIELDS",
+    "INTEGRAL_STATE_EXTRA",
+    "INTEGRAL_COEF_EXTRA",
+    "cascade_step",
     "load_controller",
     "observation_batch",
 ]
@@ -99,6 +102,16 @@ COEF_FIELDS: tuple[str, ...] = (
 unit action, voltage deviation limits, anti-windup on (1.0) / off (0.0), then the
 discrete section coefficients (:func:`~baselines.gains.discrete_coefficients`)."""
 
+INTEGRAL_STATE_EXTRA: tuple[str, ...] = ("x_g", "fresh")
+"""The integral variant's columns after :data:`STATE_FIELDS`: the gap integrator ``x_g``
+[m s] and ``fresh`` (1.0 until the first step of an episode: bumpless start)."""
+
+INTEGRAL_COEF_EXTRA: tuple[str, ...] = (
+    "q_A", "q_B", "q_C", "q_D", "b_int_max", "bumpless", "R", "I_o")
+"""The integral variant's coefficients after :data:`COEF_FIELDS`: the gap integrator's
+section, its output limit [T], bumpless start on (1.0) / off, and the coil resistance
+[ohm] and current [A] it uses."""
+
 _SECTION_COEFS = COEF_FIELDS[COEF_FIELDS.index("a_A"):]
 
 _OBS_GAP = 0  # observation columns [gap, flux, ...] (and the step input [gap, flux])
@@ -108,6 +121,8 @@ _N_OWN = len(STATE_FIELDS)
 _X_A = STATE_FIELDS.index("x_a")
 _X_I = STATE_FIELDS.index("x_i")
 _U_PREV = STATE_FIELDS.index("u_prev")
+_X_G = len(STATE_FIELDS) + INTEGRAL_STATE_EXTRA.index("x_g")
+_X_FRESH = len(STATE_FIELDS) + INTEGRAL_STATE_EXTRA.index("fresh")
 
 _C_GO = COEF_FIELDS.index("G_o")
 _C_BO = COEF_FIELDS.index("B_o")
@@ -124,6 +139,9 @@ _C_PA = COEF_FIELDS.index("p_A")
 _C_PB = COEF_FIELDS.index("p_B")
 _C_PC = COEF_FIELDS.index("p_C")
 _C_PD = COEF_FIELDS.index("p_D")
+_CI = {n: i for i, n in enumerate(COEF_FIELDS + INTEGRAL_COEF_EXTRA)}
+_C_QA, _C_QB, _C_QC, _C_QD = _CI["q_A"], _CI["q_B"], _CI["q_C"], _CI["q_D"]
+_C_BINT, _C_BUMP, _C_R = _CI["b_int_max"], _CI["bumpless"], _CI["R"]
 
 
 def observation_batch(observation: Any, min_dim: int, names: str) -> tuple[np.ndarray, bool]:
@@ -148,12 +166,15 @@ def observation_batch(observation: Any, min_dim: int, names: str) -> tuple[np.nd
 
 # --------------------------------------------------------------------------- kernel
 @njit(cache=True)
-def _step_kernel(obs, gap, use_gap, state, coef, out):  # pragma: no cover - numba
-    """One control step for each env (in place on ``state``; action into ``out``).
+def cascade_step(obs, gap, use_gap, cur, state, coef, out, integral):  # pragma: no cover
+    """One control step of the cascade for each env (in place on ``state``; action into
+    ``out``), with or without integral action on the gap (``integral``).
 
-    ``coef``: :data:`COEF_FIELDS`; ``state`` columns: :data:`STATE_FIELDS` (then the
-    gap source's, untouched). The flux is ``obs[:, 1]``, the gap ``gap`` if
-    ``use_gap`` else ``obs[:, 0]``.
+    ``coef``: :data:`COEF_FIELDS` (then, with ``integral``, :data:`INTEGRAL_COEF_EXTRA`);
+    ``state`` columns: :data:`STATE_FIELDS` (then, with ``integral``,
+    :data:`INTEGRAL_STATE_EXTRA`; a gap source's columns follow, untouched). The flux is
+    ``obs[:, 1]``, the gap ``gap`` if ``use_gap`` else ``obs[:, 0]``; ``cur``: the
+    current readings [A], read by the integral variant's bumpless start only.
     """
     G_o = coef[_C_GO]
     B_o = coef[_C_BO]
@@ -162,12 +183,28 @@ def _step_kernel(obs, gap, use_gap, state, coef, out):  # pragma: no cover - num
     v_lo = coef[_C_VLO]
     v_hi = coef[_C_VHI]
     clamp = coef[_C_CLAMP] > 0.5
+    q_c = coef[_C_QC] if integral else 0.0
+    b_int = coef[_C_BINT] if integral else 0.0
     for j in range(obs.shape[0]):
         g = (gap[j] if use_gap else obs[j, _OBS_GAP]) - G_o
         b = obs[j, _OBS_FLUX] - B_o
+        if integral and state[j, _X_FRESH] > 0.5:
+            state[j, _X_FRESH] = 0.0
+            if coef[_C_BUMP] > 0.5 and g == g and b == b and cur[j] == cur[j]:
+                # bumpless start: integrators at the values that hold the first reading
+                # (flux reference = flux read, voltage = the one that holds the current read)
+                if q_c > 0.0:
+                    xg0 = (b - coef[_C_AD] * g - coef[_C_QD] * g) / q_c
+                    lim = b_int / q_c
+                    state[j, _X_G] = min(max(xg0, -lim), lim)
+                state[j, _X_I] = (coef[_C_R] * cur[j] - u_o) / coef[_C_PC]
         x_a = state[j, _X_A]
         x_i = state[j, _X_I]
         b_ref = coef[_C_AC] * x_a + coef[_C_AD] * g
+        x_g = 0.0
+        if integral:
+            x_g = state[j, _X_G]
+            b_ref = b_ref + (q_c * x_g + coef[_C_QD] * g)
         e = b_ref - b
         v = coef[_C_PC] * x_i + coef[_C_PD] * e
         v_sat = v
@@ -177,9 +214,18 @@ def _step_kernel(obs, gap, use_gap, state, coef, out):  # pragma: no cover - num
             v_sat = v_lo
         if not (v != v):  # finite-safe (NaN obs keep the state)
             state[j, _X_A] = coef[_C_AA] * x_a + coef[_C_AB] * g
-            winding = clamp and ((v > v_hi and e > 0.0) or (v < v_lo and e < 0.0))
-            if not winding:
+            # conditional integration: no integrator winds further into a saturation
+            if not (clamp and ((v > v_hi and e > 0.0) or (v < v_lo and e < 0.0))):
                 state[j, _X_I] = coef[_C_PA] * x_i + coef[_C_PB] * e
+            if integral and not (clamp and ((v > v_hi and g > 0.0) or (v < v_lo and g < 0.0))):
+                xg = coef[_C_QA] * x_g + coef[_C_QB] * g
+                if q_c > 0.0:
+                    lim = b_int / q_c
+                    if xg > lim:
+                        xg = lim
+                    elif xg < -lim:
+                        xg = -lim
+                state[j, _X_G] = xg
         a = v_sat / u_span
         if a > 1.0:
             a = 1.0
@@ -368,7 +414,7 @@ class ClassicalController:
             gap = np.ascontiguousarray(gap, dtype=np.float64).reshape(-1)
             use_gap = True
         out = np.empty((n, 1))
-        _step_kernel(obs2, gap, use_gap, new, self._coef, out)
+        cascade_step(obs2, gap, use_gap, self._empty, new, self._coef, out, False)
         self._state = new
         return (out[0] if single else out), new
 

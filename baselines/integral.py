@@ -42,13 +42,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from baselines.controllers import (
     COEF_FIELDS,
+    INTEGRAL_COEF_EXTRA,
+    INTEGRAL_STATE_EXTRA,
     STATE_FIELDS,
     ClassicalController,
     ControllerError,
+    cascade_step,
     observation_batch,
 )
 from baselines.fdi.ftc import GS_KEYS, FaultTolerantGap, FTCController
@@ -80,12 +82,11 @@ INTEGRAL_GAIN_FIELDS: tuple[str, ...] = GAIN_FIELDS + ("G_I",)
 
 INTEGRAL_GAIN_UNITS: dict[str, str] = GAIN_UNITS | {"G_I": "T/(m s)"}
 
-INTEGRAL_STATE_FIELDS: tuple[str, ...] = STATE_FIELDS + ("x_g", "fresh")
+INTEGRAL_STATE_FIELDS: tuple[str, ...] = STATE_FIELDS + INTEGRAL_STATE_EXTRA
 """The controller's own columns: the cascade's, the gap integrator ``x_g`` [m s], and
 ``fresh`` (1.0 until the first step of an episode: bumpless start)."""
 
-INTEGRAL_COEF_FIELDS: tuple[str, ...] = COEF_FIELDS + (
-    "q_A", "q_B", "q_C", "q_D", "b_int_max", "bumpless", "R", "I_o")
+INTEGRAL_COEF_FIELDS: tuple[str, ...] = COEF_FIELDS + INTEGRAL_COEF_EXTRA
 """The cascade's coefficient vector, then the gap integrator's, its output limit [T],
 bumpless start on (1.0) / off, and the coil resistance [ohm] and current [A] it uses."""
 
@@ -93,19 +94,8 @@ PAPER_I_PATH = Path(__file__).resolve().parent / "data" / "paper_i.json"
 """The shipped, NSGA-II-tuned ``paper-i`` design."""
 
 _N_OWN = len(INTEGRAL_STATE_FIELDS)
-_X_A = INTEGRAL_STATE_FIELDS.index("x_a")
-_X_I = INTEGRAL_STATE_FIELDS.index("x_i")
 _U_PREV = INTEGRAL_STATE_FIELDS.index("u_prev")
-_X_G = INTEGRAL_STATE_FIELDS.index("x_g")
 _FRESH = INTEGRAL_STATE_FIELDS.index("fresh")
-_CI = {n: i for i, n in enumerate(INTEGRAL_COEF_FIELDS)}
-_C_GO, _C_BO, _C_UO, _C_SPAN = _CI["G_o"], _CI["B_o"], _CI["u_o"], _CI["u_span"]
-_C_VLO, _C_VHI, _C_CLAMP = _CI["v_lo"], _CI["v_hi"], _CI["clamp"]
-_C_AA, _C_AB, _C_AC, _C_AD = _CI["a_A"], _CI["a_B"], _CI["a_C"], _CI["a_D"]
-_C_PA, _C_PB, _C_PC, _C_PD = _CI["p_A"], _CI["p_B"], _CI["p_C"], _CI["p_D"]
-_C_QA, _C_QB, _C_QC, _C_QD = _CI["q_A"], _CI["q_B"], _CI["q_C"], _CI["q_D"]
-_C_BINT = _CI["b_int_max"]
-_C_BUMP, _C_R, _C_IO = _CI["bumpless"], _CI["R"], _CI["I_o"]
 
 
 # --------------------------------------------------------------------------- gains
@@ -267,72 +257,6 @@ def load_integral_gains(name_or_path: str | Path = "paper-i") -> IntegralGains:
         raise ControllerError(f"controller file {str(path)!r}: {exc}") from exc
 
 
-# --------------------------------------------------------------------------- kernel
-@njit(cache=True)
-def _integral_step_kernel(obs, gap, use_gap, cur, state, coef, out):  # pragma: no cover - numba
-    """One control step per env (in place on ``state``, action into ``out``).
-
-    ``coef``: :data:`INTEGRAL_COEF_FIELDS`; ``state`` columns: :data:`INTEGRAL_STATE_FIELDS`;
-    ``cur``: the current readings [A] (used by the bumpless start only).
-    """
-    G_o = coef[_C_GO]
-    B_o = coef[_C_BO]
-    u_o = coef[_C_UO]
-    u_span = coef[_C_SPAN]
-    v_lo = coef[_C_VLO]
-    v_hi = coef[_C_VHI]
-    clamp = coef[_C_CLAMP] > 0.5
-    q_c = coef[_C_QC]
-    b_int = coef[_C_BINT]
-    for j in range(obs.shape[0]):
-        g = (gap[j] if use_gap else obs[j, 0]) - G_o
-        b = obs[j, 1] - B_o
-        if state[j, _FRESH] > 0.5:
-            state[j, _FRESH] = 0.0
-            if coef[_C_BUMP] > 0.5 and g == g and b == b and cur[j] == cur[j]:
-                # bumpless start: integrators at the values that hold the first reading
-                # (flux reference = flux read, voltage = the one that holds the current read)
-                if q_c > 0.0:
-                    xg0 = (b - coef[_C_AD] * g - coef[_C_QD] * g) / q_c
-                    lim = b_int / q_c
-                    state[j, _X_G] = min(max(xg0, -lim), lim)
-                state[j, _X_I] = (coef[_C_R] * cur[j] - u_o) / coef[_C_PC]
-        x_a = state[j, _X_A]
-        x_i = state[j, _X_I]
-        x_g = state[j, _X_G]
-        b_ref = coef[_C_AC] * x_a + coef[_C_AD] * g + (q_c * x_g + coef[_C_QD] * g)
-        e = b_ref - b
-        v = coef[_C_PC] * x_i + coef[_C_PD] * e
-        v_sat = v
-        if v_sat > v_hi:
-            v_sat = v_hi
-        elif v_sat < v_lo:
-            v_sat = v_lo
-        if not (v != v):  # NaN readings keep the state
-            state[j, _X_A] = coef[_C_AA] * x_a + coef[_C_AB] * g
-            if not (clamp and ((v > v_hi and e > 0.0) or (v < v_lo and e < 0.0))):
-                state[j, _X_I] = coef[_C_PA] * x_i + coef[_C_PB] * e
-            if not (clamp and ((v > v_hi and g > 0.0) or (v < v_lo and g < 0.0))):
-                xg = coef[_C_QA] * x_g + coef[_C_QB] * g
-                if q_c > 0.0:
-                    lim = b_int / q_c
-                    if xg > lim:
-                        xg = lim
-                    elif xg < -lim:
-                        xg = -lim
-                state[j, _X_G] = xg
-        a = v_sat / u_span
-        if a > 1.0:
-            a = 1.0
-        elif a < -1.0:
-            a = -1.0
-        elif a != a:
-            a = 0.0
-        out[j, 0] = a
-        state[j, _U_PREV] = u_o + u_span * a
-    return out
-
-
 class IntegralController(ClassicalController):
     """The cascade with integral action on the gap, a :class:`Policy` (module docstring).
 
@@ -423,7 +347,7 @@ class IntegralController(ClassicalController):
             gap = np.ascontiguousarray(gap, dtype=np.float64).reshape(-1)
             use_gap = True
         out = np.empty((n, 1))
-        _integral_step_kernel(obs2, gap, use_gap, cur, new, self._coef, out)
+        cascade_step(obs2, gap, use_gap, cur, new, self._coef, out, True)
         self._state = new
         return (out[0] if single else out), new
 
