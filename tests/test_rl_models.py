@@ -134,3 +134,47 @@ def test_algorithm_table_entries_act_like_their_sb3_models(name):
             assert torch.equal(a, b)
     assert entry.off_policy == hasattr(model, "replay_buffer")
     assert (entry.actor_params is not None) == entry.actor_critic
+
+
+def test_training_callbacks_checkpoint_freeze_the_actor_and_stop(tmp_path):
+    import time
+
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from training.rl.algorithms import ALGORITHMS
+    from training.rl.callbacks import (
+        ActorWarmupCallback,
+        ResumeCheckpointCallback,
+        TimeLimitCallback,
+    )
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("MaglevEMS-v0")]))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": {"pi": [8], "vf": [8]}})
+    entry = ALGORITHMS["ppo"]
+    actor0 = [p.detach().clone() for p in entry.actor_params(model)]
+    value0 = [p.detach().clone() for p in model.policy.value_net.parameters()]
+    ckpt = ResumeCheckpointCallback(model, venv, tmp_path, 16, off_policy=False)
+    warm = ActorWarmupCallback(entry, 10_000)
+    limit = TimeLimitCallback(time.perf_counter(), 0, {"flag": False})
+    model.learn(32, callback=CallbackList([ckpt, warm, limit]))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "model_16_steps.zip", "model_32_steps.zip", "model_vecnormalize_16_steps.pkl",
+        "model_vecnormalize_32_steps.pkl"]
+    assert all(torch.equal(a, b) for a, b in zip(actor0, entry.actor_params(model), strict=True))
+    assert not all(torch.equal(a, b) for a, b in
+                   zip(value0, model.policy.value_net.parameters(), strict=True))
+    assert warm.frozen and not any(p.requires_grad for p in entry.actor_params(model))
+    # a stop flag (a signal) ends learn() at once; the time limit sets it
+    stop = {"flag": True}
+    n0 = model.num_timesteps
+    model.learn(64, callback=TimeLimitCallback(time.perf_counter(), 0, stop),
+                reset_num_timesteps=False)
+    assert model.num_timesteps - n0 <= 1
+    late = TimeLimitCallback(time.perf_counter() - 120.0, 1.0, stop := {"flag": False})
+    model.learn(64, callback=late, reset_num_timesteps=False)
+    assert stop["flag"] is True

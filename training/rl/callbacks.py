@@ -1,4 +1,5 @@
-"""The val-split eval callback: benchmark metrics during training, and the best model kept.
+"""Training callbacks: the val-split evaluation (and the best model kept), checkpoints to
+resume from, the wall-clock limit, and PPO's actor warm-up.
 
 Every ``eval_freq`` env steps the current network runs behind its pipeline
 (:class:`~training.rl.policy.SB3Policy`, the training ``VecNormalize`` statistics of that
@@ -21,10 +22,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from maglev_gym.evaluation import evaluate_split
 from maglev_gym.io import read_json_object, write_json
+from training.rl.algorithms import Algorithm
 from training.rl.pipeline import PipelineConfig
 from training.rl.policy import SB3Policy, save_policy_dir
 
-__all__ = ["ValEvalCallback", "score_key", "VAL_KEYS"]
+__all__ = ["ValEvalCallback", "ResumeCheckpointCallback", "TimeLimitCallback",
+           "ActorWarmupCallback", "score_key", "VAL_KEYS"]
 
 VAL_KEYS = ("survived", "zddot_rms", "gap_peak", "gap_rms", "u_peak")
 """Benchmark metrics logged at each evaluation."""
@@ -121,3 +124,79 @@ class ValEvalCallback(BaseCallback):
         if self.verbose:
             print(f"[val] {self.num_timesteps} steps: " + ", ".join(
                 f"{k} {v:.4g}" for k, v in m.items()) + (" (best)" if entry["best"] else ""))
+
+
+class ResumeCheckpointCallback(BaseCallback):
+    """Every ``freq`` env steps, the model, its ``VecNormalize`` and (off-policy) its replay
+    buffer into ``ckpt_dir`` as ``model_<steps>_steps.zip``, ``model_vecnormalize_<steps>
+    _steps.pkl`` and ``model_replay_buffer_<steps>_steps.pkl``: what ``--resume`` reads.
+
+    Args:
+        model: The SB3 model (also saved by :meth:`save` outside ``learn``).
+        vecnormalize: Its training ``VecNormalize``.
+        ckpt_dir: The checkpoint folder.
+        freq: Env steps between checkpoints (counted over all envs).
+        off_policy: Also save the replay buffer.
+    """
+
+    def __init__(self, model: Any, vecnormalize: Any, ckpt_dir: Path, freq: int,
+                 off_policy: bool) -> None:
+        super().__init__()
+        self._model, self._vn, self.ckpt_dir = model, vecnormalize, Path(ckpt_dir)
+        self.freq, self.off_policy = freq, off_policy
+        self._next = (model.num_timesteps // freq + 1) * freq
+
+    def save(self) -> None:
+        """Write the checkpoint of ``num_timesteps``."""
+        n = self.num_timesteps
+        self._model.save(self.ckpt_dir / f"model_{n}_steps.zip")
+        self._vn.save(str(self.ckpt_dir / f"model_vecnormalize_{n}_steps.pkl"))
+        if self.off_policy:
+            self._model.save_replay_buffer(self.ckpt_dir / f"model_replay_buffer_{n}_steps.pkl")
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.freq
+            self.save()
+        return True
+
+
+class TimeLimitCallback(BaseCallback):
+    """Stops learning once ``max_minutes`` (0: no limit) have passed since ``t_start``
+    (:func:`time.perf_counter`), or when ``stop["flag"]`` is set (by a signal handler);
+    sets the flag itself when the time is up."""
+
+    def __init__(self, t_start: float, max_minutes: float, stop: dict[str, bool]) -> None:
+        super().__init__()
+        self.t_start, self.max_minutes, self.stop = t_start, max_minutes, stop
+
+    def _on_step(self) -> bool:
+        if self.max_minutes and time.perf_counter() - self.t_start > 60 * self.max_minutes:
+            self.stop["flag"] = True
+        return not self.stop["flag"]
+
+
+class ActorWarmupCallback(BaseCallback):
+    """Freezes the actor (:attr:`Algorithm.actor_params`: PPO's pi layers, action net and
+    log std) until ``warmup_steps`` env steps; no effect for an algorithm without them."""
+
+    def __init__(self, algorithm: Algorithm, warmup_steps: int) -> None:
+        super().__init__()
+        self.algorithm, self.warmup_steps = algorithm, warmup_steps
+        self.frozen = False
+
+    def _params(self) -> list:
+        return self.algorithm.actor_params(self.model)
+
+    def _on_training_start(self) -> None:
+        self.frozen = self.algorithm.actor_params is not None \
+            and self.model.num_timesteps < self.warmup_steps
+        for p in self._params() if self.frozen else ():
+            p.requires_grad_(False)
+
+    def _on_step(self) -> bool:
+        if self.frozen and self.num_timesteps >= self.warmup_steps:
+            for p in self._params():
+                p.requires_grad_(True)
+            self.frozen = False
+        return True

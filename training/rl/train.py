@@ -304,10 +304,15 @@ def _latest_checkpoint(ckpt: Path) -> tuple[Path, Path, int] | None:
 def train(args: Args) -> dict[str, Any]:
     """Run (or resume) one training part; returns the run summary (also ``run.json``)."""
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
 
-    from training.rl.callbacks import ValEvalCallback
+    from training.rl.callbacks import (
+        ActorWarmupCallback,
+        ResumeCheckpointCallback,
+        TimeLimitCallback,
+        ValEvalCallback,
+    )
 
     check_args(args)
     torch.set_num_threads(args.threads)
@@ -383,49 +388,6 @@ def train(args: Args) -> dict[str, Any]:
     model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
     stop = {"flag": False}
 
-    class _Stop(BaseCallback):
-        def _on_step(self) -> bool:
-            if args.max_minutes and time.perf_counter() - t_start > 60 * args.max_minutes:
-                stop["flag"] = True
-            return not stop["flag"]
-
-    class _ActorWarmup(BaseCallback):
-        """PPO: freeze the actor (pi layers, action net, log std) until ``actor_warmup``."""
-
-        def _params(self):
-            return entry.actor_params(model)
-
-        def _on_training_start(self) -> None:
-            self.frozen = entry.actor_params is not None \
-                and model.num_timesteps < args.actor_warmup
-            for p in self._params() if self.frozen else ():
-                p.requires_grad_(False)
-
-        def _on_step(self) -> bool:
-            if self.frozen and self.num_timesteps >= args.actor_warmup:
-                for p in self._params():
-                    p.requires_grad_(True)
-                self.frozen = False
-            return True
-
-    class _Checkpoint(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self._next = (model.num_timesteps // args.checkpoint_freq + 1) * args.checkpoint_freq
-
-        def save(self) -> None:
-            n = self.num_timesteps
-            model.save(ckpt_dir / f"model_{n}_steps.zip")
-            vn.save(str(ckpt_dir / f"model_vecnormalize_{n}_steps.pkl"))
-            if entry.off_policy:
-                model.save_replay_buffer(ckpt_dir / f"model_replay_buffer_{n}_steps.pkl")
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= self._next:
-                self._next += args.checkpoint_freq
-                self.save()
-            return True
-
     def _signal(signum, frame):  # stop cleanly: the checkpoint below is written
         stop["flag"] = True
 
@@ -433,12 +395,14 @@ def train(args: Args) -> dict[str, Any]:
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     evalcb = ValEvalCallback(config, args.algo, pk, out, args.eval_freq, args.eval_episodes, vn,
                              verbose=1)
-    ckpt = _Checkpoint()
+    ckpt = ResumeCheckpointCallback(model, vn, ckpt_dir, args.checkpoint_freq, entry.off_policy)
     start_steps = model.num_timesteps
     remaining = args.timesteps - start_steps
     try:
         if remaining > 0:
-            model.learn(remaining, callback=CallbackList([evalcb, ckpt, _Stop(), _ActorWarmup()]),
+            model.learn(remaining, callback=CallbackList([
+                evalcb, ckpt, TimeLimitCallback(t_start, args.max_minutes, stop),
+                ActorWarmupCallback(entry, args.actor_warmup)]),
                         reset_num_timesteps=latest is None, progress_bar=args.progress)
     finally:
         for s, h in old_handlers.items():
