@@ -1,4 +1,4 @@
-"""Gains and coefficients of the source's classical cascade controller (spec section 7).
+"""Gains and coefficients of the source's classical cascade controller (docs/model.md §8.1).
 
 What the linear analysis (:mod:`baselines.analysis`) and the tuners
 (:mod:`baselines.tuning`) need, apart from the running controller
@@ -95,7 +95,7 @@ class ControllerError(MaglevGymError, ValueError):
 # --------------------------------------------------------------------------- gains
 @dataclass(frozen=True)
 class ClassicalGains:
-    """Gains of the cascade PA + PI controller (spec section 7).
+    """Gains of the cascade PA + PI controller (docs/model.md §8.1).
 
     Attributes:
         G_i: PI gain [V/T] (> 0).

@@ -1,10 +1,10 @@
-"""Kalman estimator of the EMS state from current and flux (spec section 8).
+"""Kalman estimator of the EMS state from current and flux (docs/model.md §8.2).
 
 Model (linear coordinates ``x = [i, zdot, gap_dev]``)::
 
     xdot = A x + B_u (u - u_o) + w,     y = [i, b] = C x + v,
 
-``C`` = first two rows of the spec's ``C_m`` (``b = K_i i - K_g gap_dev``, which
+``C`` = first two rows of the paper's ``C_m`` (``b = K_i i - K_g gap_dev``, which
 is what makes the gap observable without the gap sensor), ``B_w = I_3``,
 ``W = diag(W_i, W_zdot, W_gap)`` the process-noise intensity and
 ``V = diag(V_i, V_b)`` the measurement noise.
@@ -82,7 +82,7 @@ DEFAULT_W_ZDOT = 1e-5
 
 def default_W(params: EMSParams | None = None, q: float = DEFAULT_W_Q,
               w_zdot: float = DEFAULT_W_ZDOT, scale: float = 1.0) -> np.ndarray:
-    """Default (diagonal, spec section 8) process-noise intensity ``diag(W_i, W_zdot, W_gap)``.
+    """Default (diagonal, docs/model.md §8.2) process-noise intensity ``diag(W_i, W_zdot, W_gap)``.
 
     The rail velocity (intensity ``q``) enters the plant through
     ``B_zt = [K_g N A/d, 0, 1]``; the diagonal of ``q B_zt B_zt'`` gives
@@ -91,7 +91,7 @@ def default_W(params: EMSParams | None = None, q: float = DEFAULT_W_Q,
     the best of a decade sweep (1e-7 ... 1e2 m^2/s): gap error RMS 1.7-1.9e-4 m
     against 2.1e-4 m for a measurement-only estimate. A full covariance
     ``q B_zt B_zt' + diag(...)`` (accepted as ``W``) does better (about 1.3e-4 m)
-    because it knows the rail moves current and gap together; the spec's
+    because it knows the rail moves current and gap together; the paper's
     diagonal form is the default and the tuner's search space.
 
     Args:

@@ -1,4 +1,4 @@
-"""Command line for NSGA-II tuning of the classical baseline (spec sections 6-8).
+"""Command line for NSGA-II tuning of the classical baseline (docs/model.md §7, §8.1, §8.2).
 
 Usage::
 
@@ -33,7 +33,7 @@ design that passes the nonlinear-env check with sensor noise
 keeps the single all-bounds run.
 
 Defaults are the source's budgets (70 x 300 for the controller, 50 x 100 for
-the Kalman filter) and the spec's requirements. Progress goes to stderr, one
+the Kalman filter) and the paper's requirements. Progress goes to stderr, one
 line per generation (every ``--log-every``); a checkpoint is written after
 every generation (``DIR/checkpoint.pkl``, atomic), and ``--resume`` continues a
 stopped run from it with the same result as an uninterrupted one. Outputs in
@@ -115,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--bandwidth-measure", choices=("crossover", "-3dB"), default="crossover",
                    help="how bandwidths are measured (default loop crossover)")
     c.add_argument("--bandwidth-unit", choices=("Hz", "rad/s"), default="Hz",
-                   help="unit of the bandwidth bounds (default Hz, as the spec)")
+                   help="unit of the bandwidth bounds (default Hz, as the paper)")
     c.add_argument("--inner-hold", choices=INNER_HOLDS, default="open",
                    help="how the inner loop is broken for its bandwidth (default open)")
     c.add_argument("--seed-published", action="store_true",
@@ -125,7 +125,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="controller closing the loop: 'paper' or a JSON file with 'gains'")
     k.add_argument("--noise-scale", type=float, default=1.0,
                    help="multiplier on the env's sensor noise in the stochastic response "
-                        "(default 1: the env's noise, which equals the spec's V)")
+                        "(default 1: the env's noise, which equals the paper's V)")
     v = sub.add_parser("validate", help="nonlinear-env validation of a finished run")
     v.add_argument("--out", type=Path, required=True, help="output folder of a finished run")
     v.add_argument("--seeds", type=int, default=4, help="seeds per front design (controller)")

@@ -31,7 +31,7 @@ __all__ = ["MaglevEMSEnv", "ActionError", "build_base_config", "DEFAULT_TRACK", 
 
 DEFAULT_TRACK = TrackSpec(mode="stochastic")
 """The env's track when neither ``track`` nor ``scenario`` is given: the rough
-high-quality track of spec section 5 (A_r = 1e-7 m, V_v = 15 m/s)."""
+high-quality track of docs/model.md §5 (A_r = 1e-7 m, V_v = 15 m/s)."""
 
 
 _ZT = AUX_FIELDS.index("zt_dot")
@@ -162,7 +162,7 @@ class MaglevEMSEnv(gym.Env):
     electromagnet. The agent sets the coil voltage; the coil current, the flux
     density and the air gap follow the nonlinear model of Michail, Zolotas,
     Goodall and Pearson, "Fault Tolerant Control for EMS Systems with Sensor
-    Failure" (spec ``ems-model.md`` sections 1-5, 10). Positions are positive
+    Failure" (docs/model.md §1-§5, §8.4). Positions are positive
     upward; the air gap is ``G = G_o + (z_t - z)``. The open loop is unstable:
     with the voltage held at ``u_o`` the magnet either drops or snaps to the
     rail. The rail moves: random roughness and/or a jerk-limited transition

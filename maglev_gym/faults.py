@@ -35,7 +35,7 @@ Details:
   times ``mean_on`` / ``mean_off`` [s] (defaults 0.05 s / 0.2 s), sampled
   exactly at the step times; it starts "on" at the onset. The long-run
   on-fraction is ``mean_on / (mean_on + mean_off)``.
-* ``coloured_zero``: the failure of spec section 10 -- the output varies
+* ``coloured_zero``: the failure of docs/model.md §8.4 -- the output varies
   around the absolute reading ``level`` (default 0.0) as first-order low-pass
   coloured noise: an Ornstein-Uhlenbeck process with corner frequency
   ``cutoff_hz`` (default 20 Hz) and stationary std ``magnitude``, discretised
@@ -537,7 +537,7 @@ class IntermittentFault(CompiledFault):
 @register_fault
 @dataclass(kw_only=True)
 class ColouredZeroFault(CompiledFault):
-    """Sensor damaged: output is coloured noise around ``level`` (spec section 10).
+    """Sensor damaged: output is coloured noise around ``level`` (docs/model.md §8.4).
 
     ``x_k = phi x_{k-1} + magnitude sqrt(1 - phi^2) w_k``, ``phi = exp(-2 pi cutoff_hz dt)``
     (exact discretisation of an Ornstein-Uhlenbeck process), ``x`` drawn from its

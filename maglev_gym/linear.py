@@ -1,4 +1,4 @@
-"""Linearised EMS model of spec section 4 (source eqs. 3-6).
+"""Linearised EMS model of docs/model.md §4 (source eqs. 3-6).
 
 State ``x = [i, zdot, z_t - z]`` (deviations from the operating point:
 current [A], carriage velocity [m/s], gap deviation [m]); inputs: coil
@@ -25,7 +25,7 @@ __all__ = ["LinearMatrices", "published_matrices", "linear_model"]
 
 
 class LinearMatrices(NamedTuple):
-    """The matrices of spec section 4."""
+    """The matrices of docs/model.md §4."""
 
     A: np.ndarray
     """(3, 3) state matrix A_g."""

@@ -1,4 +1,4 @@
-"""The magnet's flux law and the current that holds the load (spec section 3).
+"""The magnet's flux law and the current that holds the load (docs/model.md §3).
 
 The flux law maps the ideal (linear) flux density ``B_lin = k I / G`` to the
 actual ``B`` and gives ``h = dB/dB_lin``; it is written here once, as plain

@@ -1,8 +1,8 @@
 """Physical parameters of the EMS quarter-car, with units.
 
-One frozen dataclass holds every number of the plant (spec section 2) and of
+One frozen dataclass holds every number of the plant (docs/model.md §2) and of
 the optional realism extensions (amplifier limits, payload, coil heating,
-magnet saturation). Derived constants of the linearisation (spec section 2 and
+magnet saturation). Derived constants of the linearisation (docs/model.md §2 and
 4) are read-only properties. Values are validated on construction; a bad value
 raises :class:`ParameterError` naming the field, the value and the allowed
 range.
@@ -44,7 +44,7 @@ class EMSParams:
     """Parameters of the nonlinear EMS quarter-car (SI units).
 
     Defaults are the values of the reference paper (Michail et al.,
-    spec section 2); realism extensions default to the ideal plant.
+    docs/model.md §2); realism extensions default to the ideal plant.
 
     Attributes:
         mass: Carriage (quarter-car) mass M [kg]. The magnet law below keeps
@@ -56,7 +56,7 @@ class EMSParams:
         B_o: Nominal flux density [T].
         I_o: Nominal coil current [A].
         F_o: Magnet force at (I_o, G_o) [N]. ``None`` means ``mass * g``
-            (the spec's ``F_o = M g``), fixed at construction.
+            (the paper's ``F_o = M g``), fixed at construction.
         R: Coil resistance at nominal temperature [ohm].
         R_factor: Multiplier on ``R`` (coil heating raises resistance;
             copper gains about 0.39 %/K). Default 1.
@@ -65,7 +65,7 @@ class EMSParams:
         A: Pole face area [m^2].
         B_sat: Saturation flux density [T] of the smooth saturation law
             ``B = B_lin / (1 + (|B_lin|/B_sat)^n)^(1/n)``. ``inf`` (default)
-            is the ideal magnet of spec section 3.
+            is the ideal magnet of docs/model.md §3.
         sat_exponent: Sharpness ``n`` of the saturation knee [-].
         u_min: Lowest voltage the coil amplifier can apply [V]
             (``-inf``: no amplifier limit beyond the action range).

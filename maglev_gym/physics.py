@@ -1,12 +1,12 @@
 """Nonlinear EMS quarter-car physics as pure, batched functions.
 
-This module is the only place where the equations of spec section 3 are
+This module is the only place where the equations of docs/model.md §3 are
 written (the magnet's flux law, which :class:`~maglev_gym.params.EMSParams`
 also needs for its equilibrium current, lives in :mod:`maglev_gym.magnet` and
 is compiled in here). Every nonlinear simulation (the single env, the native
 vector env, the rollouts and the tests) goes through it. The tuner
 (``baselines.tuning``, ``baselines.analysis``) does not: it designs and scores
-controllers on the linear model of spec section 4 (:mod:`maglev_gym.linear`),
+controllers on the linear model of docs/model.md §4 (:mod:`maglev_gym.linear`),
 which the tests check against this module's :func:`numerical_linearisation`;
 only its final checks of the chosen designs run the env, through rollouts.
 
@@ -139,7 +139,7 @@ def _law(P: np.ndarray) -> bool:
 # ------------------------------------------------------------------ equations
 @njit(cache=True, inline="always")
 def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
-    """The equations of spec section 3 for batch row ``i``.
+    """The equations of docs/model.md §3 for batch row ``i``.
 
     Args:
         sat: Use :func:`flux_saturating` (else :func:`flux_ideal`).
@@ -320,7 +320,7 @@ def equilibrium_state(params: EMSParams) -> np.ndarray:
 def numerical_linearisation(params: EMSParams, eps: float = 1e-6):
     """Central-difference Jacobians of the nonlinear model at equilibrium.
 
-    Returns ``(A, B_u, B_zt)`` in the linear coordinates of spec section 4,
+    Returns ``(A, B_u, B_zt)`` in the linear coordinates of docs/model.md §4,
     ``x = [i, zdot, z_t - z]`` (deviations), inputs ``u - u_eq`` and ``zt_dot``.
     The gap deviation is ``G - G_o``, so the Jacobian in (I, zdot, G) is already
     the Jacobian in these coordinates.

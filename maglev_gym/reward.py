@@ -8,7 +8,7 @@ possibly faulty readings)::
 
 with ``dG = G - G_o`` the gap deviation, ``zddot`` the carriage acceleration
 (ride quality) and ``dI = I - I_o`` the current deviation (power use). The
-defaults scale each term by its requirement of spec section 6 (5 mm RMS gap,
+defaults scale each term by its requirement of docs/model.md §7 (5 mm RMS gap,
 0.5 m/s^2 RMS acceleration) and the nominal current.
 
 The terminal step (contact, lift lost, non-finite state) gives

@@ -15,7 +15,7 @@ The accelerometer (index 3) is optional and off by default.
 
 **Noise defaults.** The source gives no sensor noise figures; its Kalman
 filter's measurement covariance is "the square of 1 % of that signal's peak in
-the deterministic response" (spec section 8). We use the same rule for the
+the deterministic response" (docs/model.md §8.2). We use the same rule for the
 sensors themselves, taking 1 % of the nominal operating value (the peaks are
 close to it): 0.01 * G_o, 0.01 * B_o, 0.01 * I_o. Noise is white, Gaussian,
 independent per sensor and per sample. Set any std to 0 for noiseless sensors.

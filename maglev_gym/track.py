@@ -1,4 +1,4 @@
-"""Track inputs (spec section 5): stochastic roughness and a deterministic gradient.
+"""Track inputs (docs/model.md §5): stochastic roughness and a deterministic gradient.
 
 The plant's track input is the rail's vertical velocity ``zt_dot`` [m/s],
 held over each control period.

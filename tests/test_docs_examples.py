@@ -268,3 +268,44 @@ def test_python_examples_run(tmp_path, monkeypatch):
     namespace: dict = {"__name__": "docs_faults_examples"}
     for k, code in enumerate(_blocks("python")):
         exec(compile(code, f"docs/faults.md python block #{k}", "exec"), namespace)
+
+
+def _project_text_files():
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["git", "ls-files", "*.py", "*.md"], cwd=root, capture_output=True,
+                         text=True)
+    names = out.stdout.split() if out.returncode == 0 else [
+        str(p.relative_to(root)) for p in root.rglob("*") if p.suffix in (".py", ".md")]
+    return root, [n for n in names if n != "README.md"]
+
+
+def test_every_model_md_citation_names_an_existing_section():
+    """``docs/model.md §n`` in code, tests and docs resolves to a heading of that page."""
+    import re
+
+    root, files = _project_text_files()
+    heads = set(re.findall(r"^#{2,3} (\d+(?:\.\d+)?)[. ]", (root / "docs/model.md").read_text(),
+                           re.M))
+    assert {"1", "3", "8", "8.1", "8.4"} <= heads
+    cite = re.compile(r"docs/model\.md((?:(?:,| and| to|-)? ?§\d+(?:\.\d+)?)+)")
+    cited, missing = set(), []
+    for name in files:
+        for m in cite.finditer((root / name).read_text(errors="replace")):
+            for sec in re.findall(r"§(\d+(?:\.\d+)?)", m.group(1)):
+                cited.add(sec)
+                if sec not in heads:
+                    missing.append(f"{name}: §{sec}")
+    assert len(cited) >= 5 and missing == []
+
+
+def test_nothing_cites_a_document_outside_the_repository():
+    import re
+
+    root, files = _project_text_files()
+    bad = re.compile(r"spec sections? \d|ems-model\.md|\.\./shared|shared/(?:spec)", re.I)
+    hits = [f"{name}:{i + 1}" for name in files
+            for i, line in enumerate((root / name).read_text(errors="replace").splitlines())
+            if bad.search(line)]
+    assert hits == []

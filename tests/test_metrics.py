@@ -115,7 +115,7 @@ def test_isolation_correct():
     assert m.isolation_correct([-1, -1, -1], (0,), True) is False
     assert m.isolation_correct([-1, 2, -1], (), False) is True
     assert m.isolation_correct([-1, 2, 2], (), False) is False
-    # scored against the set of faulty sensors (issue 8): one of two is not correct
+    # scored against the set of faulty sensors: one of two is not correct
     assert m.isolation_correct([1], (0, 1), True) is False
     assert m.isolation_correct(None, (0, 1), True, isolated_mask=[[0, 0, 0], [1, 1, 0]]) is True
     assert m.isolation_correct(None, (0, 1), True, isolated_mask=[[1, 1, 1]]) is False

@@ -1,4 +1,4 @@
-"""paper-i / paper-i-ftc: the cascade with integral action on the gap (issue 8, section 2)."""
+"""paper-i / paper-i-ftc: the cascade with integral action on the gap."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ P = EMSParams()
 
 
 def test_published_matrices_by_hand():
-    # Spec section 4 with the section 2 numbers written out independently.
+    # docs/model.md §4 with the §2 numbers written out independently.
     d = 0.1 + (1.0 / 10.0) * 2000 * 0.01  # L + K_i N A = 2.1 H
     kg, kb, ki = 1.0 / 0.015, 2 * 9810 / 1.0, 1.0 / 10.0
     A_ref = np.array(

@@ -1,4 +1,4 @@
-"""Learned residual fault classifiers (issue 9): data, models, decision, metrics, policy."""
+"""Learned residual fault classifiers: data, models, decision, metrics, policy."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Linear analysis of the cascade controller on the linear EMS model (spec sections 4 and 6).
+"""Linear analysis of the cascade controller on the linear EMS model (docs/model.md §4, §7).
 
 Every figure is available for one design (:func:`analyse`, which uses
 python-control where it fits) and batched over a leading design axis
@@ -67,7 +67,7 @@ which ``|gap_dev|`` stays within ``settle_frac`` (default 2 %) of its peak;
 ``settling_time_after_transition`` measures the same from the end of the
 transition (when the rail acceleration is back to zero).
 
-**Requirements** (spec section 6, source Table I): :class:`Requirements`
+**Requirements** (docs/model.md §7, source Table I): :class:`Requirements`
 holds the limits, :func:`check_requirements` compares the figures of
 :func:`analyse` or :func:`figures_batch` to them (elementwise on batches).
 

@@ -1,4 +1,4 @@
-"""The linear plant (spec section 4): matrices, ZOH discretisation, transfer functions."""
+"""The linear plant (docs/model.md §4): matrices, ZOH discretisation, transfer functions."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ class PlantModel:
     """Continuous plant and its ZOH discretisation at ``dt``.
 
     Attributes:
-        A, B_u, B_zt, C: Continuous matrices (spec section 4); ``B_*`` shape (3,).
+        A, B_u, B_zt, C: Continuous matrices (docs/model.md §4); ``B_*`` shape (3,).
         Ad, Bud, Bztd: ZOH-discretised at ``dt``.
         c_acc: Row giving ``zddot = c_acc @ x``, shape (3,).
         dt: Sampling period [s].

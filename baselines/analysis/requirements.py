@@ -1,4 +1,4 @@
-"""The requirements of spec section 6 (source Table I) and the check of figures against them."""
+"""The requirements of docs/model.md §7 (source Table I) and the check of figures against them."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["Requirements", "check_requirements", "check_noise_voltage"]
 
 @dataclass(frozen=True)
 class Requirements:
-    """Spec section 6 limits (source Table I), configurable.
+    """docs/model.md §7 limits (source Table I), configurable.
 
     Attributes:
         zddot_rms_max: RMS vertical acceleration [m/s^2] (stochastic).

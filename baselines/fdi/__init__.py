@@ -1,4 +1,4 @@
-"""Fault detection, isolation and voting for the gap sensor (spec sections 9-10).
+"""Fault detection, isolation and voting for the gap sensor (docs/model.md §8.3, §8.4).
 
 The fault-tolerant controller of the source: three gap signals, residuals
 between them, and a vote that drops the gap sensor once it is isolated.
@@ -9,7 +9,7 @@ between them, and a vote that drops the gap sensor once it is isolated.
 * ``gap_estimated`` ``g_e``: :class:`~baselines.kalman.SteadyStateKalman` on
   current and flux (``G_o + x_hat[2]``);
 * ``gap_calculated`` ``g_c``: the magnet law ``G_calc = G_o B_o I / (I_o B)``
-  (spec section 9). For ``B <= b_min`` (default 0.05 T, i.e. a flux reading
+  (docs/model.md §8.3). For ``B <= b_min`` (default 0.05 T, i.e. a flux reading
   that no suspended magnet can have) or a non-finite reading it is set to
   ``gap_clip`` (0.1 m), so that the residuals become large but stay finite;
   every gap signal is clipped to ``[-gap_clip, gap_clip]``, so no NaN or inf
@@ -20,7 +20,7 @@ between them, and a vote that drops the gap sensor once it is isolated.
 
     r_u = u_f - R (I_f,k + I_f,k-1)/2 - (L (I_f,k - I_f,k-1) + N A (B_f,k - B_f,k-1))/dt
 
-(the circuit law ``u = R I + L dI/dt + N A dB/dt`` of spec section 3 over one
+(the circuit law ``u = R I + L dI/dt + N A dB/dt`` of docs/model.md §3 over one
 control period, with the measured current and flux and the voltage the
 controller applied, which it knows exactly). ``u_f``, ``I_f``, ``B_f`` are the
 voltage, current and flux through one and the same first-order low-pass (gain
@@ -198,7 +198,7 @@ last reset; latched), ``isolated`` (the first isolated sensor: 0 gap, 1 flux,
 named layouts :data:`STATE_FIELDS`, :data:`~baselines.fdi.kernel.COEF_FIELDS`),
 :mod:`baselines.fdi.ftc` (:class:`FaultTolerantGap`, :class:`FTCController`,
 :func:`ftc_controller`, :func:`paper_ftc`), :mod:`baselines.fdi.robustness`
-(the issue-8 robustness cases and ``python -m baselines.fdi.robustness``).
+(the robustness cases and ``python -m baselines.fdi.robustness``).
 """
 
 from baselines.fdi.ftc import FaultTolerantGap, FTCController, ftc_controller, paper_ftc

@@ -1,4 +1,4 @@
-"""Robustness cases of the fault-tolerant controller (issue 8, section 1).
+"""Robustness cases of the fault-tolerant controller.
 
 ``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING] [--policy P ...]``
 prints the README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of

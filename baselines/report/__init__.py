@@ -16,7 +16,7 @@ stderr.
 **Sections.**
 
 1. *Reproduction of the published controller* (:data:`~baselines.controllers.PAPER_GAINS`):
-   one row per requirement of spec section 6 and per figure the source reports.
+   one row per requirement of docs/model.md §7 and per figure the source reports.
    Columns: the limit, the source's figure, the linear analysis (discrete,
    ZOH at the env's control period), the nonlinear env's time history (mean
    over seeds ``0 .. N-1``; stochastic figures from ``nominal-rough``,

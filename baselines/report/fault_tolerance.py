@@ -90,7 +90,7 @@ def format_fault_tolerance(rows: list[dict[str, Any]], fa: dict[str, Any]) -> st
                      f"({fmt_num(r['max_dev_max'] * 1e3)})", out])
     n = rows[0]["n_seeds"]
     lines = [
-        "### 3. Fault tolerance: the source's gap-sensor failure (spec section 10)",
+        "### 3. Fault tolerance: the source's gap-sensor failure (docs/model.md §8.4)",
         "",
         f"At t = 1 s the gap sensor reads coloured noise around 0 m. Seeds 0..{n - 1}. "
         "Detection delay: first alarm at or after the onset; isolation correct: the gap "

@@ -25,7 +25,7 @@ SOURCE_FIGURES: dict[str, tuple[float, str]] = {
     "i_rms": (1.0, "~1"),
     "u_noise_rms": (25.0, "~25"),
 }
-"""The source's published figures for its selected controller (spec section 7)."""
+"""The source's published figures for its selected controller (docs/model.md §8.1)."""
 
 
 def _no_track_u_rms(rec: EpisodeRecord, transient: float) -> float:
@@ -138,14 +138,15 @@ def format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
     lines = [
         "### 1. Reproduction of the published controller",
         "",
-        f"Published controller (spec section 7) at the env's control period of {DT * 1e3:g} ms. "
+        f"Published controller (docs/model.md §8.1) at the env's control period of "
+        f"{DT * 1e3:g} ms. "
         f"Nonlinear columns: means over seeds 0..{n_seeds - 1} of the `MaglevEMS-v0` time "
         "history (RMS after the "
         f"{TRANSIENT:g} s start-up transient); stochastic figures from `nominal-rough`, "
         "peak/settling figures from `nominal-gradient`. 'Sensor noise on' is the env as it "
         "runs (default sensor noise); 'noiseless sensors' sets every sensor's noise std to 0. "
         "Margins and bandwidths are judged on the linear analysis, the time-response "
-        "requirements on the nonlinear env with sensor noise on; bounds as in spec section 6 "
+        "requirements on the nonlinear env with sensor noise on; bounds as in docs/model.md §7 "
         "(`Requirements()` defaults, bandwidth = loop crossover frequency).",
         "",
         md_table(head, body, "llllrrrll"),
@@ -171,7 +172,7 @@ def format_reproduction(rows: list[dict[str, Any]], extra: dict[str, Any],
         "intensity; with half our intensity (`q = pi^2 A_r V_v`, e.g. a single- vs "
         "double-sided PSD factor of 2) the linear figures would be zddot_rms "
         f"{fmt_num(half_q['zddot_rms'])} m/s^2 and i_rms {fmt_num(half_q['i_rms'])} A. This is a "
-        "hypothesis about the source's convention; our default (spec section 5, "
+        "hypothesis about the source's convention; our default (docs/model.md §5, "
         "`q = 2 pi^2 A_r V_v`) is kept.",
         "- Control noise: the source does not state its sensor noise levels; ours (env "
         "default: gap 0.15 mm, flux 0.01 T per sample) give the figure above, and it scales "

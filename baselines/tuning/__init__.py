@@ -1,4 +1,4 @@
-"""Multi-objective tuning of the classical baseline (NSGA-II, pymoo; spec sections 6-8).
+"""Multi-objective tuning of the classical baseline (NSGA-II, pymoo; docs/model.md §7, §8.1, §8.2).
 
 * :mod:`baselines.tuning.controller_problem`: the cascade PA + PI controller's
   five gains against the three design objectives under the section 6

@@ -1,6 +1,6 @@
 """NSGA-II with the source's settings, run with a checkpoint per generation.
 
-**Algorithm** (:func:`make_algorithm`, the source's settings, spec section 7):
+**Algorithm** (:func:`make_algorithm`, the source's settings, docs/model.md §8.1):
 pymoo ``NSGA2`` with random initial sampling in the bounds, binary tournament
 selection, SBX crossover (probability 0.9 per mating, distribution index 20;
 each variable exchanged with pymoo's default per-variable probability 0.5),

@@ -1,4 +1,4 @@
-"""Controller tuning as a vectorised pymoo problem (spec sections 6 and 7).
+"""Controller tuning as a vectorised pymoo problem (docs/model.md §7, §8.1).
 
 **Decision variables** (5, all searched on a log10 scale): ``x = log10([G_i,
 t_i, G_p, k, tau])`` in :data:`baselines.controllers.GAIN_FIELDS` order, with
@@ -15,14 +15,14 @@ k      1             100          5.42 (= 0.1323 / 0.0244, a lead)
 tau    1e-3 s        1 s          0.0244
 ====== ============= ============ ===================================
 
-**Objectives** (3, minimised; spec section 6): ``i_rms`` [A], ``zddot_rms``
+**Objectives** (3, minimised; docs/model.md §7): ``i_rms`` [A], ``zddot_rms``
 [m/s^2] (both the exact stationary RMS under the rough track, discrete
 Lyapunov equation) and ``u_noise_rms`` [V] (RMS control voltage due to the gap
 and flux sensor noise alone, discrete Lyapunov). Non-finite values (unstable
 designs) are replaced by :data:`BIG`; such designs are infeasible anyway.
 
 **Constraints** (``G <= 0``, normalised so that ``1`` means "100 % beyond the
-limit"): every limit of spec section 6 (:class:`baselines.analysis.Requirements`,
+limit"): every limit of docs/model.md §7 (:class:`baselines.analysis.Requirements`,
 evaluated through :func:`baselines.analysis.check_requirements` so that the
 tuner and the report use one definition) plus closed-loop stability:
 
@@ -41,7 +41,7 @@ tuner and the report use one definition) plus closed-loop stability:
   sensor noise alone drives the amplifier into its 300 V limit.
 
 Each is shifted by :data:`STRICT_EPS` so that ``G <= 0`` means the strict
-inequality of the spec (``check_requirements`` is strict), and clipped at
+inequality of the paper's Table I (``check_requirements`` is strict), and clipped at
 :data:`CAP` (non-finite, e.g. an unstable design's RMS or a loop without a
 crossover, also becomes ``CAP``), so that pymoo's summed constraint violation
 stays informative for unstable designs. **pymoo's constraint handling replaces
@@ -58,7 +58,7 @@ the gradient response), for the whole population in one call.
 
 **Requirement presets** (:data:`REQUIREMENT_PRESETS`): ``"spec"`` (default)
 constrains everything above, the 25 V noise bound included, with the bounds
-as the spec states them; ``"no-inner-bandwidth"`` drops the inner-bandwidth
+as the paper states them; ``"no-inner-bandwidth"`` drops the inner-bandwidth
 pair from the constraints (the one requirement the published controller
 misses: its inner crossover is about 17.6 Hz) but still computes and reports
 it; ``"no-noise-bound"`` drops the 25 V noise bound (the default before it
@@ -112,7 +112,7 @@ CAP = 10.0
 """Upper clip of each normalised constraint value (and the value of a non-finite one)."""
 
 STRICT_EPS = 1e-9
-"""Added to every constraint so that ``G <= 0`` is the spec's strict inequality."""
+"""Added to every constraint so that ``G <= 0`` is Table I's strict inequality."""
 
 CONTROLLER_BOUNDS: dict[str, tuple[float, float]] = {
     "G_i": (1e2, 1e5),
@@ -124,7 +124,7 @@ CONTROLLER_BOUNDS: dict[str, tuple[float, float]] = {
 """Search bounds of each gain in natural units (searched as log10); see module docstring."""
 
 CONTROLLER_OBJECTIVES: tuple[str, ...] = ("i_rms", "zddot_rms", "u_noise_rms")
-"""Objectives, all minimised (spec section 6: phi_1, phi_2, phi_3)."""
+"""Objectives, all minimised (docs/model.md §7: phi_1, phi_2, phi_3)."""
 
 CONSTRAINT_NAMES: tuple[str, ...] = (
     "stability",
@@ -247,13 +247,13 @@ class ControllerProblem(Problem):
         params: Plant parameters.
         dt: Control period [s] (the env's ``dt``).
         method: Controller discretisation (``"tustin"`` or ``"zoh"``).
-        requirements: Limits (default: spec section 6).
+        requirements: Limits (default: docs/model.md §7).
         preset: Requirement preset, :data:`REQUIREMENT_PRESETS`.
         inner_hold: How the inner loop is broken for its bandwidth
             (:func:`baselines.analysis.margins_batch`).
         sensors: Sensor noise for ``u_noise_rms`` (default the env's).
-        stochastic_track: Rough track (default spec section 5).
-        deterministic_track: Gradient transition (default spec section 5).
+        stochastic_track: Rough track (default docs/model.md §5).
+        deterministic_track: Gradient transition (default docs/model.md §5).
         bounds: Gain bounds in natural units (default :data:`CONTROLLER_BOUNDS`).
         n_freq: Frequency grid points for the margins.
 

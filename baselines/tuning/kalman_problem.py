@@ -1,16 +1,16 @@
-"""Kalman estimator tuning as a vectorised pymoo problem (spec section 8).
+"""Kalman estimator tuning as a vectorised pymoo problem (docs/model.md §8.2).
 
 **Decision variables** (3, log10 scale): ``x = log10([W_i, W_zdot, W_gap])``,
 the diagonal of the process-noise intensity ``W`` of
 :class:`baselines.kalman.SteadyStateKalman`, within :data:`KALMAN_BOUNDS`
 (wide: effectively ``[0, large]`` for ``W_i`` and ``W_gap``). The
-measurement noise ``V`` stays the spec's (:func:`baselines.kalman.default_V`,
+measurement noise ``V`` stays the paper's (:func:`baselines.kalman.default_V`,
 the square of 1 % of each signal's level): the steady-state gain depends only
 on the ratio ``W : V``, so tuning ``W`` alone loses nothing.
 
 **Objectives** (2, minimised): the integral absolute error between the
 measured and the estimated gap, relative to the integral of ``|measured gap
-deviation|`` (the spec's reading of the source's "0.05"):
+deviation|`` (our reading of the source's "0.05", docs/model.md §9):
 
 * ``det_iae``: deterministic response (gradient S-curve, no sensor noise):
   ``sum_k |gap_k - gap_hat_k| / sum_k |gap_k|`` over the same window as

@@ -211,7 +211,7 @@ def validate_kalman(problem: KalmanProblem, out_dir: str | Path, n_seeds: int = 
 
 def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float = 1e-3,
                           seed: int = 0) -> Path:
-    """The Kalman gap estimates in the source's gap-sensor failure (spec section 10).
+    """The Kalman gap estimates in the source's gap-sensor failure (docs/model.md §8.4).
 
     ``paper-ftc`` keeps the suspension on ``paper-gap-failure-gradient``; each
     filter of ``filters`` runs offline on the recorded current, flux and

@@ -20,7 +20,7 @@ diagnosis after it has seen the observation at ``t_k``.
 * ``zddot_rms`` [m/s^2]: root mean square of the true carriage acceleration
   ``zddot`` over the samples with ``t >= transient`` (the start-up transient,
   default :data:`TRANSIENT` = 0.5 s, is excluded). On the rough-track
-  scenarios this is the spec's stochastic ride-quality figure.
+  scenarios this is the paper's stochastic ride-quality figure.
 * ``i_rms`` [A]: RMS of the current deviation ``I - I_eq`` over
   ``t >= transient``, where ``I_eq`` is the equilibrium current of the
   episode's plant at the nominal gap (``EMSParams.I_eq``; ``I_o`` = 10 A for

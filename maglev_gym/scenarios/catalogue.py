@@ -48,10 +48,10 @@ def _build_catalogue() -> dict[str, Scenario]:
                  "(jerk-limited S-curve from 0.5 s).", det, (), duration=EPISODE_DURATION),
         Scenario("nominal-rough", 1, "Fault-free; rough track A_r = 1e-7 m at 15 m/s.", rough,
                  (), duration=EPISODE_DURATION),
-        Scenario("paper-gap-failure-gradient", 1, "Source's fault (spec section 10): at t = 1 s "
+        Scenario("paper-gap-failure-gradient", 1, "Source's fault (docs/model.md §8.4): at t = 1 s "
                  "the gap sensor reads coloured noise around 0 m (std 1 mm, 20 Hz); gradient "
                  "track.", det, (paper_fault,), duration=EPISODE_DURATION),
-        Scenario("paper-gap-failure-rough", 1, "Source's fault (spec section 10): at t = 1 s "
+        Scenario("paper-gap-failure-rough", 1, "Source's fault (docs/model.md §8.4): at t = 1 s "
                  "the gap sensor reads coloured noise around 0 m (std 1 mm, 20 Hz); rough "
                  "track.", rough, (paper_fault,), duration=EPISODE_DURATION),
     ]

@@ -1,7 +1,7 @@
 """Behaviour-cloning warm start for end-to-end policies (``--bc-baseline paper``).
 
 Plain PPO on ``MaglevEMS-v0`` from a random network spends its budget learning not to fall
-(issue 10's probe; our own end-to-end runs in ``docs/rl.md``). With ``--bc-baseline`` the
+(the end-to-end runs in ``docs/rl.md``). With ``--bc-baseline`` the
 end-to-end network is first fitted to imitate a classical controller and then trained by RL.
 It stays end-to-end: at run time the network alone computes the action from its features;
 the baseline is not run.

@@ -1,4 +1,4 @@
-"""Issue 10's goals, measured: ``python -m training.rl goals --policy ppo-residual``.
+"""The RL policies' goals, measured: ``python -m training.rl goals --policy ppo-residual``.
 
 Every figure comes from the harness (:func:`maglev_gym.evaluation.evaluate`,
 vector runs, seeds ``0 .. S-1``, 20 by default), for the policy and its baseline on
@@ -35,7 +35,7 @@ def robustness_scenarios() -> list[Scenario]:
     out = []
     for name, mode in (("nominal-rough", "stochastic"), ("nominal-gradient", "deterministic"),
                        ("nominal-both", "both")):
-        out.append(Scenario(f"{name}-payload10-R1.3", 1, "issue 10 robustness case",
+        out.append(Scenario(f"{name}-payload10-R1.3", 1, "robustness case",
                             {"mode": mode}, (), params={"payload": 100.0, "R_factor": 1.3},
                             duration=5.0))
     return out

@@ -13,8 +13,8 @@ in the shipped policy's ``predict()`` (:mod:`training.rl.policy`):
   acceleration are differences of them), oldest first;
 * a **leaky integral of the gap error**, ``z' = e - z/tau``, scaled by
   ``1/(tau 5 mm)`` (the env gives no integral action and gamma 0.99 sees only
-  ~100 ms: the probe in issue 10 found end-to-end PPO with a plain frame stack
-  drifts 10 mm in ~1 s);
+  ~100 ms: end-to-end PPO with a plain frame stack drifts 10 mm in ~1 s,
+  ``docs/rl.md``);
 * the **previous learned action**;
 * with a residual: the **baseline's action** and its **FDI alarm** (0/1).
 
