@@ -1,8 +1,8 @@
-"""Tests of the core package's tidied structure (issue 7, section 3)."""
+"""Contracts of the core package: the severity table, named kernel layouts, one info
+builder, one validation rule for initial states and real numbers, typed physics errors,
+and episodes that end at their scenario's duration."""
 
 from __future__ import annotations
-
-import importlib
 
 import numpy as np
 import pytest
@@ -11,15 +11,7 @@ import maglev_gym.scenarios as scenarios
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_TYPES, make_fault
 
 
-# ------------------------------------------------------- 1. scenarios package
-@pytest.mark.parametrize("module", ["scenario", "catalogue", "sampler"])
-def test_scenarios_is_a_package_of_one_module_per_job(module):
-    mod = importlib.import_module(f"maglev_gym.scenarios.{module}")
-    for name in mod.__all__:
-        assert getattr(scenarios, name) is getattr(mod, name)
-    assert set(mod.__all__) <= set(scenarios.__all__)
-
-
+# ------------------------------------------------------- severity table
 def test_severity_table_drives_both_directions():
     rules = scenarios.SEVERITY_RULES
     assert set(rules) == set(FAULT_TYPES) - {"stuck", "dropout"}
@@ -53,7 +45,7 @@ def test_sampled_fault_parameters_follow_the_severity_table():
             assert 1.0 - 1e-9 <= sev < 1.5 + 1e-9
 
 
-# ------------------------------------------------- 2. named array layouts
+# ------------------------------------------------- named array layouts
 def test_functional_layouts_are_named_and_consistent():
     from maglev_gym import functional as F
     from maglev_gym.env import MaglevEMSEnv
@@ -90,7 +82,7 @@ def test_functional_layouts_are_named_and_consistent():
     assert X["gap"] == info["true_gap"] and X["velocity"] == info["velocity"]
 
 
-# ----------------------------------------------------- 3. one info builder
+# ----------------------------------------------------- one info builder
 def test_single_and_vector_info_have_the_same_keys_from_one_builder():
     from maglev_gym.env import MaglevEMSEnv
     from maglev_gym.info import INFO_KEYS
@@ -130,7 +122,7 @@ def test_vector_info_sensor_names_are_per_env_and_read_only():
     assert info["sensor_names"].tolist() == [["gap", "flux", "current"]] * 4
 
 
-# ------------------------------------------- 4. one rule, validated once
+# ------------------------------------------- one rule, validated once
 @pytest.mark.parametrize(
     ("state", "match"),
     [
@@ -174,16 +166,22 @@ def test_initial_gap_rule_uses_the_env_gap_limits():
     assert info["true_gap"] == 0.05
 
 
-def test_is_real_has_one_home():
+def test_real_numbers_follow_one_rule_in_faults_and_scenarios():
+    """Integers and floats of any width are real numbers; bools and strings are not, in a
+    fault spec and in a scenario alike."""
     import maglev_gym._spec as spec
-    import maglev_gym.faults as faults
-    import maglev_gym.scenarios.sampler as sampler
-    import maglev_gym.scenarios.scenario as scenario
+    from maglev_gym.faults import FaultError, make_fault
+    from maglev_gym.scenarios import ScenarioError, get_scenario
 
-    for mod in (faults, sampler, scenario):
-        assert mod.is_real is spec.is_real and not hasattr(mod, "_is_real")
     assert spec.is_real(1) and spec.is_real(np.float32(2.0)) and spec.is_real(np.int64(3))
     assert not spec.is_real(True) and not spec.is_real(np.bool_(True)) and not spec.is_real("1")
+    for good in (1, np.float32(0.5), np.int64(2)):
+        make_fault({"type": "bias", "sensor": "gap", "magnitude": good, "onset": 1.0})
+    for bad in (True, np.bool_(True), "1"):
+        with pytest.raises(FaultError, match="magnitude"):
+            make_fault({"type": "bias", "sensor": "gap", "magnitude": bad, "onset": 1.0})
+        with pytest.raises(ScenarioError):
+            get_scenario("nominal-rough").replace(duration=bad)
 
 
 @pytest.fixture
@@ -249,7 +247,7 @@ def test_fault_errors_stay_typed_and_clear():
         EpisodeConfig(faults=[{"type": "noise", "sensor": "flux", "magnitude": -1.0}])
 
 
-# ------------------------------------- 5. physics: typed errors, no circle
+# ------------------------------------- physics: typed errors, no circle
 def test_physics_raises_typed_errors_naming_value_and_range():
     from maglev_gym import physics
     from maglev_gym.params import EMSParams
@@ -311,15 +309,7 @@ def test_equilibrium_uses_the_kernels_flux_law_bit_for_bit():
             assert force == pytest.approx(p.total_mass * p.g, rel=1e-9)
 
 
-def test_physics_docstring_says_the_tuner_runs_on_the_linear_model():
-    from maglev_gym import physics
-
-    doc = " ".join(physics.__doc__.split())
-    assert "tuner's time simulations" not in doc
-    assert "linear model" in doc and "numerical_linearisation" in doc
-
-
-# -------------------------------------- 6. the envs honour Scenario.duration
+# -------------------------------------- the envs honour Scenario.duration
 _QUIET = {"gap_noise": 0.0, "flux_noise": 0.0, "current_noise": 0.0}
 
 

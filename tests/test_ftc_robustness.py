@@ -1,4 +1,4 @@
-"""Issue 8, section 1: robustness of ``paper-ftc`` (regression tests).
+"""Robustness of ``paper-ftc`` and ``paper-i-ftc``.
 
 * invalid readings: a non-finite or out-of-range reading isolates its sensor at
   once, and no signal derived from it votes;
@@ -194,7 +194,7 @@ def test_never_worse_than_no_fdi_catalogue_and_cases():
     assert _never_worse(list_scenarios() + list(CASES.values()), range(20)) == []
 
 
-# ------------------------------- payload (paper-i-ftc), flux/current faults (follow-up)
+# ------------------------------------------ payload (paper-i-ftc), flux/current faults
 PAYLOADS_I = (-100.0, 100.0, 200.0)  # -10 %, +10 %, +20 % of the 1000 kg carriage
 R_EXTREMES = (0.9, 1.4)
 
