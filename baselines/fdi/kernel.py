@@ -240,6 +240,335 @@ def _clipr(r):  # pragma: no cover - numba
     return r
 
 
+@njit(cache=True, inline="always")
+def _kalman_stage(st, j, i, b, u_p, i_ok, b_ok, c, F, Gv, H, K):  # pragma: no cover
+    """The operating point (learnt over the start-up window) and the Kalman update of
+    env ``j``; returns the gap ``G_lin`` the estimate is linearised around."""
+    G_o = c[_C_GO]
+    B_o = c[_C_BO]
+    I_o = c[_C_IO]
+    kmag = c[_C_KMAG]
+    b_min = c[_C_BMIN]
+    u_o = c[_C_UO]
+    n_learn = c[_C_R_LEARN]
+    # ---- Kalman filter (skip a channel's correction if its reading is invalid)
+    # and the correction of an isolated sensor's channel)
+    k_i = i_ok
+    k_b = b_ok
+    # the coil resistance: the online estimate (the plant's R drifts as the coil
+    # warms); the Kalman input is the voltage deviation from R_hat I_o
+    R_hat = st[j, _ST_R_HAT]
+    step = st[j, _ST_STEP]
+    learning = step < n_learn
+    # the operating point: over the start-up window the means of the current and
+    # flux readings (a payload or a drifted plant moves the equilibrium off
+    # (I_o, B_o)), then held; the Kalman filter is linearised around it
+    if learning and i_ok and b_ok:
+        g_q = 1.0 / (step + 1.0)
+        st[j, _ST_I_EQ] = st[j, _ST_I_EQ] + g_q * (i - st[j, _ST_I_EQ])
+        st[j, _ST_B_EQ] = st[j, _ST_B_EQ] + g_q * (b - st[j, _ST_B_EQ])
+    if n_learn > 0.0:
+        I_lin = st[j, _ST_I_EQ]
+        B_lin = st[j, _ST_B_EQ]
+        u_lin = R_hat * I_lin
+        G_lin = kmag * I_lin / B_lin if B_lin > b_min else G_o
+    else:
+        I_lin = I_o
+        B_lin = B_o
+        u_lin = R_hat * I_o if n_learn > 0.0 else u_o
+        G_lin = G_o
+    x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
+                             u_p - u_lin, i - I_lin, b - B_lin, k_i, k_b, F, Gv, H, K)
+    # a diverged estimate restarts from the operating point
+    st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
+    st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
+    st[j, _ST_X + 2] = x2 if abs(x2) < 1e6 else 0.0
+    return G_lin
+
+
+@njit(cache=True, inline="always")
+def _gap_signals(st, j, gm_raw, i, b, g_ok, i_ok, b_ok, G_lin, c):  # pragma: no cover
+    """The measured, estimated and calculated gaps ``(g_m, g_e, g_c)`` of env ``j``."""
+    kmag = c[_C_KMAG]
+    b_min = c[_C_BMIN]
+    lim = c[_C_CLIP]
+    # ---- three gap signals
+    # an invalid reading's signals hold their last value (none of them votes:
+    # its sensor is isolated below)
+    g_m = _clipg(gm_raw, lim) if g_ok else st[j, _ST_GM]
+    g_e = _clipg(G_lin + st[j, _ST_X_GAP], lim)
+    if i_ok and b_ok and b > b_min:
+        g_c = _clipg(kmag * i / b, lim)
+    elif i_ok and b_ok:
+        g_c = lim
+    else:
+        g_c = st[j, _ST_GC]
+    return g_m, g_e, g_c
+
+
+@njit(cache=True, inline="always")
+def _residual_stage(st, j, i, b, u_p, i_ok, b_ok, g_m, g_e, g_c, mask, c):  # pragma: no cover
+    """The smoothed gap residuals, the circuit residuals (and the resistance estimate) of
+    env ``j``, stored in its row; returns ``(s_me, s_mc, s_ec, s_u, ii, bb)`` (``ii``,
+    ``bb``: the current and flux readings, the last valid ones where invalid)."""
+    I_o = c[_C_IO]
+    kmag = c[_C_KMAG]
+    R = c[_C_R]
+    L = c[_C_L]
+    NA = c[_C_NA]
+    dt = c[_C_DT]
+    a_g = c[_C_AGAP]
+    a_u = c[_C_AU]
+    h_u = c[_C_HU]
+    n_learn = c[_C_R_LEARN]
+    a_R = c[_C_A_R]
+    R_hat = st[j, _ST_R_HAT]
+    step = st[j, _ST_STEP]
+    learning = step < n_learn
+    # ---- residuals, smoothed
+    s_me = st[j, _ST_S_ME] + a_g * ((g_m - g_e) - st[j, _ST_S_ME])
+    s_mc = st[j, _ST_S_MC] + a_g * ((g_m - g_c) - st[j, _ST_S_MC])
+    s_ec = st[j, _ST_S_EC] + a_g * ((g_e - g_c) - st[j, _ST_S_EC])
+    i_prev = st[j, _ST_I_PREV]
+    b_prev = st[j, _ST_B_PREV]
+    ii = i if i_ok else i_prev
+    bb = b if b_ok else b_prev
+    # the circuit law on low-passed signals (voltage, current, flux, each through
+    # the same first-order filter: running means over the first samples, then the
+    # gain _A_F, time constant about 5 ms; the law is linear, so it holds for the
+    # filtered signals too): a raw reading's difference over one period carries
+    # its sensor noise times N A / dt (0.01 T -> 200 V per sample), whose latest
+    # sample the tau_u smoothing cannot average (about 1 V RMS on s_u); a fault's
+    # step passes over a few samples instead
+    i_f_prev = st[j, _ST_I_F]
+    b_f_prev = st[j, _ST_B_F]
+    g_f = 1.0 / (step + 1.0)
+    if g_f < _A_F:
+        g_f = _A_F
+    i_f = i_f_prev + g_f * (ii - i_f_prev)
+    b_f = b_f_prev + g_f * (bb - b_f_prev)
+    u_f = st[j, _ST_U_F] + g_f * (u_p - st[j, _ST_U_F])
+    st[j, _ST_I_F] = i_f
+    st[j, _ST_B_F] = b_f
+    st[j, _ST_U_F] = u_f
+    i_mid = 0.5 * (i_f + i_f_prev)
+    u_l = u_f - (L * (i_f - i_f_prev) + NA * (b_f - b_f_prev)) / dt  # = R I, healthy
+    r_u = _clipr(u_l - R_hat * i_mid)
+    s_u = st[j, _ST_S_U] + a_u * (r_u - st[j, _ST_S_U])
+    # resistance estimate from the circuit residual's low-frequency part: the
+    # ratio of the means of u_l and of the current (the derivative terms of u_l
+    # telescope in a mean; a mean of ratios would not): plain means since the
+    # start (exponential means of time constant dt / a_R once longer); after the
+    # start-up window frozen once an alarm is raised, while a gap test is above
+    # its threshold, and
+    # while the circuit test is above half its threshold (a fault's step is not
+    # learnt) and once flux or current is isolated
+    # (the derivative terms of u_l telescope to the end-point difference of the
+    # low-passed readings; raw ones would leave the full sensor noise in the
+    # estimate, N A x 0.01 T over the window: +-0.07 ohm; the first _R_SKIP
+    # samples, while the low-passed readings settle, are skipped)
+    if n_learn > 0.0 and step >= _R_SKIP and i_ok and b_ok and \
+            (mask & (_M_FLUX | _M_CURRENT)) == 0:
+        if learning:
+            g_r = 1.0 / (step - _R_SKIP + 1.0)
+        elif a_R > 0.0 and abs(s_u) < 0.5 * h_u and st[j, _ST_ALARM] < 0.5 and \
+                st[j, _ST_C_ME] + st[j, _ST_C_MC] + st[j, _ST_C_EC] < 0.5:
+            g_r = 1.0 / step if 1.0 / step > a_R else a_R
+        else:
+            g_r = 0.0
+        num = st[j, _ST_R_NUM] + g_r * (_clipr(u_l) - st[j, _ST_R_NUM])
+        den = st[j, _ST_R_DEN] + g_r * (i_mid - st[j, _ST_R_DEN])
+        st[j, _ST_R_NUM] = num
+        st[j, _ST_R_DEN] = den
+        if den > 0.1 * I_o:
+            r_new = num / den
+            if r_new < 0.5 * R:
+                r_new = 0.5 * R
+            elif r_new > 2.0 * R:
+                r_new = 2.0 * R
+            st[j, _ST_R_HAT] = r_new
+    if learning:  # the circuit tests start from zero after the start-up window
+        s_u = 0.0
+    # flux-free (virtual flux from current and measured gap) and current-free
+    # (virtual current from flux and measured gap) circuit residuals
+    gq = g_m if g_m > 1e-4 else 1e-4
+    bv = kmag * ii / gq
+    iv = bb * gq / kmag
+    # low-passed virtual flux and current (as u_l's derivative terms)
+    bv_f = st[j, _ST_BV_PREV] + g_f * (bv - st[j, _ST_BV_PREV])
+    iv_f = st[j, _ST_IV_PREV] + g_f * (iv - st[j, _ST_IV_PREV])
+    r_ub = u_f - R_hat * i_f - (L * (i_f - i_f_prev)
+                                + NA * (bv_f - st[j, _ST_BV_PREV])) / dt
+    r_ui = u_f - R_hat * iv_f - (L * (iv_f - st[j, _ST_IV_PREV])
+                                 + NA * (b_f - b_f_prev)) / dt
+    if learning:
+        st[j, _ST_S_UB] = 0.0
+        st[j, _ST_S_UI] = 0.0
+    else:
+        st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
+        st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
+    st[j, _ST_BV_PREV] = bv_f
+    st[j, _ST_IV_PREV] = iv_f
+    st[j, _ST_S_ME] = s_me
+    st[j, _ST_S_MC] = s_mc
+    st[j, _ST_S_EC] = s_ec
+    st[j, _ST_S_U] = s_u
+    st[j, _ST_I_PREV] = ii
+    st[j, _ST_B_PREV] = bb
+    return s_me, s_mc, s_ec, s_u, ii, bb
+
+
+@njit(cache=True, inline="always")
+def _persistence_stage(st, j, s_me, s_mc, s_ec, s_u, c):  # pragma: no cover
+    """Run lengths of the tests above (and of the pair residuals below) their thresholds;
+    returns ``(over_me, over_mc, over_ec, over_u, over_ub, over_ui, conf_me, conf_mc,
+    conf_ec, conf_u, conf_ub, conf_ui)``."""
+    h_me = c[_C_HME]
+    h_mc = c[_C_HMC]
+    h_ec = c[_C_HEC]
+    h_u = c[_C_HU]
+    kp = c[_C_PERS]
+    kpu = c[_C_PERS_U]
+    # ---- persistence counters
+    over_me = abs(s_me) > h_me
+    over_mc = abs(s_mc) > h_mc
+    over_ec = abs(s_ec) > h_ec
+    over_u = abs(s_u) > h_u
+    st[j, _ST_C_ME] = st[j, _ST_C_ME] + 1.0 if over_me else 0.0
+    st[j, _ST_C_MC] = st[j, _ST_C_MC] + 1.0 if over_mc else 0.0
+    st[j, _ST_C_EC] = st[j, _ST_C_EC] + 1.0 if over_ec else 0.0
+    st[j, _ST_C_U] = st[j, _ST_C_U] + 1.0 if over_u else 0.0
+    conf_me = st[j, _ST_C_ME] >= kp
+    conf_mc = st[j, _ST_C_MC] >= kp
+    conf_ec = st[j, _ST_C_EC] >= kp
+    conf_u = st[j, _ST_C_U] >= kpu
+    over_ub = abs(st[j, _ST_S_UB]) > h_u
+    over_ui = abs(st[j, _ST_S_UI]) > h_u
+    st[j, _ST_C_UB] = st[j, _ST_C_UB] + 1.0 if over_ub else 0.0
+    st[j, _ST_C_UI] = st[j, _ST_C_UI] + 1.0 if over_ui else 0.0
+    conf_ub = st[j, _ST_C_UB] >= kpu
+    conf_ui = st[j, _ST_C_UI] >= kpu
+    # a pair residual counts as quiet only after persistence_u quiet samples (a
+    # meaningless one, e.g. from a failed gap reading, may cross zero on its way)
+    st[j, _ST_Q_UB] = st[j, _ST_Q_UB] + 1.0 if abs(st[j, _ST_S_UB]) < 0.5 * h_u else 0.0
+    st[j, _ST_Q_UI] = st[j, _ST_Q_UI] + 1.0 if abs(st[j, _ST_S_UI]) < 0.5 * h_u else 0.0
+    return (over_me, over_mc, over_ec, over_u, over_ub, over_ui,
+            conf_me, conf_mc, conf_ec, conf_u, conf_ub, conf_ui)
+
+
+@njit(cache=True, inline="always")
+def _isolation_stage(st, j, mask, g_ok, b_ok, i_ok, conf_me, conf_mc, conf_ec, conf_u,
+                     conf_ub, conf_ui, c):  # pragma: no cover
+    """The latched isolated set, fail-safe mode and alarm of env ``j``; returns
+    ``(mask, failsafe)``."""
+    kpu = c[_C_PERS_U]
+    iso_fc = c[_C_ISO_FC] > 0.5
+    external = c[_C_EXT] > 0.5
+    # ---- isolation: a set of sensors (mask), latched (package docstring)
+    failsafe = st[j, _ST_FAILSAFE] > 0.5
+    new = mask
+    if not g_ok:  # an invalid reading isolates its sensor at once
+        new |= _M_GAP
+    if not b_ok:
+        new |= _M_FLUX
+    if not i_ok:
+        new |= _M_CURRENT
+    if new == mask and not failsafe and not external:
+        if mask == 0 or mask == _M_GAP:
+            if iso_fc and conf_u:
+                # one quiet pair residual tells the faulty one of flux and current
+                # and clears the gap sensor; none quiet: more than one fault and
+                # no redundancy to tell which -> fail-safe, keep the configuration
+                quiet_ub = st[j, _ST_Q_UB] >= kpu
+                quiet_ui = st[j, _ST_Q_UI] >= kpu
+                if not quiet_ub and not quiet_ui:
+                    failsafe = True
+                else:
+                    new = _M_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _M_CURRENT
+            elif mask == 0 and (conf_me or conf_mc):
+                new = _M_GAP
+        elif mask == _M_CURRENT and conf_ui or mask == _M_FLUX and conf_ub:
+            # the pair left (gap and flux, or gap and current) disagrees: a second
+            # fault, and no redundancy left to tell which -> fail-safe
+            failsafe = True
+    if new != mask:
+        n_iso = (new & 1) + ((new >> 1) & 1) + ((new >> 2) & 1)
+        if n_iso >= 2:
+            failsafe = True  # no analytic redundancy left
+        if new & mask != mask:  # a re-isolation (gap -> flux/current) replaces the set
+            st[j, _ST_ISOLATED] = _CODE_OF_BIT[new & -new]
+        elif st[j, _ST_ISOLATED] < _ISO_NONE_MAX:  # the first isolated sensor
+            add = new & ~mask
+            st[j, _ST_ISOLATED] = _CODE_OF_BIT[add & -add]
+        st[j, _ST_MASK] = float(new)
+        mask = new
+        if st[j, _ST_ALARM] < 0.5:
+            st[j, _ST_ALARM] = 1.0
+            st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+    if failsafe and st[j, _ST_FAILSAFE] < 0.5:
+        st[j, _ST_FAILSAFE] = 1.0
+        if st[j, _ST_ALARM] < 0.5:
+            st[j, _ST_ALARM] = 1.0
+            st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+    if conf_ec and st[j, _ST_ALARM] < 0.5 and not external:  # detected, not isolated
+        st[j, _ST_ALARM] = 1.0
+        st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+    return mask, failsafe
+
+
+@njit(cache=True, inline="always")
+def _vote_stage(st, j, mask, failsafe, g_ok, i_ok, g_m, g_e, g_c, bb, i, over_me, over_mc,
+                over_ec, over_u, over_ub, over_ui, c):  # pragma: no cover
+    """The controller's gap and flux ``(g_used, flux_used)`` from the healthy set."""
+    kmag = c[_C_KMAG]
+    suspect = c[_C_SUSPECT] > 0.5
+    # ---- voting / reconfiguration from the healthy set
+    flux_used = bb  # last finite flux reading if this one is not finite
+    if mask == 0:
+        if suspect and over_u and not failsafe:
+            g_used = g_m
+        elif failsafe:
+            g_used = g_m  # ambiguous multiple fault: the loop without FDI
+        elif suspect and (over_me or over_mc) and not over_ec:
+            g_used = 0.5 * (g_e + g_c)
+        else:
+            g_used = (g_m + g_e + g_c) / 3.0
+    elif mask == _M_GAP:
+        # a current or flux fault that the gap tests caught first: the measured gap
+        # while the circuit test is high, if it agrees with the current or the flux
+        # (s_ub or s_ui below h_u; both high: the gap sensor has failed too)
+        if suspect and over_u and g_ok and not failsafe and not (over_ub and over_ui):
+            g_used = g_m
+        else:
+            g_used = 0.5 * (g_e + g_c)
+    elif mask == _M_FLUX:
+        # gap and current left; once they disagree for good (fail-safe) the Kalman
+        # estimate (s_ub alone is too slow and noisy for the suspect rule here)
+        g_used = g_e if failsafe else g_m
+        if i_ok and g_used > 1e-4:
+            flux_used = kmag * i / g_used
+        else:
+            flux_used = st[j, _ST_FUSED]
+    elif mask == _M_CURRENT:
+        # gap and flux left; while they disagree (s_ui high) the Kalman estimate
+        g_used = g_e if (failsafe or (suspect and over_ui)) else g_m
+    elif mask == _M_GAP | _M_CURRENT:  # flux alone: the Kalman estimate on flux
+        g_used = g_e
+    elif mask == _M_GAP | _M_FLUX:  # current alone: Kalman on current, virtual flux
+        g_used = g_e
+        if i_ok and g_e > 1e-4:
+            flux_used = kmag * i / g_e
+        else:
+            flux_used = st[j, _ST_FUSED]
+    elif mask == _M_FLUX | _M_CURRENT:  # gap alone: hold the last flux fed
+        g_used = g_m
+        flux_used = st[j, _ST_FUSED]
+    else:  # nothing left: hold the last values fed
+        g_used = st[j, _ST_GUSED]
+        flux_used = st[j, _ST_FUSED]
+    return g_used, flux_used
+
+
 @njit(cache=True)
 def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     """Batched FDI update in place on the state rows ``st`` (n, :data:`STATE_FIELDS`).
@@ -248,31 +577,10 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
     voltage applied over the last period [V]; ``F, Gv, H, K`` the Kalman model
     and filter-form gain; ``c`` the :data:`COEF_FIELDS` vector. Writes the voted
     gap and the inner loop's flux into ``out`` (n, 2) (the controller's ``[gap, flux]``).
+
+    Per env, in order: reading validity, the Kalman stage, the three gap signals, the
+    residuals, the persistence counters, isolation, and the vote (each an inlined stage).
     """
-    G_o = c[_C_GO]
-    B_o = c[_C_BO]
-    I_o = c[_C_IO]
-    kmag = c[_C_KMAG]
-    b_min = c[_C_BMIN]
-    lim = c[_C_CLIP]
-    R = c[_C_R]
-    L = c[_C_L]
-    NA = c[_C_NA]
-    dt = c[_C_DT]
-    u_o = c[_C_UO]
-    a_g = c[_C_AGAP]
-    a_u = c[_C_AU]
-    h_me = c[_C_HME]
-    h_mc = c[_C_HMC]
-    h_ec = c[_C_HEC]
-    h_u = c[_C_HU]
-    kp = c[_C_PERS]
-    kpu = c[_C_PERS_U]
-    iso_fc = c[_C_ISO_FC] > 0.5
-    suspect = c[_C_SUSPECT] > 0.5
-    n_learn = c[_C_R_LEARN]
-    a_R = c[_C_A_R]
-    external = c[_C_EXT] > 0.5
     for j in range(obs.shape[0]):
         gm_raw = obs[j, _OBS_GAP]
         b = obs[j, _OBS_FLUX]
@@ -282,257 +590,19 @@ def fdi_step(obs, u_prev, st, F, Gv, H, K, c, out):  # pragma: no cover
         g_ok = _valid(gm_raw, c[_C_GAP_LO], c[_C_GAP_HI])
         b_ok = _valid(b, c[_C_FLUX_LO], c[_C_FLUX_HI])
         i_ok = _valid(i, c[_C_CUR_LO], c[_C_CUR_HI])
-        # ---- Kalman filter (skip a channel's correction if its reading is invalid)
-        # and the correction of an isolated sensor's channel)
         mask = int(st[j, _ST_MASK] + 0.5)
-        k_i = i_ok
-        k_b = b_ok
-        # the coil resistance: the online estimate (the plant's R drifts as the coil
-        # warms); the Kalman input is the voltage deviation from R_hat I_o
-        R_hat = st[j, _ST_R_HAT]
-        step = st[j, _ST_STEP]
-        learning = step < n_learn
-        # the operating point: over the start-up window the means of the current and
-        # flux readings (a payload or a drifted plant moves the equilibrium off
-        # (I_o, B_o)), then held; the Kalman filter is linearised around it
-        if learning and i_ok and b_ok:
-            g_q = 1.0 / (step + 1.0)
-            st[j, _ST_I_EQ] = st[j, _ST_I_EQ] + g_q * (i - st[j, _ST_I_EQ])
-            st[j, _ST_B_EQ] = st[j, _ST_B_EQ] + g_q * (b - st[j, _ST_B_EQ])
-        if n_learn > 0.0:
-            I_lin = st[j, _ST_I_EQ]
-            B_lin = st[j, _ST_B_EQ]
-            u_lin = R_hat * I_lin
-            G_lin = kmag * I_lin / B_lin if B_lin > b_min else G_o
-        else:
-            I_lin = I_o
-            B_lin = B_o
-            u_lin = R_hat * I_o if n_learn > 0.0 else u_o
-            G_lin = G_o
-        x0, x1, x2 = kalman_step(st[j, _ST_X], st[j, _ST_X + 1], st[j, _ST_X + 2],
-                                 u_prev[j] - u_lin, i - I_lin, b - B_lin, k_i, k_b, F, Gv, H, K)
-        # a diverged estimate restarts from the operating point
-        st[j, _ST_X] = x0 if abs(x0) < 1e6 else 0.0
-        st[j, _ST_X + 1] = x1 if abs(x1) < 1e6 else 0.0
-        st[j, _ST_X + 2] = x2 if abs(x2) < 1e6 else 0.0
-        # ---- three gap signals
-        # an invalid reading's signals hold their last value (none of them votes:
-        # its sensor is isolated below)
-        g_m = _clipg(gm_raw, lim) if g_ok else st[j, _ST_GM]
-        g_e = _clipg(G_lin + st[j, _ST_X_GAP], lim)
-        if i_ok and b_ok and b > b_min:
-            g_c = _clipg(kmag * i / b, lim)
-        elif i_ok and b_ok:
-            g_c = lim
-        else:
-            g_c = st[j, _ST_GC]
-        # ---- residuals, smoothed
-        s_me = st[j, _ST_S_ME] + a_g * ((g_m - g_e) - st[j, _ST_S_ME])
-        s_mc = st[j, _ST_S_MC] + a_g * ((g_m - g_c) - st[j, _ST_S_MC])
-        s_ec = st[j, _ST_S_EC] + a_g * ((g_e - g_c) - st[j, _ST_S_EC])
-        i_prev = st[j, _ST_I_PREV]
-        b_prev = st[j, _ST_B_PREV]
-        ii = i if i_ok else i_prev
-        bb = b if b_ok else b_prev
-        # the circuit law on low-passed signals (voltage, current, flux, each through
-        # the same first-order filter: running means over the first samples, then the
-        # gain _A_F, time constant about 5 ms; the law is linear, so it holds for the
-        # filtered signals too): a raw reading's difference over one period carries
-        # its sensor noise times N A / dt (0.01 T -> 200 V per sample), whose latest
-        # sample the tau_u smoothing cannot average (about 1 V RMS on s_u); a fault's
-        # step passes over a few samples instead
-        i_f_prev = st[j, _ST_I_F]
-        b_f_prev = st[j, _ST_B_F]
-        g_f = 1.0 / (step + 1.0)
-        if g_f < _A_F:
-            g_f = _A_F
-        i_f = i_f_prev + g_f * (ii - i_f_prev)
-        b_f = b_f_prev + g_f * (bb - b_f_prev)
-        u_f = st[j, _ST_U_F] + g_f * (u_prev[j] - st[j, _ST_U_F])
-        st[j, _ST_I_F] = i_f
-        st[j, _ST_B_F] = b_f
-        st[j, _ST_U_F] = u_f
-        i_mid = 0.5 * (i_f + i_f_prev)
-        u_l = u_f - (L * (i_f - i_f_prev) + NA * (b_f - b_f_prev)) / dt  # = R I, healthy
-        r_u = _clipr(u_l - R_hat * i_mid)
-        s_u = st[j, _ST_S_U] + a_u * (r_u - st[j, _ST_S_U])
-        # resistance estimate from the circuit residual's low-frequency part: the
-        # ratio of the means of u_l and of the current (the derivative terms of u_l
-        # telescope in a mean; a mean of ratios would not): plain means since the
-        # start (exponential means of time constant dt / a_R once longer); after the
-        # start-up window frozen once an alarm is raised, while a gap test is above
-        # its threshold, and
-        # while the circuit test is above half its threshold (a fault's step is not
-        # learnt) and once flux or current is isolated
-        # (the derivative terms of u_l telescope to the end-point difference of the
-        # low-passed readings; raw ones would leave the full sensor noise in the
-        # estimate, N A x 0.01 T over the window: +-0.07 ohm; the first _R_SKIP
-        # samples, while the low-passed readings settle, are skipped)
-        if n_learn > 0.0 and step >= _R_SKIP and i_ok and b_ok and \
-                (mask & (_M_FLUX | _M_CURRENT)) == 0:
-            if learning:
-                g_r = 1.0 / (step - _R_SKIP + 1.0)
-            elif a_R > 0.0 and abs(s_u) < 0.5 * h_u and st[j, _ST_ALARM] < 0.5 and \
-                    st[j, _ST_C_ME] + st[j, _ST_C_MC] + st[j, _ST_C_EC] < 0.5:
-                g_r = 1.0 / step if 1.0 / step > a_R else a_R
-            else:
-                g_r = 0.0
-            num = st[j, _ST_R_NUM] + g_r * (_clipr(u_l) - st[j, _ST_R_NUM])
-            den = st[j, _ST_R_DEN] + g_r * (i_mid - st[j, _ST_R_DEN])
-            st[j, _ST_R_NUM] = num
-            st[j, _ST_R_DEN] = den
-            if den > 0.1 * I_o:
-                r_new = num / den
-                if r_new < 0.5 * R:
-                    r_new = 0.5 * R
-                elif r_new > 2.0 * R:
-                    r_new = 2.0 * R
-                st[j, _ST_R_HAT] = r_new
-        if learning:  # the circuit tests start from zero after the start-up window
-            s_u = 0.0
-        # flux-free (virtual flux from current and measured gap) and current-free
-        # (virtual current from flux and measured gap) circuit residuals
-        gq = g_m if g_m > 1e-4 else 1e-4
-        bv = kmag * ii / gq
-        iv = bb * gq / kmag
-        # low-passed virtual flux and current (as u_l's derivative terms)
-        bv_f = st[j, _ST_BV_PREV] + g_f * (bv - st[j, _ST_BV_PREV])
-        iv_f = st[j, _ST_IV_PREV] + g_f * (iv - st[j, _ST_IV_PREV])
-        r_ub = u_f - R_hat * i_f - (L * (i_f - i_f_prev)
-                                    + NA * (bv_f - st[j, _ST_BV_PREV])) / dt
-        r_ui = u_f - R_hat * iv_f - (L * (iv_f - st[j, _ST_IV_PREV])
-                                     + NA * (b_f - b_f_prev)) / dt
-        if learning:
-            st[j, _ST_S_UB] = 0.0
-            st[j, _ST_S_UI] = 0.0
-        else:
-            st[j, _ST_S_UB] = st[j, _ST_S_UB] + a_u * (_clipr(r_ub) - st[j, _ST_S_UB])
-            st[j, _ST_S_UI] = st[j, _ST_S_UI] + a_u * (_clipr(r_ui) - st[j, _ST_S_UI])
-        st[j, _ST_BV_PREV] = bv_f
-        st[j, _ST_IV_PREV] = iv_f
-        st[j, _ST_S_ME] = s_me
-        st[j, _ST_S_MC] = s_mc
-        st[j, _ST_S_EC] = s_ec
-        st[j, _ST_S_U] = s_u
-        st[j, _ST_I_PREV] = ii
-        st[j, _ST_B_PREV] = bb
-        # ---- persistence counters
-        over_me = abs(s_me) > h_me
-        over_mc = abs(s_mc) > h_mc
-        over_ec = abs(s_ec) > h_ec
-        over_u = abs(s_u) > h_u
-        st[j, _ST_C_ME] = st[j, _ST_C_ME] + 1.0 if over_me else 0.0
-        st[j, _ST_C_MC] = st[j, _ST_C_MC] + 1.0 if over_mc else 0.0
-        st[j, _ST_C_EC] = st[j, _ST_C_EC] + 1.0 if over_ec else 0.0
-        st[j, _ST_C_U] = st[j, _ST_C_U] + 1.0 if over_u else 0.0
-        conf_me = st[j, _ST_C_ME] >= kp
-        conf_mc = st[j, _ST_C_MC] >= kp
-        conf_ec = st[j, _ST_C_EC] >= kp
-        conf_u = st[j, _ST_C_U] >= kpu
-        over_ub = abs(st[j, _ST_S_UB]) > h_u
-        over_ui = abs(st[j, _ST_S_UI]) > h_u
-        st[j, _ST_C_UB] = st[j, _ST_C_UB] + 1.0 if over_ub else 0.0
-        st[j, _ST_C_UI] = st[j, _ST_C_UI] + 1.0 if over_ui else 0.0
-        conf_ub = st[j, _ST_C_UB] >= kpu
-        conf_ui = st[j, _ST_C_UI] >= kpu
-        # a pair residual counts as quiet only after persistence_u quiet samples (a
-        # meaningless one, e.g. from a failed gap reading, may cross zero on its way)
-        st[j, _ST_Q_UB] = st[j, _ST_Q_UB] + 1.0 if abs(st[j, _ST_S_UB]) < 0.5 * h_u else 0.0
-        st[j, _ST_Q_UI] = st[j, _ST_Q_UI] + 1.0 if abs(st[j, _ST_S_UI]) < 0.5 * h_u else 0.0
-        # ---- isolation: a set of sensors (mask), latched (package docstring)
-        failsafe = st[j, _ST_FAILSAFE] > 0.5
-        new = mask
-        if not g_ok:  # an invalid reading isolates its sensor at once
-            new |= _M_GAP
-        if not b_ok:
-            new |= _M_FLUX
-        if not i_ok:
-            new |= _M_CURRENT
-        if new == mask and not failsafe and not external:
-            if mask == 0 or mask == _M_GAP:
-                if iso_fc and conf_u:
-                    # one quiet pair residual tells the faulty one of flux and current
-                    # and clears the gap sensor; none quiet: more than one fault and
-                    # no redundancy to tell which -> fail-safe, keep the configuration
-                    quiet_ub = st[j, _ST_Q_UB] >= kpu
-                    quiet_ui = st[j, _ST_Q_UI] >= kpu
-                    if not quiet_ub and not quiet_ui:
-                        failsafe = True
-                    else:
-                        new = _M_FLUX if abs(st[j, _ST_S_UB]) < abs(st[j, _ST_S_UI]) else _M_CURRENT
-                elif mask == 0 and (conf_me or conf_mc):
-                    new = _M_GAP
-            elif mask == _M_CURRENT and conf_ui or mask == _M_FLUX and conf_ub:
-                # the pair left (gap and flux, or gap and current) disagrees: a second
-                # fault, and no redundancy left to tell which -> fail-safe
-                failsafe = True
-        if new != mask:
-            n_iso = (new & 1) + ((new >> 1) & 1) + ((new >> 2) & 1)
-            if n_iso >= 2:
-                failsafe = True  # no analytic redundancy left
-            if new & mask != mask:  # a re-isolation (gap -> flux/current) replaces the set
-                st[j, _ST_ISOLATED] = _CODE_OF_BIT[new & -new]
-            elif st[j, _ST_ISOLATED] < _ISO_NONE_MAX:  # the first isolated sensor
-                add = new & ~mask
-                st[j, _ST_ISOLATED] = _CODE_OF_BIT[add & -add]
-            st[j, _ST_MASK] = float(new)
-            mask = new
-            if st[j, _ST_ALARM] < 0.5:
-                st[j, _ST_ALARM] = 1.0
-                st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
-        if failsafe and st[j, _ST_FAILSAFE] < 0.5:
-            st[j, _ST_FAILSAFE] = 1.0
-            if st[j, _ST_ALARM] < 0.5:
-                st[j, _ST_ALARM] = 1.0
-                st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
-        if conf_ec and st[j, _ST_ALARM] < 0.5 and not external:  # detected, not isolated
-            st[j, _ST_ALARM] = 1.0
-            st[j, _ST_ALARM_STEP] = st[j, _ST_STEP]
+        G_lin = _kalman_stage(st, j, i, b, u_prev[j], i_ok, b_ok, c, F, Gv, H, K)
+        g_m, g_e, g_c = _gap_signals(st, j, gm_raw, i, b, g_ok, i_ok, b_ok, G_lin, c)
+        s_me, s_mc, s_ec, s_u, ii, bb = _residual_stage(st, j, i, b, u_prev[j], i_ok, b_ok,
+                                                        g_m, g_e, g_c, mask, c)
+        (over_me, over_mc, over_ec, over_u, over_ub, over_ui, conf_me, conf_mc, conf_ec,
+         conf_u, conf_ub, conf_ui) = _persistence_stage(st, j, s_me, s_mc, s_ec, s_u, c)
+        mask, failsafe = _isolation_stage(st, j, mask, g_ok, b_ok, i_ok, conf_me, conf_mc,
+                                          conf_ec, conf_u, conf_ub, conf_ui, c)
         st[j, _ST_STEP] += 1.0
-        # ---- voting / reconfiguration from the healthy set
-        flux_used = bb  # last finite flux reading if this one is not finite
-        if mask == 0:
-            if suspect and over_u and not failsafe:
-                g_used = g_m
-            elif failsafe:
-                g_used = g_m  # ambiguous multiple fault: the loop without FDI
-            elif suspect and (over_me or over_mc) and not over_ec:
-                g_used = 0.5 * (g_e + g_c)
-            else:
-                g_used = (g_m + g_e + g_c) / 3.0
-        elif mask == _M_GAP:
-            # a current or flux fault that the gap tests caught first: the measured gap
-            # while the circuit test is high, if it agrees with the current or the flux
-            # (s_ub or s_ui below h_u; both high: the gap sensor has failed too)
-            if suspect and over_u and g_ok and not failsafe and not (over_ub and over_ui):
-                g_used = g_m
-            else:
-                g_used = 0.5 * (g_e + g_c)
-        elif mask == _M_FLUX:
-            # gap and current left; once they disagree for good (fail-safe) the Kalman
-            # estimate (s_ub alone is too slow and noisy for the suspect rule here)
-            g_used = g_e if failsafe else g_m
-            if i_ok and g_used > 1e-4:
-                flux_used = kmag * i / g_used
-            else:
-                flux_used = st[j, _ST_FUSED]
-        elif mask == _M_CURRENT:
-            # gap and flux left; while they disagree (s_ui high) the Kalman estimate
-            g_used = g_e if (failsafe or (suspect and over_ui)) else g_m
-        elif mask == _M_GAP | _M_CURRENT:  # flux alone: the Kalman estimate on flux
-            g_used = g_e
-        elif mask == _M_GAP | _M_FLUX:  # current alone: Kalman on current, virtual flux
-            g_used = g_e
-            if i_ok and g_e > 1e-4:
-                flux_used = kmag * i / g_e
-            else:
-                flux_used = st[j, _ST_FUSED]
-        elif mask == _M_FLUX | _M_CURRENT:  # gap alone: hold the last flux fed
-            g_used = g_m
-            flux_used = st[j, _ST_FUSED]
-        else:  # nothing left: hold the last values fed
-            g_used = st[j, _ST_GUSED]
-            flux_used = st[j, _ST_FUSED]
+        g_used, flux_used = _vote_stage(st, j, mask, failsafe, g_ok, i_ok, g_m, g_e, g_c, bb,
+                                        i, over_me, over_mc, over_ec, over_u, over_ub,
+                                        over_ui, c)
         st[j, _ST_GM] = g_m
         st[j, _ST_GE] = g_e
         st[j, _ST_GC] = g_c
