@@ -38,7 +38,7 @@ import speed_results as sr
 def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
     from baselines.fdi import paper_ftc
     from maglev_gym.evaluation.rollout import run_vector
-    from training.fdi.data import GenerateConfig, _write_parquet, fly_chunk, generate
+    from training.fdi.data import GenerateConfig, fly_chunk, generate, write_parquet
     from training.fdi.episodes import EpisodeConfig, episode_spec
 
     n_ep = episodes * chunks
@@ -60,8 +60,8 @@ def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
         gen = m["generated_steps_this_run"] / (time.perf_counter() - t)
         t = time.perf_counter()
         st, ep = fly_chunk(specs[:episodes])
-        _write_parquet(st, Path(d) / "s.parquet")
-        _write_parquet(ep, Path(d) / "e.parquet")
+        write_parquet(st, Path(d) / "s.parquet")
+        write_parquet(ep, Path(d) / "e.parquet")
         one = st.num_rows / (time.perf_counter() - t)
     return gen, anchor, one
 

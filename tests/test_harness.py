@@ -14,14 +14,21 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from maglev_gym.evaluation import registry
+from maglev_gym.evaluation import (
+    UNKNOWN_TYPE,
+    Diagnosis,
+    Policy,
+    PolicyError,
+    as_diagnosis,
+    make_policy,
+    policy_label,
+    registry,
+    rollout,
+)
 from maglev_gym.evaluation.classification import ClassificationCounts
-from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis, Policy, as_diagnosis
 from maglev_gym.evaluation.leaderboard import format_terminal as leaderboard_terminal
 from maglev_gym.evaluation.leaderboard import main as leaderboard_main
 from maglev_gym.evaluation.metrics import confidence_intervals
-from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
-from maglev_gym.evaluation.rollout import rollout
 from maglev_gym.faults import FAULT_TYPE_IDS, fault_type_name
 
 ev = importlib.import_module("maglev_gym.evaluation.evaluate")  # the module, not the function
@@ -289,6 +296,20 @@ def test_no_import_cycles():
     for n in sorted(graph):
         if n not in state:
             visit(n)
+
+
+def test_no_module_imports_another_modules_private_names():
+    """What one module takes from another is public there (no ``from x import _y``)."""
+    found = []
+    for top in ("maglev_gym", "baselines", "training", "benchmarks"):
+        for path in (ROOT / top).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module \
+                        and node.module.split(".")[0] in ("maglev_gym", "baselines", "training"):
+                    found += [f"{path.relative_to(ROOT)}: from {node.module} import {a.name}"
+                              for a in node.names
+                              if a.name.startswith("_") and not a.name.startswith("__")]
+    assert found == []
 
 
 # ------------------------------------------------- per-env scenarios, streaming

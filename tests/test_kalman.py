@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from tolerances import LINALG_RTOL, norm_atol
 
-from baselines.analysis import _step_mean_velocity, plant_model
+from baselines.analysis import plant_model
+from baselines.analysis.deterministic import _step_mean_velocity
 from baselines.controllers import ClassicalController, GapSource
 from baselines.kalman import FilterPyKalman, KalmanError, SteadyStateKalman, default_W
 from maglev_gym.params import EMSParams

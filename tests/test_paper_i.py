@@ -1,4 +1,4 @@
-"""paper-i / paper-i-ftc: the cascade with integral action on the gap (issue 8, section 2)."""
+"""paper-i / paper-i-ftc: the cascade with integral action on the gap."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from tolerances import LINALG_RTOL, norm_atol
 
 from baselines import analysis as an
 from baselines.analysis import integral as ai
+from baselines.analysis.frequency import margins_reference
 from baselines.controllers import PAPER_GAINS, ClassicalController
 from baselines.fdi import FaultTolerantGap, FTCController, paper_ftc
 from baselines.gains import ControllerError
@@ -26,8 +27,7 @@ from baselines.integral import (
     integral_ftc_controller,
     load_integral_gains,
 )
-from maglev_gym.evaluation.registry import make_policy, policy_label, registered_policies
-from maglev_gym.evaluation.rollout import rollout_vector
+from maglev_gym.evaluation import make_policy, policy_label, registered_policies, rollout_vector
 from maglev_gym.scenarios import Scenario, get_scenario
 
 PAPER_I = load_integral_gains("paper-i")
@@ -190,8 +190,8 @@ def test_margins_match_python_control(time_):
     for p, x in enumerate(designs):
         g = IntegralGains.from_array(x)
         L_o, L_i = ai.loop_tfs_integral(g, time=time_)
-        pm, wgc, _ = an._margins_reference(L_o, time_, 1e-3)
-        _, wgc_i, _ = an._margins_reference(L_i, time_, 1e-3)
+        pm, wgc, _ = margins_reference(L_o, time_, 1e-3)
+        _, wgc_i, _ = margins_reference(L_i, time_, 1e-3)
         assert m["pm"][p] == pytest.approx(pm, abs=1e-3)
         assert m["outer_wgc"][p] == pytest.approx(wgc, rel=1e-5)
         assert m["inner_wgc"][p] == pytest.approx(wgc_i, rel=1e-5)

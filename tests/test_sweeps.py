@@ -13,8 +13,8 @@ import pytest
 from sweep_helpers import Interrupted, Item, completions, run_item
 
 from maglev_gym.evaluation import chunks as ch
+from maglev_gym.evaluation import make_policy
 from maglev_gym.evaluation.classification import ClassificationCounts
-from maglev_gym.evaluation.registry import make_policy
 from maglev_gym.io import dumps_json
 from maglev_gym.scenarios import get_scenario
 from maglev_gym.sweeps import (

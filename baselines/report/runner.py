@@ -17,10 +17,9 @@ from typing import Any
 import numpy as np
 
 from maglev_gym.errors import MaglevGymError
+from maglev_gym.evaluation import EpisodeRecord, make_policy
 from maglev_gym.evaluation.evaluate import NOISELESS, evaluate
 from maglev_gym.evaluation.metrics import TRANSIENT
-from maglev_gym.evaluation.registry import make_policy
-from maglev_gym.evaluation.rollout import EpisodeRecord
 from maglev_gym.scenarios import EPISODE_DURATION, Scenario
 
 __all__ = [
@@ -72,7 +71,7 @@ class ReportError(MaglevGymError, ValueError):
     """Bad argument to the report generator."""
 
 
-def _log(msg: str) -> None:
+def log_progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
@@ -111,7 +110,7 @@ class Runner:
     vector: bool = False
     transient: float = TRANSIENT
     dt: float = DT
-    log: Callable[[str], None] = _log
+    log: Callable[[str], None] = log_progress
     _policies: dict[str, Any] = field(default_factory=dict)
     _cache: dict[tuple, tuple[dict[str, Any], dict[int, EpisodeRecord] | None]] = field(
         default_factory=dict)

@@ -56,7 +56,7 @@ _GRAD = ("gap_peak", "u_peak", "settling_time")
 def _env_figures(gain_list: Sequence[ClassicalGains], problem: ControllerProblem, n_seeds: int,
                  seed0: int, noisy: bool) -> list[dict[str, float]]:
     """Nonlinear env figures of each design (rough: mean over seeds; gradient: one run
-    without noise, several with), through :func:`maglev_gym.evaluation.rollout.rollout_vector`."""
+    without noise, several with), through :func:`maglev_gym.evaluation.rollout_vector`."""
     from baselines.controllers import ClassicalController
     from maglev_gym.evaluation.rollout import rollout_vector
 
@@ -211,7 +211,7 @@ def validate_kalman(problem: KalmanProblem, out_dir: str | Path, n_seeds: int = 
 
 def plot_estimate_failure(filters: dict[str, Any], path: str | Path, dt: float = 1e-3,
                           seed: int = 0) -> Path:
-    """The Kalman gap estimates in the source's gap-sensor failure (spec section 10).
+    """The Kalman gap estimates in the source's gap-sensor failure (docs/model.md §8.4).
 
     ``paper-ftc`` keeps the suspension on ``paper-gap-failure-gradient``; each
     filter of ``filters`` runs offline on the recorded current, flux and

@@ -22,10 +22,67 @@
   ``python -m maglev_gym.evaluate`` and ``python -m maglev_gym.leaderboard``.
 
 Nothing here imports a method's package.
+
+The public API is importable from the package itself::
+
+    from maglev_gym.evaluation import evaluate, make_policy, rollout
+
+``rollout`` and ``evaluate`` there are the functions; their modules are
+:mod:`maglev_gym.evaluation.rollout` and :mod:`maglev_gym.evaluation.evaluate`
+(``from maglev_gym.evaluation.evaluate import main``).
 """
 
-from maglev_gym.evaluation.evaluate import evaluate  # noqa: E402
-from maglev_gym.evaluation.registry import make_policy, register_policy  # noqa: E402
-from maglev_gym.evaluation.rollout import rollout, rollout_vector  # noqa: E402
+from maglev_gym.evaluation.evaluate import evaluate, evaluate_split
+from maglev_gym.evaluation.interfaces import (
+    NONE,
+    NOT_STATED,
+    UNKNOWN_TYPE,
+    Diagnoser,
+    Diagnosis,
+    DiagnosisError,
+    GroundTruth,
+    ObservationError,
+    Policy,
+    PrivilegedPolicy,
+    PrivilegedPolicyError,
+    SignalProvider,
+    as_diagnosis,
+    as_observation,
+    is_privileged,
+    trained_by,
+)
+from maglev_gym.evaluation.metrics import MetricsError, aggregate, episode_metrics
+from maglev_gym.evaluation.registry import (
+    PolicyError,
+    is_reference,
+    load_plugins,
+    make_policy,
+    policy_label,
+    register_loader,
+    register_policy,
+    register_scheme,
+    registered_policies,
+    registered_schemes,
+)
+from maglev_gym.evaluation.rollout import (
+    EpisodeRecord,
+    EpisodeSummary,
+    RolloutError,
+    StepSample,
+    rollout,
+    rollout_stream,
+    rollout_vector,
+    run_vector,
+)
 
-__all__ = ["make_policy", "register_policy", "rollout", "rollout_vector", "evaluate"]
+__all__ = [
+    "Policy", "Diagnoser", "SignalProvider", "Diagnosis", "DiagnosisError", "as_diagnosis",
+    "NONE", "UNKNOWN_TYPE", "NOT_STATED", "trained_by", "ObservationError", "as_observation",
+    "GroundTruth", "PrivilegedPolicy", "PrivilegedPolicyError", "is_privileged",
+    "PolicyError", "make_policy", "register_policy", "register_scheme", "register_loader",
+    "registered_policies", "registered_schemes", "load_plugins", "policy_label", "is_reference",
+    "RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rollout",
+    "rollout_vector", "rollout_stream", "run_vector",
+    "MetricsError", "episode_metrics", "aggregate",
+    "evaluate", "evaluate_split",
+]

@@ -82,7 +82,7 @@ from maglev_gym.evaluation.registry import (
     registered_policies,
     registered_schemes,
 )
-from maglev_gym.evaluation.rollout import EpisodeRecord, rollout
+from maglev_gym.evaluation.rollout import EpisodeRecord, RolloutError, rollout
 from maglev_gym.io import read_json_object, write_json
 from maglev_gym.numba_cache import compile_notice
 from maglev_gym.scenarios import (
@@ -145,7 +145,7 @@ def evaluate(
     """
     seeds = list(seeds)
     if stream and keep:
-        raise ValueError("stream=True keeps no records: keep must be empty")
+        raise RolloutError("stream=True keeps no records: keep must be empty")
     rows, counts, records = run_episodes(policy, scenario, seeds, mode=mode_of(vector, stream),
                                          transient=transient, env_kwargs=env_kwargs)
     name = scenario.name if isinstance(scenario, Scenario) else scenario

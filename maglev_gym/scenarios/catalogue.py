@@ -12,9 +12,9 @@ import difflib
 
 from maglev_gym.faults import DEFAULT_MAGNITUDES, FAULT_TYPES
 from maglev_gym.scenarios.scenario import (
-    _NOMINAL_MEAN_ON,
     EPISODE_DURATION,
     FAULT_SENSORS,
+    NOMINAL_MEAN_ON,
     Scenario,
     ScenarioError,
 )
@@ -32,7 +32,7 @@ def _fault_phrase(ftype: str, sensor: str) -> str:
         "stuck": "frozen at the last pre-onset reading",
         "noise": f"extra white noise, std {m:g} {unit}",
         "dropout": "reads 0",
-        "intermittent": f"drops to 0 for ~{_NOMINAL_MEAN_ON:g} s at random (two-state Markov)",
+        "intermittent": f"drops to 0 for ~{NOMINAL_MEAN_ON:g} s at random (two-state Markov)",
         "coloured_zero": f"coloured noise around 0 {unit}, std {m:g} {unit}, 20 Hz",
     }[ftype]
 
@@ -48,10 +48,10 @@ def _build_catalogue() -> dict[str, Scenario]:
                  "(jerk-limited S-curve from 0.5 s).", det, (), duration=EPISODE_DURATION),
         Scenario("nominal-rough", 1, "Fault-free; rough track A_r = 1e-7 m at 15 m/s.", rough,
                  (), duration=EPISODE_DURATION),
-        Scenario("paper-gap-failure-gradient", 1, "Source's fault (spec section 10): at t = 1 s "
+        Scenario("paper-gap-failure-gradient", 1, "Source's fault (docs/model.md §8.4): at t = 1 s "
                  "the gap sensor reads coloured noise around 0 m (std 1 mm, 20 Hz); gradient "
                  "track.", det, (paper_fault,), duration=EPISODE_DURATION),
-        Scenario("paper-gap-failure-rough", 1, "Source's fault (spec section 10): at t = 1 s "
+        Scenario("paper-gap-failure-rough", 1, "Source's fault (docs/model.md §8.4): at t = 1 s "
                  "the gap sensor reads coloured noise around 0 m (std 1 mm, 20 Hz); rough "
                  "track.", rough, (paper_fault,), duration=EPISODE_DURATION),
     ]

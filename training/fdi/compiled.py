@@ -31,7 +31,7 @@ from baselines.fdi.kernel import STATE_INDEX
 from maglev_gym.params import EMSParams
 from training.fdi.decision import DecisionRule
 from training.fdi.features import FEATURES, N_CLASSES, SENSORS
-from training.fdi.models import MLPDetector
+from training.fdi.models import MLPDetector, ModelError
 
 __all__ = ["CompiledMLPDetector", "mlp_stream_step", "isolate_row"]
 
@@ -225,8 +225,9 @@ def isolate_row(g, bits):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                p_out):  # pragma: no cover - numba
-    """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``."""
+                p_out, codes):  # pragma: no cover - numba
+    """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``;
+    ``codes (C,)`` the env's fault type code of each output class."""
     S = p_out.shape[1]
     nc = probs.shape[1]
     st = start[j]
@@ -256,14 +257,15 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
             continue
         if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1]:
             bits |= 1 << s
-            new[j, run0 + S + s] = float(best[s])
+            new[j, run0 + S + s] = float(codes[best[s]])
     if bits:
         isolate_row(new[j, gs0:], bits)
 
 
 @njit(cache=True)
 def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, buf, kpos, fresh,
-              lags, w1, b1, w2, b2, w3, b3, thr, persistence):  # pragma: no cover - numba
+              lags, w1, b1, w2, b2, w3, b3, thr, persistence, codes
+              ):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
 
     ``obs (n, >= 3)`` readings; ``prev (n, m)`` the state rows before this sample
@@ -289,7 +291,7 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, buf,
                    feat, window)
         _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
         _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                    p_out)
+                    p_out, codes)
 
 
 @njit(cache=True)
@@ -305,7 +307,7 @@ def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, kpos, fres
 
 
 @njit(cache=True)
-def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, p_out
+def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, p_out, codes
                 ):  # pragma: no cover - numba
     """The batched path's second half: the rule and the isolation from ``logits (n, S * C)``."""
     S = p_out.shape[1]
@@ -313,13 +315,13 @@ def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, p_out
     best = np.empty(S, dtype=np.int64)
     for j in range(logits.shape[0]):
         _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                    p_out)
+                    p_out, codes)
 
 
 def _mlp_weights(model: MLPDetector) -> tuple[np.ndarray, ...]:
     lin = [m for m in model.net if isinstance(m, torch.nn.Linear)]
     if len(lin) != 3:
-        raise ValueError(f"the compiled MLP has three linear layers, this model {len(lin)}")
+        raise ModelError(f"the compiled MLP has three linear layers, this model {len(lin)}")
     out: list[np.ndarray] = []
     for m in lin:
         out.append(np.ascontiguousarray(m.weight.detach().numpy().T, dtype=np.float32))
@@ -338,13 +340,17 @@ class CompiledMLPDetector:
         mean, std: The training split's normalisation (:class:`~training.fdi.dataset.Normaliser`).
         rule: The decision rule.
         params: Nominal plant parameters (the features' operating point).
+        class_codes: The env's fault type code of each output class
+            (:attr:`~training.fdi.inference.DetectorBundle.class_codes`; ``None``: the
+            class index).
     """
 
     BATCH: int = 32
     """Envs from which the products run batched through torch."""
 
     def __init__(self, model: MLPDetector, mean: np.ndarray, std: np.ndarray,
-                 rule: DecisionRule, params: EMSParams | None = None) -> None:
+                 rule: DecisionRule, params: EMSParams | None = None,
+                 class_codes: np.ndarray | None = None) -> None:
         p = params or EMSParams()
         self.lags = np.asarray(model.lags, dtype=np.int64)
         self.L = int(self.lags.max()) + 1
@@ -356,6 +362,9 @@ class CompiledMLPDetector:
         # the torch path compares float32 probabilities with the thresholds cast to float32
         self.thr = np.array([rule.threshold, rule.fast_threshold], dtype=np.float32)
         self.persistence = float(rule.persistence)
+        n_classes = self.weights[-1].shape[0] // len(SENSORS)
+        self.codes = (np.arange(n_classes, dtype=np.int64) if class_codes is None
+                      else np.ascontiguousarray(class_codes, dtype=np.int64))
         self.n = 0
         self.buf = np.zeros((self.L, 0, self.n_features), dtype=np.float32)
         self.kpos = np.zeros(1, dtype=np.int64)
@@ -378,7 +387,7 @@ class CompiledMLPDetector:
         x = np.ascontiguousarray(x, dtype=np.float32)
         if x.shape[0] != self.n:
             self.reset(x.shape[0])
-        probs = np.empty((self.n, _S, _C), dtype=np.float32)
+        probs = np.empty((self.n, _S, self.codes.shape[0]), dtype=np.float32)
         mlp_stream_step(x, self.buf, self.kpos, self.fresh, self.lags, *self.weights, probs)
         return probs
 
@@ -391,7 +400,8 @@ class CompiledMLPDetector:
         # the compiled call's constant arguments, gathered once (per-call Python costs
         # as much as the network at one env)
         self._args = (*self._layout, self.mean, self.std, self.kc, self.buf, self.kpos,
-                      self.fresh, self.lags, *self.weights, self.thr, self.persistence)
+                      self.fresh, self.lags, *self.weights, self.thr, self.persistence,
+                      self.codes)
 
     def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
              p_out: np.ndarray) -> None:
@@ -417,4 +427,5 @@ class CompiledMLPDetector:
             h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))
             h = torch.relu(torch.addmm(b2, h, w2))
             logits = torch.addmm(b3, h, w3).numpy()
-        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence, p_out)
+        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence, p_out,
+                    self.codes)

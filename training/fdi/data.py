@@ -47,7 +47,6 @@ kept, the rest generated. The same configuration gives the same bytes.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import math
 import time
 from collections.abc import Sequence
@@ -60,8 +59,9 @@ from numba import njit
 
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
 from baselines.fdi.kernel import STATE_INDEX
-from maglev_gym.evaluation.rollout import run_vector
+from maglev_gym.evaluation import run_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
+from maglev_gym.provenance import package_versions
 from maglev_gym.scenarios import SPLITS, check_training_split
 from training.fdi.compiled import isolate_row
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
@@ -89,7 +89,8 @@ STEP_SCHEMA: tuple[tuple[str, str], ...] = (
 """Columns of the steps table and their types."""
 
 CATALOGUE_VERSION = 1
-_PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "pyarrow", "torch")
+PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "pyarrow", "torch")
+"""Distributions whose versions the dataset manifest and a trained model record."""
 
 
 @dataclass(frozen=True)
@@ -328,7 +329,7 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     return step_table, ep_table
 
 
-def _write_parquet(table: Any, path: Path) -> None:
+def write_parquet(table: Any, path: Path) -> None:
     import pyarrow.parquet as pq
 
     # no dictionary encoding: on noisy float columns it costs about 90 % of the write
@@ -344,16 +345,6 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _versions() -> dict[str, str]:
-    out = {}
-    for p in _PACKAGES:
-        try:
-            out[p] = importlib.metadata.version(p)
-        except importlib.metadata.PackageNotFoundError:
-            out[p] = "absent"
-    return out
 
 
 @dataclass(frozen=True)
@@ -389,8 +380,8 @@ def _fly_part(part: _Part, buffers: _Buffers | None = None) -> tuple[Any, Any]:
 def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> None:
     stem = Path(part.out) / part.split
     stem.mkdir(parents=True, exist_ok=True)
-    _write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
-    _write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
+    write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
+    write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
 
 
 class _WriteBehind:
@@ -484,7 +475,7 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
                    for s, n in cfg.episodes.items()},
         "schema": {"steps": dict(STEP_SCHEMA), "signals": list(SIGNALS)},
         "dt": dt,
-        "packages": _versions(),
+        "packages": package_versions(PACKAGES),
         "files": hashes,
         "content_hash": hashlib.sha256(dumps_json(hashes).encode()).hexdigest(),
         "generated_steps_this_run": n_steps,

@@ -32,6 +32,7 @@ import numpy as np
 
 from maglev_gym.evaluation.detection import episode_detection, summarise_detection
 from training.fdi.features import SENSORS
+from training.fdi.models import ModelError
 
 __all__ = ["DecisionRule", "isolation_trace", "tune_rule"]
 
@@ -46,14 +47,14 @@ class DecisionRule:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.threshold, float) and 0.0 < self.threshold < 1.0):
-            raise ValueError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
+            raise ModelError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
         if not (isinstance(self.fast_threshold, float) and
                 self.threshold <= self.fast_threshold <= 1.0):
-            raise ValueError(f"fast_threshold = {self.fast_threshold!r} must be a float in "
+            raise ModelError(f"fast_threshold = {self.fast_threshold!r} must be a float in "
                              f"[threshold = {self.threshold}, 1] (1: no fast path)")
         if isinstance(self.persistence, bool) or not isinstance(self.persistence, int) \
                 or not 1 <= self.persistence <= 1000:
-            raise ValueError(f"persistence = {self.persistence!r} must be an integer in "
+            raise ModelError(f"persistence = {self.persistence!r} must be an integer in "
                              "[1, 1000]")
 
     def to_dict(self) -> dict[str, Any]:
@@ -61,14 +62,16 @@ class DecisionRule:
         return asdict(self)
 
 
-def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None,
+                    class_codes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The latched isolated set and diagnosed types of one episode.
 
     Args:
         probs: ``(T, S, C)`` class probabilities (class 0 healthy).
         rule: The decision rule.
         invalid: ``(T, S)`` bool invalid readings (isolate at once), or ``None``.
+        class_codes: The env's fault type code of each class (a loaded detector's
+            ``class_codes``); ``None``: class ``c`` is code ``c``.
 
     Returns:
         ``isolated (T, S)`` bool and ``types (T, S)`` int (0 where not isolated).
@@ -94,6 +97,8 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
     iso = np.logical_or.accumulate(fire, axis=0)
     types = np.zeros((T, S), dtype=np.int64)
     best = probs[..., 1:].argmax(axis=-1) + 1
+    if class_codes is not None:
+        best = np.asarray(class_codes)[best]
     for s in range(S):
         hit = np.flatnonzero(fire[:, s])
         if hit.size:

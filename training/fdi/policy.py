@@ -14,7 +14,7 @@ that episode (its inputs hold an invalid reading, which it was never trained on:
 measured before this rule, NaN or saturated flux/current readings made it
 isolate a second sensor and lost all 10 seeds of those robustness cases).
 
-It is a :class:`~maglev_gym.evaluation.interfaces.Policy`, ``Diagnoser`` (the
+It is a :class:`~maglev_gym.evaluation.Policy`, ``Diagnoser`` (the
 FDI's alarm and isolated set, and the learned fault type of the first
 isolated sensor; -1 where rule 0 isolated it) and ``SignalProvider`` (the FDI's
 signals and ``p_fault_<sensor>``, the detector's fault probabilities).
@@ -34,12 +34,12 @@ import numpy as np
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
 from baselines.controllers import observation_batch
 from baselines.fdi import paper_ftc
-from maglev_gym.evaluation.interfaces import UNKNOWN_TYPE, Diagnosis
+from maglev_gym.evaluation import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from training.fdi.compiled import CompiledMLPDetector
 from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
-from training.fdi.models import MLPDetector
+from training.fdi.models import MLPDetector, ModelError
 
 __all__ = ["ClassifierFTC", "clf_ftc"]
 
@@ -92,7 +92,8 @@ class ClassifierFTC:
         self.compiled: CompiledMLPDetector | None = None
         if compiled and isinstance(self.bundle.model, MLPDetector):
             self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
-                                                self.bundle.norm.std, self.rule, self.params)
+                                                self.bundle.norm.std, self.rule, self.params,
+                                                self.bundle.class_codes)
             self.compiled.layout(_U_PREV, _N_CTRL, self._nc)
 
     def reset(self) -> None:
@@ -145,7 +146,7 @@ class ClassifierFTC:
         fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)) \
             & ~mask & ~rule0[:, None]
         if fire.any():
-            best = probs[..., 1:].argmax(axis=-1) + 1
+            best = self.bundle.class_codes[probs[..., 1:].argmax(axis=-1) + 1]
             types = np.where(fire, best, types)
             self.fdi.isolate(gs, fire)
         new[:, self._nc:self._nc + _S] = run
@@ -181,7 +182,7 @@ class ClassifierFTC:
     def _rows(self, state: np.ndarray | None) -> np.ndarray:
         st = self._state if state is None else np.atleast_2d(np.asarray(state, dtype=float))
         if st is None:
-            raise ValueError("no state yet: call predict() first or pass state")
+            raise ModelError("no state yet: call predict() first or pass state")
         return st
 
     def diagnosis(self, state: np.ndarray | None = None) -> Diagnosis:

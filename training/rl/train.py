@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import platform
 import signal
 import sys
 import time
@@ -38,9 +37,15 @@ import numpy as np
 
 from maglev_gym.errors import MaglevGymError
 from maglev_gym.io import read_json_object, write_json
+from maglev_gym.provenance import git_commit, package_versions, platform_info
 from training.fields import field_docs
+from training.rl.algorithms import ALGORITHMS
 
-__all__ = ["Args", "TrainError", "parse_args", "train", "main", "package_versions"]
+__all__ = ["Args", "TrainError", "parse_args", "train", "main", "RUN_PACKAGES"]
+
+RUN_PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "torch", "stable_baselines3",
+                "scipy")
+"""Distributions whose versions a run's ``config.json`` records."""
 
 
 class TrainError(MaglevGymError, ValueError):
@@ -155,8 +160,8 @@ def check_args(args: Args) -> Args:
     Raises:
         TrainError: a value out of its range (named with the range).
     """
-    if args.algo not in ("ppo", "sac", "td3"):
-        raise TrainError(f"--algo {args.algo!r} unknown; allowed: ['ppo', 'sac', 'td3']")
+    if args.algo not in ALGORITHMS:
+        raise TrainError(f"--algo {args.algo!r} unknown; allowed: {list(ALGORITHMS)}")
     for name in ("timesteps", "n_envs", "frame_stack", "n_steps", "batch_size", "n_epochs",
                  "buffer_size", "eval_freq", "eval_episodes", "checkpoint_freq", "threads",
                  "gradient_steps", "bc_steps", "bc_epochs"):
@@ -227,27 +232,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return check_args(Args(**vars(p.parse_args(argv))))
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of the packages a run depends on (and the git commit when known)."""
-    import importlib.metadata as md
-    import subprocess
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for pkg in ("maglev-gym", "numpy", "numba", "gymnasium", "torch", "stable_baselines3",
-                "scipy"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = "not installed"
-    try:
-        out["git_commit"] = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        out["git_commit"] = "unknown"
-    return out
-
-
 def _seeds(seed: int) -> tuple[int, int, int]:
     """``(env seed, model seed, behaviour-cloning data seed)`` from one SeedSequence."""
     env_seed, model_seed, bc_seed = np.random.SeedSequence(seed).generate_state(3)
@@ -256,7 +240,7 @@ def _seeds(seed: int) -> tuple[int, int, int]:
 
 def _policy_kwargs(args: Args) -> dict[str, Any]:
     widths = [int(w) for w in args.net_arch.split(",")]
-    if args.algo == "ppo":
+    if ALGORITHMS[args.algo].actor_critic:
         return {"net_arch": {"pi": widths, "vf": widths}, "activation": args.activation,
                 "log_std_init": args.log_std_init}
     return {"net_arch": widths, "activation": args.activation}
@@ -300,18 +284,12 @@ def _zero_correction(model, algo: str) -> None:
     """Make the network's deterministic output exactly 0 (a residual starts at the baseline)."""
     import torch
 
+    entry = ALGORITHMS[algo]
     with torch.no_grad():
-        if algo == "ppo":
-            model.policy.action_net.weight.zero_()
-            model.policy.action_net.bias.zero_()
-        elif algo == "sac":
-            model.actor.mu.weight.zero_()
-            model.actor.mu.bias.zero_()
-        else:
-            last = [m for m in model.actor.mu if isinstance(m, torch.nn.Linear)][-1]
-            last.weight.zero_()
-            last.bias.zero_()
-            model.actor_target.load_state_dict(model.actor.state_dict())
+        last = entry.output_layer(model)
+        last.weight.zero_()
+        last.bias.zero_()
+        entry.sync_target(model)
 
 
 def _latest_checkpoint(ckpt: Path) -> tuple[Path, Path, int] | None:
@@ -326,11 +304,15 @@ def _latest_checkpoint(ckpt: Path) -> tuple[Path, Path, int] | None:
 def train(args: Args) -> dict[str, Any]:
     """Run (or resume) one training part; returns the run summary (also ``run.json``)."""
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
 
-    from training.rl.callbacks import ValEvalCallback
+    from training.rl.callbacks import (
+        ActorWarmupCallback,
+        ResumeCheckpointCallback,
+        TimeLimitCallback,
+        ValEvalCallback,
+    )
 
     check_args(args)
     torch.set_num_threads(args.threads)
@@ -353,10 +335,13 @@ def train(args: Args) -> dict[str, Any]:
     write_json({"args": dataclasses.asdict(args), "env_seed": env_seed, "model_seed": model_seed,
                 "bc_seed": bc_seed,
                 "pipeline": config.to_dict(), "policy_kwargs": _policy_kwargs(args),
-                "versions": package_versions()}, out / ("config.json" if not args.resume
+                "versions": {**package_versions(RUN_PACKAGES),
+                             "platform": platform_info()["system"],
+                             "git_commit": git_commit()}}, out / ("config.json" if not args.resume
                                                          else "config_resume.json"))
     venv, VecNormalize = make_train_env(args, env_seed)
-    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+    entry = ALGORITHMS[args.algo]
+    algo_cls = entry.model_class()
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if args.resume else None
     if args.resume and latest is None:
@@ -368,19 +353,19 @@ def train(args: Args) -> dict[str, Any]:
         vn = VecNormalize.load(str(latest[1]), venv)
         model = algo_cls.load(latest[0], env=vn, device="cpu")
         buf = ckpt_dir / f"model_replay_buffer_{latest[2]}_steps.pkl"
-        if args.algo != "ppo" and buf.is_file():
+        if entry.off_policy and buf.is_file():
             model.load_replay_buffer(buf)
     else:
         vn = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0,
                           gamma=args.gamma)
         common = {"learning_rate": args.learning_rate, "gamma": args.gamma, "seed": model_seed,
                   "device": "cpu", "policy_kwargs": policy_kwargs_from_json(pk), "verbose": 0}
-        if args.algo == "ppo":
-            model = PPO("MlpPolicy", vn, n_steps=args.n_steps, batch_size=args.batch_size,
+        if not entry.off_policy:
+            model = algo_cls("MlpPolicy", vn, n_steps=args.n_steps, batch_size=args.batch_size,
                         n_epochs=args.n_epochs, gae_lambda=args.gae_lambda,
                         clip_range=args.clip_range, ent_coef=args.ent_coef, **common)
         else:
-            extra = {"ent_coef": args.sac_ent_coef} if args.algo == "sac" else {}
+            extra = {"ent_coef": args.sac_ent_coef} if entry.entropy_coef else {}
             model = algo_cls("MlpPolicy", vn, buffer_size=args.buffer_size,
                              learning_starts=args.learning_starts, batch_size=args.batch_size,
                              gradient_steps=args.gradient_steps, train_freq=1, tau=args.tau,
@@ -403,50 +388,6 @@ def train(args: Args) -> dict[str, Any]:
     model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
     stop = {"flag": False}
 
-    class _Stop(BaseCallback):
-        def _on_step(self) -> bool:
-            if args.max_minutes and time.perf_counter() - t_start > 60 * args.max_minutes:
-                stop["flag"] = True
-            return not stop["flag"]
-
-    class _ActorWarmup(BaseCallback):
-        """PPO: freeze the actor (pi layers, action net, log std) until ``actor_warmup``."""
-
-        def _params(self):
-            pol = model.policy
-            return [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(),
-                    pol.log_std]
-
-        def _on_training_start(self) -> None:
-            self.frozen = args.algo == "ppo" and model.num_timesteps < args.actor_warmup
-            for p in self._params() if self.frozen else ():
-                p.requires_grad_(False)
-
-        def _on_step(self) -> bool:
-            if self.frozen and self.num_timesteps >= args.actor_warmup:
-                for p in self._params():
-                    p.requires_grad_(True)
-                self.frozen = False
-            return True
-
-    class _Checkpoint(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self._next = (model.num_timesteps // args.checkpoint_freq + 1) * args.checkpoint_freq
-
-        def save(self) -> None:
-            n = self.num_timesteps
-            model.save(ckpt_dir / f"model_{n}_steps.zip")
-            vn.save(str(ckpt_dir / f"model_vecnormalize_{n}_steps.pkl"))
-            if args.algo != "ppo":
-                model.save_replay_buffer(ckpt_dir / f"model_replay_buffer_{n}_steps.pkl")
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= self._next:
-                self._next += args.checkpoint_freq
-                self.save()
-            return True
-
     def _signal(signum, frame):  # stop cleanly: the checkpoint below is written
         stop["flag"] = True
 
@@ -454,12 +395,14 @@ def train(args: Args) -> dict[str, Any]:
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     evalcb = ValEvalCallback(config, args.algo, pk, out, args.eval_freq, args.eval_episodes, vn,
                              verbose=1)
-    ckpt = _Checkpoint()
+    ckpt = ResumeCheckpointCallback(model, vn, ckpt_dir, args.checkpoint_freq, entry.off_policy)
     start_steps = model.num_timesteps
     remaining = args.timesteps - start_steps
     try:
         if remaining > 0:
-            model.learn(remaining, callback=CallbackList([evalcb, ckpt, _Stop(), _ActorWarmup()]),
+            model.learn(remaining, callback=CallbackList([
+                evalcb, ckpt, TimeLimitCallback(t_start, args.max_minutes, stop),
+                ActorWarmupCallback(entry, args.actor_warmup)]),
                         reset_num_timesteps=latest is None, progress_bar=args.progress)
     finally:
         for s, h in old_handlers.items():

@@ -1,4 +1,4 @@
-"""Issue 8, section 1: robustness of ``paper-ftc`` (regression tests).
+"""Robustness of ``paper-ftc`` and ``paper-i-ftc``.
 
 * invalid readings: a non-finite or out-of-range reading isolates its sensor at
   once, and no signal derived from it votes;
@@ -14,9 +14,7 @@ import pytest
 from baselines.fdi import paper_ftc
 from baselines.fdi.kernel import SENSORS, STATE_INDEX
 from baselines.fdi.robustness import CASES, case, fault
-from maglev_gym.evaluation.interfaces import Diagnosis
-from maglev_gym.evaluation.registry import make_policy
-from maglev_gym.evaluation.rollout import rollout_stream, rollout_vector
+from maglev_gym.evaluation import Diagnosis, make_policy, rollout_stream, rollout_vector
 from maglev_gym.scenarios.scenario import Scenario
 
 SEEDS = list(range(10))
@@ -196,7 +194,7 @@ def test_never_worse_than_no_fdi_catalogue_and_cases():
     assert _never_worse(list_scenarios() + list(CASES.values()), range(20)) == []
 
 
-# ------------------------------- payload (paper-i-ftc), flux/current faults (follow-up)
+# ------------------------------------------ payload (paper-i-ftc), flux/current faults
 PAYLOADS_I = (-100.0, 100.0, 200.0)  # -10 %, +10 %, +20 % of the 1000 kg carriage
 R_EXTREMES = (0.9, 1.4)
 
