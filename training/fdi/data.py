@@ -202,18 +202,20 @@ def _compact(cols, act, lab, offsets, floats, active, label):  # pragma: no cove
 
 class _Buffers:
     """Columnar buffers reused from part to part: fresh memory costs a page fault per page
-    on first touch, which measured up to 1 s per 50 MB on a loaded virtual machine.
+    on first touch, which measured about 1.2 s per 70 MB (one 256-episode part's
+    columns) on a loaded virtual machine, while the stepping itself takes 1-2 s.
 
-    One set of the collector's ``(steps, n)`` buffers, and two sets of the tables'
-    columns used in turn: the writer thread still reads the previous part's table
-    (zero-copy views of them) while the next part is flown (:class:`_WriteBehind`
-    waits for it before handing over another part).
+    One set of the collector's ``(steps, n)`` buffers and one of the tables' columns.
+    The writer thread reads the previous part's table (zero-copy views of the columns)
+    while the next part is flown; ``before_reuse`` (:meth:`_WriteBehind._wait`) is
+    called before the columns are overwritten, i.e. after the next part is flown, by
+    when the write has normally finished.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, before_reuse: Any = None) -> None:
         self._col: tuple[np.ndarray, ...] | None = None
-        self._out: list[tuple[np.ndarray, ...] | None] = [None, None]
-        self._turn = 0
+        self._out: tuple[np.ndarray, ...] | None = None
+        self._before_reuse = before_reuse
 
     def collector(self, n: int, steps: int) -> tuple[np.ndarray, ...]:
         c = self._col
@@ -225,13 +227,14 @@ class _Buffers:
 
     def output(self, rows: int, capacity: int) -> tuple[np.ndarray, ...]:
         """Column buffers of ``rows`` rows (allocated for ``capacity``, at least ``rows``)."""
-        self._turn ^= 1
-        o = self._out[self._turn]
+        if self._before_reuse is not None:
+            self._before_reuse()
+        o = self._out
         if o is None or o[0].shape[1] < rows:
             cap = max(rows, capacity)
-            o = self._out[self._turn] = (np.empty((len(_FLOATS), cap), dtype=np.float32),
-                                         np.empty((len(SENSORS), cap), dtype=bool),
-                                         np.empty((len(SENSORS), cap), dtype=np.int8))
+            o = self._out = (np.empty((len(_FLOATS), cap), dtype=np.float32),
+                             np.empty((len(SENSORS), cap), dtype=bool),
+                             np.empty((len(SENSORS), cap), dtype=np.int8))
         return tuple(x[:, :rows] for x in o)
 
 
@@ -273,7 +276,7 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         dt: Control period [s].
         flyer: See :class:`GenerateConfig`.
         buffers: Reused columnar buffers (:class:`_Buffers`; the steps table is a view
-            of them, valid until the second call after this one); ``None``: fresh ones.
+            of them, valid until the next call with them); ``None``: fresh ones.
 
     Returns:
         ``(steps, episodes)`` as :class:`pyarrow.Table`.
@@ -404,7 +407,7 @@ class _WriteBehind:
 
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
         self._pending: Any = None
-        self._buffers = _Buffers()
+        self._buffers = _Buffers(before_reuse=self._wait)
 
     def __call__(self, part: _Part) -> int:
         tables = _fly_part(part, self._buffers)

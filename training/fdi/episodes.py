@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -136,6 +137,24 @@ class EpisodeSpec:
         }
 
 
+@lru_cache(maxsize=64)
+def _sampler(split: str, seed: int, fault_prob: float, duration: float,
+             fault_types: tuple[str, ...] | None,
+             sensors: tuple[str, ...] | None = None) -> ScenarioSampler:
+    """The scenario sampler of one configuration, built once: :meth:`ScenarioSampler.sample`
+    with a given generator draws from that generator alone (its own state is unused)."""
+    kw: dict[str, Any] = {} if fault_types is None else {"fault_types": fault_types}
+    if sensors is not None:
+        kw["sensors"] = sensors
+    return ScenarioSampler(split, seed, fault_prob, duration=duration, **kw)
+
+
+@lru_cache(maxsize=1)
+def _defaults() -> tuple[EMSParams, SensorSpec]:
+    """The default plant and sensors (frozen), built once."""
+    return EMSParams(), SensorSpec()
+
+
 def episode_spec(split: str, index: int, config: EpisodeConfig) -> EpisodeSpec:
     """Episode ``index`` of ``split`` (module docstring).
 
@@ -148,25 +167,24 @@ def episode_spec(split: str, index: int, config: EpisodeConfig) -> EpisodeSpec:
         raise DataError(f"episode index = {index!r} must be an integer >= 0")
     index = int(index)
     rng = np.random.default_rng(np.random.SeedSequence([SPLIT_SEEDS[split], config.seed, index]))
-    kw = {} if config.fault_types is None else {"fault_types": config.fault_types}
     duration = float(config.duration.get(split, 5.0))
-    sampler = ScenarioSampler(split, config.seed, config.fault_prob, duration=duration, **kw)
+    types = None if config.fault_types is None else tuple(config.fault_types)
+    sampler = _sampler(split, config.seed, config.fault_prob, duration, types)
     sc = sampler.sample(rng)
     faults = list(sc.faults)
     if faults and rng.random() < config.double_share:
         first = faults[0]
-        others = [s for s in ("gap", "flux", "current") if s != first["sensor"]]
-        second_sampler = ScenarioSampler(split, config.seed, 1.0, sensors=others,
-                                         duration=duration, **kw)
+        others = tuple(s for s in ("gap", "flux", "current") if s != first["sensor"])
+        second_sampler = _sampler(split, config.seed, 1.0, duration, types, others)
         second = dict(second_sampler.sample(rng).faults[0])
         second["onset"] = float(first["onset"] + rng.uniform(0.2, 1.0))
         if second["onset"] < duration - 0.2:
             faults.append(second)
     r_factor = float(rng.uniform(*config.r_factor))
-    payload = float(rng.uniform(*config.payload)) * EMSParams().mass
+    payload = float(rng.uniform(*config.payload)) * _defaults()[0].mass
     lo, hi = np.log(config.noise_scale[0]), np.log(config.noise_scale[1])
     scales = tuple(float(v) for v in np.exp(rng.uniform(lo, hi, size=3)))
-    base = SensorSpec()
+    base = _defaults()[1]
     sensors = {"gap_noise": base.gap_noise * scales[0], "flux_noise": base.flux_noise * scales[1],
                "current_noise": base.current_noise * scales[2]}
     delay = float(rng.uniform(*config.oracle_delay))
