@@ -66,6 +66,12 @@ EVAL = ["--policy", "paper", "--policy", "paper-ftc", "--scenario", "nominal-rou
         "--scenario", "paper-gap-failure-gradient", "--seeds", "3", "--no-progress"]
 
 
+def test_workers_run_at_the_drivers_priority(local_ray):
+    """Ray's default worker niceness (15) would starve a sweep on a busy machine."""
+    nice = ray.remote(lambda: os.nice(0))
+    assert set(ray.get([nice.remote() for _ in range(4)])) == {os.nice(0)}
+
+
 @pytest.fixture(scope="module")
 def serial_json(tmp_path_factory):
     """The serial evaluate JSON of ``EVAL`` (the reference of the Ray runs)."""

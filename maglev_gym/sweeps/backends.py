@@ -139,6 +139,10 @@ def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
       generates the token (``~/.ray/auth_token``) and every client must present it.
       Ray reads the mode when it is imported, so it is set only if Ray is not imported
       yet (the CLIs import it here); otherwise Ray's own default holds (token from 2.59).
+    * Workers at the driver's priority (``RAY_worker_niceness=0`` unless already set):
+      Ray starts its workers at niceness 15 by default, so on a machine where anything
+      else runs they get a small share of the CPU and a sweep on Ray can take longer
+      than the same sweep in one process at normal priority.
 
     Args:
         num_cpus: CPUs Ray may use (``None``: all of this machine's).
@@ -155,6 +159,7 @@ def start_local_ray(num_cpus: int | None = None, **init_kwargs: Any) -> Any:
         raise SweepError(f"num_cpus = {num_cpus!r}: must be None or an integer >= 1")
     if "ray" not in sys.modules:  # Ray reads its auth mode when imported: a later setting
         os.environ.setdefault("RAY_AUTH_MODE", "token")  # would split driver and GCS
+    os.environ.setdefault("RAY_worker_niceness", "0")  # read by the raylet it starts
     ray = _loopback_ray()
     kwargs = {"include_dashboard": None, "dashboard_host": _LOOPBACK,
               "_node_ip_address": _LOOPBACK, "log_to_driver": True, **init_kwargs}
