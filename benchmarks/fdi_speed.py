@@ -87,9 +87,16 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=256, help="episodes per part")
     ap.add_argument("--chunks", type=int, default=4, help="parts generated")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds")
+    ap.add_argument("--torch-threads", type=int, default=None,
+                    help="torch's intra-op threads (default: torch's own, one per core); "
+                         "on a busy machine 2 threads can cost several times 1 thread's CPU")
     sr.add_result_arg(ap, "fdi_speed")
     a = ap.parse_args()
     load0 = os.getloadavg()[0]
+    import torch
+
+    if a.torch_threads is not None:
+        torch.set_num_threads(a.torch_threads)
     from baselines.fdi import paper_ftc
     from training.fdi.inference import SHIPPED
     from training.fdi.policy import ClassifierFTC
@@ -123,7 +130,8 @@ def main() -> None:
     figs.append(sr.figure("labelled FDI data, one part, write on the stepping thread", one,
                           "env-steps/s", "the same loop keeping nothing", anchor,
                           one / anchor, "speed / anchor's"))
-    path = sr.write("fdi_speed", figs, a.result, load0)
+    path = sr.write("fdi_speed", figs, a.result, load0,
+                    {"torch_threads": torch.get_num_threads()})
     if path:
         print(f"figures: {path}")
 
