@@ -50,18 +50,6 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def _versions() -> dict[str, str]:
-    import importlib.metadata as md
-
-    out = {}
-    for p in ("maglev-gym", "numpy", "numba", "gymnasium", "torch", "pyarrow", "ray"):
-        try:
-            out[p] = md.version(p)
-        except md.PackageNotFoundError:
-            out[p] = "absent"
-    return out
-
-
 def add_result_arg(ap: argparse.ArgumentParser, benchmark: str) -> None:
     """The ``--result`` option (default ``benchmarks/results/<benchmark>.json``)."""
     ap.add_argument("--result", default=str(RESULTS / f"{benchmark}.json"),
@@ -74,13 +62,16 @@ def write(benchmark: str, figures: list[dict[str, Any]], path: str | Path | None
     if not path:
         return None
     from maglev_gym.io import write_json
+    from maglev_gym.provenance import package_versions
 
     doc = {"benchmark": benchmark,
            "command": "python " + " ".join([f"benchmarks/{Path(sys.argv[0]).name}",
                                             *sys.argv[1:]]),
            "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
            "cpus": os.cpu_count(), "cpu": _cpu_model(),
-           "python": platform.python_version(), "versions": _versions(),
+           "python": platform.python_version(),
+           "versions": package_versions(("maglev-gym", "numpy", "numba", "gymnasium", "torch",
+                                         "pyarrow", "ray")),
            "figures": figures, **(extra or {})}
     write_json(doc, path)
     return Path(path)
