@@ -51,7 +51,8 @@ def test_every_project_exception_derives_from_maglev_gym_error():
     # each concrete class keeps a builtin base besides MaglevGymError
     bare = sorted(k for k, cls in found.items()
                   if cls is not MaglevGymError and not issubclass(cls, (ValueError, TypeError,
-                                                                         RuntimeError, KeyError)))
+                                                                         RuntimeError, KeyError,
+                                                                         OSError)))
     assert bare == []
 
 

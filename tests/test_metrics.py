@@ -265,7 +265,7 @@ def test_tables_print_the_denominator_below_the_episode_count():
                "n_seeds": 4,
                "n_per_figure": {"zddot_rms": 2, "survived": 4, "isolation_correct": 0}}
     table = format_table([{"scenario": "s", "policy": "p", "metrics": metrics}])
-    row = table.splitlines()[-1].split()
+    row = next(ln for ln in table.splitlines() if ln.startswith("s ")).split()
     assert "0.25" in row and "(2)" in row and row[row.index("0.25") + 1] == "(2)"
     assert "0.50" in row and row[row.index("0.50") + 1] != "(4)"
     fig = {"mean": 0.25, "low": 0.2, "high": 0.3, "n": 2}

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from maglev_gym.errors import MaglevGymError
-from maglev_gym.evaluation.interfaces import ObservationError, as_observation
+from maglev_gym.evaluation.interfaces import (
+    GroundTruth,
+    ObservationError,
+    as_observation,
+    is_privileged,
+)
 from maglev_gym.evaluation.registry import make_policy, registered_policies
 
 BAD = [
@@ -39,9 +44,20 @@ def test_as_observation_keeps_numbers():
 def test_every_policy_refuses_non_numeric_observations(name):
     pol = make_policy(name)
     good = np.array([[0.015, 1.0, 10.0]])
+    # a reference policy is told the ground truth before each sample, as the rollouts do
+    truth = GroundTruth(0, np.zeros(1), np.zeros((1, 3), bool), np.zeros((1, 3), np.int64),
+                        np.full((1, 3), np.inf))
+
+    def tell():
+        if is_privileged(pol):
+            pol.observe_truth(truth)
+
+    tell()
     a, _ = pol.predict(good, episode_start=np.ones(1, bool))
     assert np.all(np.isfinite(a))
     for what, obs in BAD:
+        tell()
         with pytest.raises(ObservationError, match="real numbers"):
             pol.predict(obs, episode_start=np.ones(1, bool))
+        tell()
         assert pol.predict(good, episode_start=np.ones(1, bool))[0].shape == a.shape, what

@@ -93,8 +93,11 @@ def test_leaderboard_on_ray_equals_serial(local_ray, tmp_path):
     base = ["--policy", "paper-ftc", "--seeds", "1", "--episodes", "3", "--no-progress"]
     lb.main(base + ["--out", str(tmp_path / "s")])
     board = lb.main(base + ["--backend", "ray", "--chunk-size", "2", "--out", str(tmp_path / "r")])
-    for name in ("leaderboard.json", "leaderboard.md"):
-        assert (tmp_path / "r" / name).read_bytes() == (tmp_path / "s" / name).read_bytes()
+    assert (tmp_path / "r" / "leaderboard.md").read_bytes() == \
+        (tmp_path / "s" / "leaderboard.md").read_bytes()
+    ser, ray_ = (json.loads((tmp_path / d / "leaderboard.json").read_text()) for d in "sr")
+    assert ser["provenance"].pop("command") != ray_["provenance"].pop("command")
+    assert ser == ray_  # everything but the command line that made it
     assert board["catalogue"][0]["episodes"] == len(board["catalogue_scenarios"])
 
 

@@ -33,7 +33,12 @@ from typing import Any
 import numpy as np
 
 from baselines.fdi.kernel import SENSORS
-from maglev_gym.evaluation.interfaces import Diagnosis, GroundTruth, PrivilegedPolicyError
+from maglev_gym.evaluation.interfaces import (
+    Diagnosis,
+    GroundTruth,
+    PrivilegedPolicyError,
+    as_observation,
+)
 
 __all__ = ["OracleFTC", "due_isolation", "oracle_ftc", "oracle_i_ftc", "parse_delay_ms"]
 
@@ -128,10 +133,12 @@ class OracleFTC:
         """The FTC's action, with the ground truth's isolations due at this sample.
 
         Raises:
+            ObservationError: the observation is not real numbers.
             PrivilegedPolicyError: no ground truth was given for this sample (the policy
                 runs only inside the benchmark's rollouts), or it is for another
                 number of envs.
         """
+        obs = as_observation(observation)
         truth, self._truth = self._truth, None
         if truth is None:
             raise PrivilegedPolicyError(
@@ -139,7 +146,6 @@ class OracleFTC:
                 "only in the benchmark's rollouts (maglev_gym.evaluation.rollout, "
                 "python -m maglev_gym.evaluate / leaderboard), which hand it the fault "
                 "labels before every predict(); none was given for this call")
-        obs = np.asarray(observation, dtype=np.float64)
         n = 1 if obs.ndim == 1 else obs.shape[0]
         if truth.fault_active.shape[0] != n:
             raise PrivilegedPolicyError(
