@@ -382,13 +382,15 @@ def format_terminal(board: dict[str, Any]) -> str:
                 f = figs.get(k)
                 m = None if f is None else f.get("mean")
                 ok = isinstance(m, (int, float)) and math.isfinite(m)
-                cells.append(f"{m * sc:.3g}" if ok else "-")
+                n = None if f is None else f.get("n")
+                few = ok and n is not None and n < row["episodes"]
+                cells.append((f"{m * sc:.3g}" if ok else "-") + (f" ({n})" if few else ""))
             rows.append(cells + [str(row["episodes"])])
         w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
         out += [f"{title}: means over n episodes", *(_line(c, w) for c in
                                                       [head, ["-" * x for x in w], *rows]), ""]
-    out.append("'-': does not exist; n: episodes; CIs and every column: --wide or "
-               "leaderboard.md")
+    out.append("'-': does not exist; n: episodes; 'x (k)': mean of k of them; CIs and every "
+               "column: --wide")
     return "\n".join(out)
 
 
