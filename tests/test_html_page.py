@@ -71,10 +71,13 @@ def test_page_renders_in_headless_chromium(page, board, tmp_path):
     dom = _chromium(["--dump-dom", page.as_uri()], tmp_path)
     assert dom.returncode == 0, dom.stderr[-2000:]
     html = dom.stdout
-    for part in ("catalogue", "test"):
+    parts = [p for p in ("catalogue", "test", "ood") if p in board]
+    assert parts[:2] == ["catalogue", "test"]
+    for part in parts:  # every policy's row, the references' too
         table = html.split(f'id="table-{part}"', 1)[1].split("</table>", 1)[0]
         rows = re.findall(r'<tr data-policy="([^"]+)"', table)
-        assert rows == board["policies"]
+        assert rows == [r["policy"] for r in board[part]]
+        assert set(board["policies"]) <= set(rows)
     assert 'alt="survival heat map"' in html and 'alt="performance profile"' in html
     for label in board["policies"]:
         assert f">{label}</h3>" in html

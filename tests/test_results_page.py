@@ -29,8 +29,10 @@ def test_results_page_is_generated_from_the_committed_board():
 
 def test_results_page_holds_every_policy_and_scenario():
     board, text = _board(), PAGE.read_text(encoding="utf-8")
-    for label in board["policies"]:
-        assert len(re.findall(rf"^\| `{re.escape(label)}` \| \d+ \|", text, re.MULTILINE)) == 2
+    parts = [p for p in ("catalogue", "test", "ood") if p in board]
+    for label in board["policies"]:  # one row in each part's table
+        assert len(re.findall(rf"^\| `{re.escape(label)}` \| \d+ \|", text,
+                              re.MULTILINE)) == len(parts)
     for sc in board["catalogue_scenarios"]:
         assert f"| `{sc}` |" in text
     assert LEGEND in text and board["provenance"]["command"] in text
