@@ -76,9 +76,11 @@ def test_page_renders_in_headless_chromium(page, board, tmp_path):
     for part in parts:  # every policy's row, the references' too
         table = html.split(f'id="table-{part}"', 1)[1].split("</table>", 1)[0]
         rows = re.findall(r'<tr data-policy="([^"]+)"', table)
-        assert rows == [r["policy"] for r in board[part]]
+        assert rows == ([r["policy"] for r in board[part] if not r.get("reference")]
+                        + [r["policy"] for r in board[part] if r.get("reference")])
         assert set(board["policies"]) <= set(rows)
     assert 'alt="survival heat map"' in html and 'alt="performance profile"' in html
+    assert 'id="scores"' in html and "IQM [95 % CI]" in html  # the normalised scores
     for label in board["policies"]:
         assert f">{label}</h3>" in html
     shot = tmp_path / "shot.png"

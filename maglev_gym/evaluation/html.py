@@ -234,22 +234,33 @@ def _columns(rows: list[dict[str, Any]]) -> list[tuple[str, str, float]]:
     return cols
 
 
-_SKIP = {"policy", "figures", "classification", "per_scenario", "episodes"}
+_SKIP = {"policy", "figures", "classification", "per_scenario", "episodes", "reference",
+         "trained_by"}
+
+PART_TITLES = {"catalogue": "Whole catalogue", "test": "Test split",
+               "ood": "Ood split (off-distribution generalisation test)"}
+"""Section titles of the board's parts (other parts: their key)."""
 
 
 def _table(rows: list[dict[str, Any]], part: str) -> str:
+    """One part's table: methods, then the references (marked, never ranked); the figures,
+    any other key the rows carry, and what trained each policy last."""
     cols = _columns(rows)
     extra = sorted({k for r in rows for k in r if k not in _SKIP})
-    head = ["policy", "episodes"] + extra + [h for _, h, _ in cols]
+    head = ["policy", "episodes"] + [h for _, h, _ in cols] + extra + ["trained by"]
     out = [f'<table class="board" id="table-{part}"><thead><tr>'
            + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>"]
-    for r in rows:
+    ordered = ([r for r in rows if not r.get("reference")]
+               + [r for r in rows if r.get("reference")])
+    for r in ordered:
         name = str(r["policy"])
+        ref = ' <small>(reference)</small>' if r.get("reference") else ""
         cells = [f'<td class="policy"><a href="#policy-{_anchor(name)}">'
-                 f"{html.escape(name)}</a></td>", f"<td>{_num(r.get('episodes'))}</td>"]
-        cells += [f"<td>{_value(r.get(k))}</td>" for k in extra]
+                 f"{html.escape(name)}</a>{ref}</td>", f"<td>{_num(r.get('episodes'))}</td>"]
         cells += [f"<td>{_figure_cell((r.get('figures') or {}).get(k), sc)}</td>"
                   for k, _, sc in cols]
+        cells += [f"<td>{_value(r.get(k))}</td>" for k in extra]
+        cells.append(f'<td class="text">{html.escape(str(r.get("trained_by", "-")))}</td>')
         out.append(f'<tr data-policy="{html.escape(name)}">' + "".join(cells) + "</tr>")
     out.append("</tbody></table>")
     return "\n".join(out)
@@ -276,6 +287,47 @@ def _anchor(name: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in name)
 
 
+def _scores(scores: Any) -> str:
+    """The normalised scores (:func:`~maglev_gym.evaluation.aggregates.score_summary` per part
+    and figure): IQM [95 % CI], the plain mean and the probability of improvement."""
+    if not isinstance(scores, dict) or not scores:
+        return ""
+    out = ['<h2 id="scores">Normalised scores</h2>']
+    for part, by_fig in scores.items():
+        for fig, summ in (by_fig or {}).items():
+            pols = summ.get("policies") or {}
+            if not pols:
+                continue
+            base = summ.get("baseline")
+            out.append(f"<h3>{html.escape(PART_TITLES.get(part, part))}: {html.escape(fig)}</h3>"
+                       f'<p class="note">Per task <code>{html.escape(str(summ.get("low")))}'
+                       f'</code> = 0, <code>{html.escape(str(summ.get("high")))}</code> = 1; '
+                       "interquartile mean over tasks with a stratified-bootstrap 95 % CI. "
+                       f"Tasks left out (the references do not differ): "
+                       f"{html.escape(', '.join(summ.get('left_out') or []) or 'none')}.</p>")
+            head = ["policy", "IQM [95 % CI]", "mean", "tasks"]
+            if base is not None:
+                head.append(f"P(better than {base}) [95 % CI]")
+            rows = []
+            for lab, e in pols.items():
+                iqm = e.get("iqm")
+                cells = [f'<td class="policy">{html.escape(lab)}</td>',
+                         "<td>-</td>" if iqm is None else
+                         f"<td>{iqm:.3f} [{e['low']:.3f}, {e['high']:.3f}]</td>",
+                         f"<td>{_num((e.get('mean') or {}).get('estimate'))}</td>",
+                         f"<td>{_num(e.get('tasks'))}</td>"]
+                if base is not None:
+                    pi = e.get("p_improvement")
+                    cells.append("<td>-</td>" if not pi else
+                                 f"<td>{pi['estimate']:.3f} [{pi['low']:.3f}, "
+                                 f"{pi['high']:.3f}]</td>")
+                rows.append("<tr>" + "".join(cells) + "</tr>")
+            out.append('<table class="board"><thead><tr>'
+                       + "".join(f"<th>{html.escape(h)}</th>" for h in head)
+                       + "</tr></thead><tbody>" + "".join(rows) + "</tbody></table>")
+    return "\n".join(out)
+
+
 def _aggregates(agg: Any) -> str:
     if agg is None:
         return ""
@@ -291,6 +343,7 @@ h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-to
 table{border-collapse:collapse;margin:.6em 0;font-size:.86em}
 th,td{border:1px solid #d0d0d0;padding:.25em .5em;vertical-align:top}
 table.board td{text-align:right;white-space:nowrap}table.board td.policy{text-align:left}
+table.board td.text{text-align:left;white-space:normal;min-width:22em;font-size:.9em}
 table.board th{background:#f2f2f2}table.kv th{text-align:left;background:#f7f7f7}
 pre{margin:0;font-size:.85em;white-space:pre-wrap;max-width:900px}
 small{color:#666}.note{color:#444;font-size:.9em}img{max-width:100%}
@@ -317,23 +370,28 @@ def build_html(board: dict[str, Any],
              "<p>Fault-tolerant control of a maglev EMS suspension: every policy scored by "
              "the same loop and metrics on the whole scenario catalogue "
              f"({len(board.get('catalogue_scenarios', []))} scenarios x "
-             f"{len(board.get('seeds', []))} seeds) and on the test split "
-             f"({board.get('test_episodes')} episodes).</p>"]
+             f"{len(board.get('seeds', []))} seeds), on the test split "
+             f"({board.get('test_episodes')} episodes)"
+             + (f" and on the off-distribution ood split ({board.get('ood_episodes')} "
+                "episodes)" if board.get("ood") else "")
+             + ". References (never ranked) read the ground truth: they bound what a "
+             "detector could reach.</p>"]
     if prov.get("command"):
         parts.append(f"<p>Made by <code>{html.escape(prov['command'])}</code></p>")
     parts.append('<p class="note">Cells: mean [95 % CI across episodes] (n = episodes '
                  "behind the mean; Wilson interval for fractions, Student-t for means). "
                  "<code>-</code>: the figure does not exist (no detector, no faulty "
                  "episode).</p>")
-    for part, name in (("catalogue", "Whole catalogue"), ("test", "Test split")):
+    for part, name in PART_TITLES.items():
         if board.get(part):
             parts.append(f"<h2 id=\"{part}\">{name}</h2><div class=\"scroll\">"
                          f"{_table(board[part], part)}</div>")
     for key in board:
-        if key not in ("catalogue", "test") and isinstance(board[key], list) and board[key] \
+        if key not in PART_TITLES and isinstance(board[key], list) and board[key] \
                 and all(isinstance(r, dict) and "figures" in r for r in board[key]):
             parts.append(f"<h2 id=\"{_anchor(key)}\">{html.escape(key)}</h2>"
                          f"<div class=\"scroll\">{_table(board[key], key)}</div>")
+    parts.append(_scores(board.get("scores")))
     parts.append(_aggregates(board.get("aggregates")))
     hm = heatmap(board)
     if hm:
@@ -347,7 +405,9 @@ def build_html(board: dict[str, Any],
     cards = board.get("cards") or {}
     for label, spec in zip(board.get("policies", []), board.get("specs", []), strict=False):
         parts.append(f"<h3 id=\"policy-{_anchor(label)}\">{html.escape(label)}</h3>")
-        info = {"spec (--policy)": spec, "seeds (catalogue)": _seed_range(board),
+        row = next((r for r in board.get("catalogue", []) if r.get("policy") == label), {})
+        info = {"spec (--policy)": spec, "trained by": row.get("trained_by", "-"),
+                "seeds (catalogue)": _seed_range(board),
                 "test episodes": board.get("test_episodes")}
         parts.append(_kv(info))
         card = cards.get(label)
