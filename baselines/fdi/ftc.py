@@ -24,6 +24,7 @@ from baselines.fdi.kernel import (
     coefficient_vector,
     fdi_step,
     initial_row,
+    isolate_row,
 )
 from baselines.fdi.thresholds import FDIError, FDIThresholds, check_positive
 from baselines.gains import (
@@ -42,11 +43,6 @@ from maglev_gym.sensors import SensorSpec
 __all__ = ["FaultTolerantGap", "FTCController", "ftc_controller", "paper_ftc"]
 
 _MASK = STATE_INDEX["isolated_mask"]
-_ISOLATED = STATE_INDEX["isolated"]
-_FAILSAFE = STATE_INDEX["failsafe"]
-_ALARM = STATE_INDEX["alarm"]
-_ALARM_STEP = STATE_INDEX["alarm_step"]
-_STEP = STATE_INDEX["step"]
 
 
 class FaultTolerantGap:
@@ -242,17 +238,8 @@ class FaultTolerantGap:
                            f"got {m.shape}")
         bits = m.astype(np.int64) @ (1 << np.arange(len(SENSORS)))
         old = np.rint(state[:, _MASK]).astype(np.int64)
-        new = old | bits
-        for j in np.flatnonzero(new != old):
-            added = int(new[j] & ~old[j])
-            if state[j, _ISOLATED] < -0.5:
-                state[j, _ISOLATED] = float((added & -added).bit_length() - 1)
-            state[j, _MASK] = float(new[j])
-            if bin(int(new[j])).count("1") >= 2:
-                state[j, _FAILSAFE] = 1.0
-            if state[j, _ALARM] < 0.5:
-                state[j, _ALARM] = 1.0
-                state[j, _ALARM_STEP] = state[j, _STEP] - 1.0
+        for j in np.flatnonzero((old | bits) != old):
+            isolate_row(state[j], int(bits[j]))  # the kernel's rule, in place on the row
 
     # ------------------------------------------------------------ diagnosis
     def _rows(self, state: np.ndarray) -> np.ndarray:

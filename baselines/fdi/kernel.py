@@ -27,6 +27,7 @@ __all__ = [
     "COEF_INDEX",
     "coefficient_vector",
     "initial_row",
+    "isolate_row",
     "fdi_step",
 ]
 
@@ -209,6 +210,31 @@ def initial_row(params: EMSParams) -> np.ndarray:
     row[STATE_INDEX["B_f"]] = p.B_o
     row[STATE_INDEX["u_f"]] = p.u_o
     return row
+
+
+@njit(cache=True)
+def isolate_row(g, bits):  # pragma: no cover - numba
+    """Add the sensors of the bit set ``bits`` (bit ``k``: ``SENSORS[k]``) to one FDI row ``g``
+    (in place): the first isolated sensor is kept in ``isolated``, two or more raise
+    ``failsafe``, and the alarm is raised (its step: the last sample processed) where it was
+    not. The one rule of an external isolation (:meth:`baselines.fdi.FaultTolerantGap.isolate`,
+    the learned detector's compiled step, the data loop's oracle)."""
+    mask = int(np.rint(g[_ST_MASK]))
+    nm = mask | bits
+    if nm == mask:
+        return
+    if g[_ST_ISOLATED] < -0.5:
+        added = nm & ~mask
+        low = 0
+        while not (added >> low) & 1:
+            low += 1
+        g[_ST_ISOLATED] = float(low)
+    g[_ST_MASK] = float(nm)
+    if (nm & 1) + ((nm >> 1) & 1) + ((nm >> 2) & 1) >= 2:
+        g[_ST_FAILSAFE] = 1.0
+    if g[_ST_ALARM] < 0.5:
+        g[_ST_ALARM] = 1.0
+        g[_ST_ALARM_STEP] = g[_ST_STEP] - 1.0
 
 
 @njit(cache=True)

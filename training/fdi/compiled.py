@@ -27,16 +27,15 @@ import numpy as np
 import torch
 from numba import njit
 
-from baselines.fdi.kernel import STATE_INDEX
+from baselines.fdi.kernel import STATE_INDEX, isolate_row
 from maglev_gym.params import EMSParams
 from training.fdi.decision import DecisionRule
-from training.fdi.features import FEATURES, N_CLASSES, SENSORS
+from training.fdi.features import FEATURES, SENSORS
 from training.fdi.models import MLPDetector, ModelError
 
-__all__ = ["CompiledMLPDetector", "mlp_stream_step", "isolate_row"]
+__all__ = ["CompiledMLPDetector", "mlp_stream_step"]
 
 _S = len(SENSORS)
-_C = N_CLASSES
 _F = len(FEATURES)
 
 # FDI state columns the features and the isolation read (baselines.fdi.kernel layout)
@@ -51,11 +50,6 @@ _SUB = STATE_INDEX["s_ub"]
 _SUI = STATE_INDEX["s_ui"]
 _RHAT = STATE_INDEX["R_hat"]
 _MASK = STATE_INDEX["isolated_mask"]
-_ISOLATED = STATE_INDEX["isolated"]
-_FAILSAFE = STATE_INDEX["failsafe"]
-_ALARM = STATE_INDEX["alarm"]
-_ALARM_STEP = STATE_INDEX["alarm_step"]
-_STEP = STATE_INDEX["step"]
 
 # feature coefficient vector (operating point and nominal resistance)
 _K_GO, _K_BO, _K_IO, _K_UO, _K_R = range(5)
@@ -199,28 +193,6 @@ def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, l
     for f in range(feat.shape[0]):
         feat[f] = (feat[f] - mean[f]) / std[f]
     _push_window(feat, start[j], buf, k, fresh, lags, j, window)
-
-
-@njit(cache=True)
-def isolate_row(g, bits):  # pragma: no cover - numba
-    """:meth:`baselines.fdi.FaultTolerantGap.isolate` for one FDI row ``g`` (in place):
-    add the sensors of the bit set ``bits`` (bit ``k``: ``SENSORS[k]``)."""
-    mask = int(np.rint(g[_MASK]))
-    nm = mask | bits
-    if nm == mask:
-        return
-    if g[_ISOLATED] < -0.5:
-        added = nm & ~mask
-        low = 0
-        while not (added >> low) & 1:
-            low += 1
-        g[_ISOLATED] = float(low)
-    g[_MASK] = float(nm)
-    if (nm & 1) + ((nm >> 1) & 1) + ((nm >> 2) & 1) >= 2:
-        g[_FAILSAFE] = 1.0
-    if g[_ALARM] < 0.5:
-        g[_ALARM] = 1.0
-        g[_ALARM_STEP] = g[_STEP] - 1.0
 
 
 @njit(cache=True)

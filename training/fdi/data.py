@@ -58,12 +58,11 @@ import numpy as np
 from numba import njit
 
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
-from baselines.fdi.kernel import STATE_INDEX
+from baselines.fdi.kernel import STATE_INDEX, isolate_row
 from maglev_gym.evaluation import run_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
 from maglev_gym.provenance import package_versions
 from maglev_gym.scenarios import SPLITS, check_training_split
-from training.fdi.compiled import isolate_row
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
