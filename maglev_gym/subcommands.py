@@ -12,9 +12,20 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Mapping, Sequence
 
-__all__ = ["dispatch", "help_text"]
+__all__ = ["dispatch", "help_text", "lazy"]
 
 Runner = Callable[[list[str]], "int | None"]
+
+
+def lazy(module: str, name: str = "main") -> Runner:
+    """A runner that imports ``module`` only when its subcommand is chosen and calls its
+    ``name(argv)`` (so ``--help`` of the dispatcher imports nothing heavy)."""
+    def run(argv: list[str]) -> int | None:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(argv)
+
+    return run
 
 
 def help_text(prog: str, description: str, commands: Mapping[str, tuple[str, Runner]]) -> str:

@@ -19,6 +19,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from maglev_gym.subcommands import lazy
 from training.fdi.episodes import DataError, EpisodeConfig
 
 
@@ -77,26 +78,17 @@ def _generate(argv: Sequence[str]) -> int:
     return 0
 
 
-def _lazy(module: str, name: str = "main"):
-    def run(argv: list[str]) -> int | None:
-        import importlib
-
-        return getattr(importlib.import_module(module), name)(argv)
-
-    return run
-
-
 COMMANDS = {
     "generate": ("write the labelled episodes as a Parquet dataset (train/val/test splits)",
                  _generate),
     "train": ("train one detector (mlp, tcn or gru) on a dataset, its rule tuned on val",
-              _lazy("training.fdi.train")),
+              lazy("training.fdi.train")),
     "evaluate": ("score a detector beside the voting FDI on stored test episodes",
-                 _lazy("training.fdi.evaluate")),
+                 lazy("training.fdi.evaluate")),
     "ship": ("copy a trained detector into the package with its model card",
-             _lazy("training.fdi.ship")),
+             lazy("training.fdi.ship")),
     "minari": ("export a split of a dataset as a Minari dataset (offline RL)",
-               _lazy("training.fdi.minari_export")),
+               lazy("training.fdi.minari_export")),
 }
 """``{subcommand: (one-line summary, runner)}``."""
 

@@ -3,7 +3,7 @@ and, for ``sweep``, :mod:`training.rl.sweep`)."""
 
 import sys
 
-from maglev_gym.subcommands import dispatch
+from maglev_gym.subcommands import dispatch, lazy
 
 
 def _train(argv: list[str]) -> int:
@@ -12,25 +12,16 @@ def _train(argv: list[str]) -> int:
     return main(["train", *argv])
 
 
-def _lazy(module: str):
-    def run(argv: list[str]) -> int | None:
-        import importlib
-
-        return importlib.import_module(module).main(argv)
-
-    return run
-
-
 COMMANDS = {
     "train": ("train a PPO or SAC policy (residual on a baseline or end-to-end); resumable",
               _train),
     "ship": ("copy a run's best policy into the package with its model card",
-             _lazy("training.rl.ship")),
+             lazy("training.rl.ship")),
     "goals": ("check a policy against the learned-control goals beside its baseline",
-              _lazy("training.rl.goals")),
-    "figures": ("learning curves and a time trace of a run", _lazy("training.rl.figures")),
+              lazy("training.rl.goals")),
+    "figures": ("learning curves and a time trace of a run", lazy("training.rl.figures")),
     "sweep": ("seeds x settings of training runs, serial or on Ray, resumable",
-              _lazy("training.rl.sweep")),
+              lazy("training.rl.sweep")),
 }
 
 if __name__ == "__main__":
