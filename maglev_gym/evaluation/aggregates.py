@@ -192,6 +192,10 @@ def probability_of_improvement(x_tasks: Sequence[Any], y_tasks: Sequence[Any],
     return bootstrap_ci(xs + ys, stat, confidence, n_resamples, seed)
 
 
+PROFILE_TAUS: tuple[float, ...] = tuple(float(t) for t in np.linspace(-0.5, 1.5, 201))
+"""The ``tau`` grid the leaderboard draws performance profiles on (normalised score)."""
+
+
 def performance_profile(task_scores: Any, taus: Any) -> np.ndarray:
     """Fraction of tasks whose score exceeds each ``tau`` (``(len(taus),)``).
 

@@ -8,9 +8,9 @@ script and no network access: the plots are PNGs embedded as ``data:`` URIs. It 
   the number of episodes behind it, plus any aggregate the board carries
   (``board["aggregates"]``, rendered as given);
 * a heat map of survival per catalogue scenario and policy;
-* a performance profile: for each policy, the fraction of catalogue scenarios whose
-  survival is at least ``tau``, over ``tau`` in [0, 1] (or the board's own profile,
-  when it carries one);
+* the normalised scores (``board["scores"]``) and a performance profile: for each policy,
+  the fraction of catalogue scenarios whose normalised survival exceeds ``tau`` (a board
+  without scores: whose survival is at least ``tau``);
 * one section per policy: its model card (what trained it, command, seeds, versions, as
   the policy's optional ``card`` attribute gives it), the spec it was run as, and a time
   trace of one fault episode (``paper-gap-failure-gradient``, seed 0) with the onset
@@ -137,16 +137,24 @@ _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 def profile_plot(board: dict[str, Any]) -> tuple[str | None, str]:
     """The performance profile as ``(data: URI or None, caption)``.
 
-    A board with ``aggregates["profile"] = {"tau": [...], "<policy>": [...]}`` is drawn as
-    given; otherwise the survival profile of :func:`survival_profile`.
+    A board with normalised scores (``board["scores"]``, the leaderboard's) gives the
+    profile of each policy's per-scenario catalogue survival score
+    (:func:`~maglev_gym.evaluation.aggregates.performance_profile`, the leaderboard's
+    ``profile-catalogue-survived.png``); otherwise the survival profile of
+    :func:`survival_profile`.
     """
-    agg = board.get("aggregates")
-    given = agg.get("profile") if isinstance(agg, dict) else None
-    if isinstance(given, dict) and isinstance(given.get("tau"), list):
-        taus = given["tau"]
-        curves = {k: v for k, v in given.items() if k != "tau" and isinstance(v, list)}
-        xlabel = str(given.get("x_label", "normalised score tau"))
-        caption = str(given.get("caption", "Fraction of episodes with a score above tau."))
+    summ = ((board.get("scores") or {}).get("catalogue") or {}).get("survived")
+    scored = {lab: list(e["task_scores"].values())
+              for lab, e in ((summ or {}).get("policies") or {}).items() if e.get("task_scores")}
+    if scored:
+        from maglev_gym.evaluation.aggregates import PROFILE_TAUS, performance_profile
+
+        taus = list(PROFILE_TAUS)
+        curves = {lab: list(performance_profile(v, taus)) for lab, v in scored.items()}
+        xlabel = f"normalised survival tau (0: {summ['low']}, 1: {summ['high']})"
+        caption = ("Performance profile: the fraction of catalogue scenarios (where the "
+                   "references differ) in which a policy's normalised survival exceeds tau "
+                   "(higher is better).")
     else:
         taus = [i / 50 for i in range(1, 51)]
         curves = survival_profile(board, taus)

@@ -58,6 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from maglev_gym.evaluation.aggregates import (
+    PROFILE_TAUS,
     plot_performance_profiles,
     scenario_family,
     score_summary,
@@ -340,7 +341,6 @@ def format_scores(board: dict[str, Any]) -> str:
 
 def write_profiles(board: dict[str, Any], out: Path) -> list[Path]:
     """``out/profile-<part>-<figure>.png``: every policy's performance profile."""
-    import numpy as np
 
     paths = []
     for part, by_fig in (board.get("scores") or {}).items():
@@ -350,7 +350,7 @@ def write_profiles(board: dict[str, Any], out: Path) -> list[Path]:
             if not profiles:
                 continue
             paths.append(plot_performance_profiles(
-                profiles, np.linspace(-0.5, 1.5, 201), out / f"profile-{part}-{k}.png",
+                profiles, PROFILE_TAUS, out / f"profile-{part}-{k}.png",
                 title=f"{_TITLES[part]}: normalised {k}",
                 xlabel=f"normalised score tau (0: {summ['low']}, 1: {summ['high']})"))
     return paths
