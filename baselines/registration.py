@@ -21,6 +21,10 @@ Called through the ``maglev_gym.policies`` entry point (``pyproject.toml``):
   ground truth, each faulty sensor isolated at its onset
   (:mod:`baselines.fdi.oracle`); schemes ``"oracle-ftc:<delay ms>"`` and
   ``"oracle-i-ftc:<delay ms>"``: isolated that many milliseconds after the onset;
+* ``"cusum-ftc"``: ``paper-ftc`` isolated by Page's CUSUM tests on the same residuals
+  (:mod:`baselines.fdi.cusum`, the shipped val-tuned ``baselines/data/cusum_ftc.json``);
+  scheme ``"cusum-ftc:<parameter JSON>"``: the same with another parameter file
+  (``python -m training.fdi tune-cusum --out <file>``);
 * files ``*.json``: a controller JSON file (an integral one, with ``"G_I"``, gives
   the integral controller; so does ``ftc:<integral JSON>``).
 """
@@ -37,10 +41,12 @@ from maglev_gym.evaluation import (
     register_scheme,
 )
 
-__all__ = ["register", "FTC_SCHEME", "FTC_USAGE", "ORACLES"]
+__all__ = ["register", "FTC_SCHEME", "FTC_USAGE", "ORACLES", "CUSUM_SCHEME", "CUSUM_USAGE"]
 
 FTC_SCHEME = "ftc"
 FTC_USAGE = "ftc:<controller JSON or paper>[@<thresholds JSON>]"
+CUSUM_SCHEME = "cusum-ftc"
+CUSUM_USAGE = "cusum-ftc:<CUSUM parameter JSON (python -m training.fdi tune-cusum)>"
 ORACLES = ("oracle-ftc", "oracle-i-ftc")
 """Reference names (and schemes ``<name>:<delay ms>``)."""
 
@@ -55,6 +61,24 @@ def _paper_ftc(env_params: Any = None, dt: float = 1e-3):
     from baselines.fdi import paper_ftc
 
     return paper_ftc(env_params, dt)
+
+
+def _cusum_ftc(env_params: Any = None, dt: float = 1e-3):
+    from baselines.fdi.cusum import cusum_ftc
+
+    return cusum_ftc(env_params, dt)
+
+
+def _cusum_file(rest: str, env_params: Any = None, dt: float = 1e-3):
+    from baselines.fdi.cusum import CusumError, cusum_ftc
+
+    if not Path(rest).is_file():
+        raise PolicyError(f"policy 'cusum-ftc:{rest}': parameter file {rest!r} does not exist "
+                          f"(expected {CUSUM_USAGE!r})")
+    try:
+        return cusum_ftc(env_params, dt, params=rest)
+    except CusumError as exc:
+        raise PolicyError(f"policy 'cusum-ftc:{rest}': {exc}") from exc
 
 
 def _paper_i(env_params: Any = None, dt: float = 1e-3):
@@ -132,6 +156,7 @@ def _json_file(path: Path, env_params: Any = None, dt: float = 1e-3):
 
 def register() -> None:
     """Register ``paper``, ``paper-ftc``, ``paper-i``, ``paper-i-ftc``, the ``ftc:`` scheme,
+    ``cusum-ftc`` (and its ``cusum-ftc:<file>`` scheme),
     the references ``oracle-ftc``, ``oracle-i-ftc`` (and their ``:<delay ms>`` schemes)
     and ``*.json`` files."""
     register_policy("paper", _paper)
@@ -139,6 +164,9 @@ def register() -> None:
     register_policy("paper-i", _paper_i)
     register_policy("paper-i-ftc", _paper_i_ftc)
     register_scheme(FTC_SCHEME, _ftc, label=_ftc_label, usage=FTC_USAGE)
+    register_policy("cusum-ftc", _cusum_ftc)
+    register_scheme(CUSUM_SCHEME, _cusum_file, label=lambda rest: f"cusum-ftc:{Path(rest).stem}",
+                    usage=CUSUM_USAGE)
     for name in ORACLES:
         register_policy(name, _ORACLE_FACTORIES[name], reference=True)
         register_scheme(name, _ORACLE_DELAYED[name], usage=f"{name}:<delay ms>",

@@ -1,4 +1,4 @@
-"""``python -m training.fdi {generate,train,evaluate,ship,minari}``: the learned FDI's command line.
+"""``python -m training.fdi {generate,train,evaluate,tune-cusum,ship,minari}``: the FDI's CLI.
 
 * ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]
   [--backend serial|ray --address ADDR]``: the Parquet dataset
@@ -7,6 +7,8 @@
   (:mod:`training.fdi.train`, every option there);
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
   learned detector beside the voting FDI (:mod:`training.fdi.evaluate`);
+* ``tune-cusum --data DIR --out JSON``: ``cusum-ftc``'s CUSUM parameters, on the
+  validation split only (:mod:`training.fdi.cusum_tune`);
 * ``ship --model DIR --eval JSON``: copy a model into the package with its card
   (:mod:`training.fdi.ship`);
 * ``minari --data DIR --split SPLIT --dataset-id maglev/<name>-v0``: one split as a
@@ -85,6 +87,8 @@ COMMANDS = {
               lazy("training.fdi.train")),
     "evaluate": ("score a detector beside the voting FDI on stored test episodes",
                  lazy("training.fdi.evaluate")),
+    "tune-cusum": ("tune cusum-ftc's CUSUM tests on the validation split (val only)",
+                   lazy("training.fdi.cusum_tune")),
     "ship": ("copy a trained detector into the package with its model card",
              lazy("training.fdi.ship")),
     "minari": ("export a split of a dataset as a Minari dataset (offline RL)",
