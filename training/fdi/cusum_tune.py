@@ -247,7 +247,8 @@ def _params(sigma: np.ndarray, nu: float, h_gap: float, h_u: float, tau_ref: flo
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line (module docstring)."""
     ap = argparse.ArgumentParser(prog="python -m training.fdi tune-cusum",
-                                 description="Tune cusum-ftc's CUSUM on the validation split.")
+                                 description="Tune cusum-ftc's CUSUM on the validation split.",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--data", default="results/fdi-data", help="dataset folder")
     ap.add_argument("--split", default=TUNING_SPLIT, help="must be 'val' (test/ood refused)")
     ap.add_argument("--episodes", type=int, default=None, help="first N episodes (all)")

@@ -4,11 +4,13 @@
 [--episodes N] --json PATH [--plots DIR] [--fault-free-hours H]``
 
 **Offline** (the dataset's ``--split``, default test, first ``--episodes``):
-both methods read the same stored readings. The voting FDI
+the methods read the same stored readings. The voting FDI
 (:class:`baselines.fdi.FaultTolerantGap`, its calibrated thresholds) is run
 afresh over the stored readings and applied voltages, batched over episodes;
-the learned detector over the stored FDI signals, with its decision rule
-(tuned on val) and rule 0 (invalid readings) for both. Scored with
+``cusum-ftc``'s CUSUM tests (:mod:`baselines.fdi.cusum`, shipped val-tuned
+parameters) likewise over the readings, driving the FDI's isolation; the learned
+detector over the stored FDI signals, with its decision rule (tuned on val) and
+rule 0 (invalid readings) for all. Scored with
 :mod:`maglev_gym.evaluation.detection` (per episode; first and final
 diagnosis; false alarms per hour of fault-free time with the 95 % upper
 bound) and, per step, the ROC curve / AUC of each method's detection score
@@ -23,7 +25,8 @@ payload, sensor-noise draws as the dataset's) flown by ``clf-ftc`` and by
 ``paper-ftc``; every alarm there is a false isolation. Reported as events,
 hours and the 95 % upper bound per method.
 
-JSON: ``{"split", "episodes", "methods": {"voting": {...}, "<model>": {...}},
+JSON: ``{"split", "episodes", "methods": {"voting": {...}, "cusum": {...},
+"<model>": {...}},
 "roc": {...}, "fault_free_loop": {...}}``, each method with the
 :func:`~maglev_gym.evaluation.detection.summarise_detection` keys
 (``correct_diagnosis_rate``, ``detection_rate``, ``false_alarms_per_hour``,
@@ -56,7 +59,8 @@ from training.fdi.features import SENSORS, invalid_readings
 from training.fdi.inference import SHIPPED, load_detector, predict_episodes
 from training.fdi.models import ModelError
 
-__all__ = ["voting_traces", "learned_traces", "score", "fault_free_loop", "evaluate", "main"]
+__all__ = ["voting_traces", "cusum_traces", "learned_traces", "score", "fault_free_loop",
+           "evaluate", "main"]
 
 _RANGES = (SensorSpec().gap_range, SensorSpec().flux_range, SensorSpec().current_range)
 
@@ -96,6 +100,22 @@ def voting_traces(arrays: SplitArrays, dt: float = 1e-3) -> list[dict[str, np.nd
                                     np.abs(st[:, idx["s_ec"]]) / th.h_ec,
                                     np.abs(st[:, idx["s_u"]]) / th.h_u]), axis=0)
     return [{"isolated": mask[: lens[e], e], "score": score[: lens[e], e]} for e in range(E)]
+
+
+def cusum_traces(arrays: SplitArrays, params: Any = None, dt: float = 1e-3
+                 ) -> list[dict[str, np.ndarray]]:
+    """``cusum-ftc``'s detector (:mod:`baselines.fdi.cusum`, the shipped val-tuned
+    parameters or ``params``) run over every episode's stored readings, batched:
+    ``{"isolated" (T, S) bool, "score" (T,)}`` (score: the largest alarm-test statistic
+    over its threshold)."""
+    from baselines.fdi.cusum import CusumParams, load_cusum_params, replay
+    from training.fdi.cusum_tune import padded
+
+    p = params if isinstance(params, CusumParams) else load_cusum_params(params)
+    obs, u, lens = padded(arrays)
+    r = replay(obs, u, p, dt)
+    return [{"isolated": r["isolated"][: lens[e], e], "score": r["score"][: lens[e], e]}
+            for e in range(arrays.n_episodes)]
 
 
 def learned_traces(bundle: Any, arrays: SplitArrays) -> list[dict[str, np.ndarray]]:
@@ -217,11 +237,14 @@ def evaluate(model: str | Path, data: str | Path, split: str = "test",
     t1 = time.perf_counter()
     lt = learned_traces(bundle, arrays)
     t2 = time.perf_counter()
+    ct = cusum_traces(arrays)
+    t3 = time.perf_counter()
     name = f"{bundle.kind}:{model_path.name}"
     res = {"split": split, "episodes": arrays.n_episodes, "model": str(model_path),
            "rule": bundle.rule.to_dict(),
-           "methods": {"voting": score(arrays, vt), name: score(arrays, lt)},
-           "wall_s": {"voting": t1 - t0, "learned": t2 - t1}}
+           "methods": {"voting": score(arrays, vt), "cusum": score(arrays, ct),
+                       name: score(arrays, lt)},
+           "wall_s": {"voting": t1 - t0, "learned": t2 - t1, "cusum": t3 - t2}}
     if fault_free_hours > 0:
         res["fault_free_loop"] = fault_free_loop(model_path, fault_free_hours, split)
     if plots is not None:
