@@ -199,7 +199,9 @@ named layouts :data:`STATE_FIELDS`, :data:`~baselines.fdi.kernel.COEF_FIELDS`),
 :mod:`baselines.fdi.ftc` (:class:`FaultTolerantGap`, :class:`FTCController`,
 :func:`ftc_controller`, :func:`paper_ftc`), :mod:`baselines.fdi.oracle`
 (the reference bounds ``oracle-ftc`` / ``oracle-i-ftc``: the FTC with ground-truth
-isolation, :class:`~baselines.fdi.oracle.OracleFTC`), :mod:`baselines.fdi.robustness`
+isolation, :class:`~baselines.fdi.oracle.OracleFTC`), :mod:`baselines.fdi.cusum`
+(``cusum-ftc``: the same FTC isolated by Page's CUSUM tests on these residuals,
+:class:`~baselines.fdi.cusum.CusumFTC`), :mod:`baselines.fdi.robustness`
 (the robustness cases and ``python -m baselines.fdi.robustness``).
 """
 
