@@ -112,6 +112,12 @@ def test_circuit_alarm_picks_the_quieter_pair_residual():
     assert bits[0] == 2
     _, bits = cusum_replay(_traces({"s_u": z, "s_ub": loud}, T), p)
     assert bits[0] == 4
+    # both pair residuals loud: more than one fault, the circuit test isolates nothing
+    # (and the gap tests are not consulted while it alarms)
+    louder = 3.0 * z  # the pair residuals pass their thresholds before the circuit test
+    step, bits = cusum_replay(
+        _traces({"s_u": z, "s_ub": louder, "s_ui": louder, "s_me": z}, T), p)
+    assert step[0] == -1 and bits[0] == 0
 
 
 # ------------------------------------------------------- compiled vs reference

@@ -43,7 +43,10 @@ same residual signature table, :mod:`baselines.fdi`), per sample while nothing o
 the gap sensor is isolated:
 
 1. circuit test (``s_u``) alarmed -> the flux sensor if ``G_ub < G_ui`` (the
-   flux-free residual is the quieter one), else the current sensor;
+   flux-free residual is the quieter one), else the current sensor; but if both
+   ``G_ub > h_ub`` and ``G_ui > h_ui`` (no pair of sensors agrees: more than one
+   fault, which the residuals cannot tell apart) nothing is isolated (the voting FDI
+   raises its fail-safe flag there and keeps the configuration);
 2. otherwise, with nothing isolated, ``s_me`` or ``s_mc`` alarmed -> the gap sensor.
 
 The isolation goes through :func:`baselines.fdi.kernel.isolate_row` (the one rule of an
@@ -52,9 +55,9 @@ and the published reconfiguration and vote run from the next sample on (the FDI 
 with ``external_isolation=True``, as ``clf-ftc``). An invalid reading still isolates
 its sensor at once (the FDI's rule 0), and from then on the CUSUM isolates nothing more
 in that episode (the residuals then hold values derived from the last valid reading).
-``s_ub`` and ``s_ui`` have no threshold (only their statistics are compared), and the
-measured-calculated-estimated residual ``s_ec`` (an alarm without isolation in the
-voting FDI) is not used.
+``s_ub`` and ``s_ui``'s thresholds (the tuning sets them to the circuit test's) only
+serve the ambiguity check and the reference's freeze, and the estimated-calculated
+residual ``s_ec`` (an alarm without isolation in the voting FDI) is not used.
 
 **Parameters** (:class:`CusumParams`; the shipped file
 ``baselines/data/cusum_ftc.json``, with its provenance): ``sigma``, ``nu`` and ``h``
@@ -108,7 +111,7 @@ RESIDUALS: tuple[str, ...] = ("s_me", "s_mc", "s_u", "s_ub", "s_ui")
 """The FDI state columns the CUSUM reads (:data:`baselines.fdi.kernel.STATE_FIELDS`)."""
 
 ALARM_TESTS: tuple[str, ...] = ("s_me", "s_mc", "s_u")
-"""Residuals with a threshold (``s_ub``, ``s_ui``: compared only)."""
+"""Residuals whose alarm isolates (``s_ub``, ``s_ui``: which sensor, and ambiguity)."""
 
 CUSUM_PATH = Path(__file__).resolve().parents[1] / "data" / "cusum_ftc.json"
 """The shipped, val-tuned parameters (with their provenance)."""
@@ -174,8 +177,9 @@ class CusumParams:
             validation split's fault-free time) [m for ``s_me``, ``s_mc``; V for the
             circuit residuals]; > 0.
         nu: Drift (reference value) of each residual's CUSUM [sigma]; >= 0.
-        h: Alarm threshold of each residual's CUSUM [sigma]; > 0 (the value of
-            ``s_ub``, ``s_ui`` is not used: they are compared only).
+        h: Alarm threshold of each residual's CUSUM [sigma]; > 0 (``s_ub``, ``s_ui``:
+            the ambiguity check of the decision's rule 1 and the reference's freeze).
+        tau_ref: Time constant of the pre-change mean's exponential tracking [s]; > 0.
     """
 
     sigma: tuple[float, ...]
@@ -261,6 +265,8 @@ def _decide(z, g, k, inv_sigma, nu, h, a_ref, first, mask):  # pragma: no cover 
     if (mask == 0 or mask == _M_GAP) and s_u > h[_I_U]:
         s_ub = max(g[_GP + _I_UB], g[_GM + _I_UB])
         s_ui = max(g[_GP + _I_UI], g[_GM + _I_UI])
+        if s_ub > h[_I_UB] and s_ui > h[_I_UI]:
+            return 0  # no pair of sensors agrees: more than one fault, nothing isolated
         return _M_FLUX if s_ub < s_ui else _M_CURRENT
     if mask == 0 and (max(g[_GP + _I_ME], g[_GM + _I_ME]) > h[_I_ME]
                       or max(g[_GP + _I_MC], g[_GM + _I_MC]) > h[_I_MC]):
@@ -352,7 +358,8 @@ def cusum_step_reference(rows: np.ndarray, prev: np.ndarray, start: np.ndarray, 
         G = [max(a, b) for a, b in zip(gp, gm, strict=True)]
         bits = 0
         if mask in (0, _M_GAP) and G[_I_U] > h[_I_U]:
-            bits = _M_FLUX if G[_I_UB] < G[_I_UI] else _M_CURRENT
+            if not (G[_I_UB] > h[_I_UB] and G[_I_UI] > h[_I_UI]):
+                bits = _M_FLUX if G[_I_UB] < G[_I_UI] else _M_CURRENT
         elif mask == 0 and (G[_I_ME] > h[_I_ME] or G[_I_MC] > h[_I_MC]):
             bits = _M_GAP
         if bits and not rule0:

@@ -235,7 +235,7 @@ def tune_cusum(data: str | Path, split: str = TUNING_SPLIT, episodes: int | None
 
 def _params(sigma: np.ndarray, nu: float, h_gap: float, h_u: float, tau_ref: float,
             provenance: dict[str, Any] | None = None) -> CusumParams:
-    # s_ub, s_ui: compared only; their h (the circuit test's) only freezes their reference
+    # s_ub, s_ui: the circuit test's threshold (ambiguity check, reference freeze)
     h = [h_gap, h_gap, h_u, h_u, h_u]
     if math.isinf(h_gap):  # the no-threshold CUSUM of the threshold scale (h checked > 0)
         return CusumParams(tuple(float(s) for s in sigma), (float(nu),) * len(RESIDUALS),
