@@ -43,10 +43,11 @@ same residual signature table, :mod:`baselines.fdi`), per sample while nothing o
 the gap sensor is isolated:
 
 1. circuit test (``s_u``) alarmed -> the flux sensor if ``G_ub < G_ui`` (the
-   flux-free residual is the quieter one), else the current sensor; but if both
-   ``G_ub > h_ub`` and ``G_ui > h_ui`` (no pair of sensors agrees: more than one
-   fault, which the residuals cannot tell apart) nothing is isolated (the voting FDI
-   raises its fail-safe flag there and keeps the configuration);
+   flux-free residual is the quieter one), else the current sensor, provided that
+   quieter statistic is quiet (``<= h / 2``); if it is not, no pair of sensors agrees
+   (more than one fault, which the residuals cannot tell apart) and nothing is
+   isolated (the voting FDI raises its fail-safe flag there and keeps the
+   configuration);
 2. otherwise, with nothing isolated, ``s_me`` or ``s_mc`` alarmed -> the gap sensor.
 
 The isolation goes through :func:`baselines.fdi.kernel.isolate_row` (the one rule of an
@@ -265,9 +266,11 @@ def _decide(z, g, k, inv_sigma, nu, h, a_ref, first, mask):  # pragma: no cover 
     if (mask == 0 or mask == _M_GAP) and s_u > h[_I_U]:
         s_ub = max(g[_GP + _I_UB], g[_GM + _I_UB])
         s_ui = max(g[_GP + _I_UI], g[_GM + _I_UI])
-        if s_ub > h[_I_UB] and s_ui > h[_I_UI]:
-            return 0  # no pair of sensors agrees: more than one fault, nothing isolated
-        return _M_FLUX if s_ub < s_ui else _M_CURRENT
+        if s_ub < s_ui:
+            return _M_FLUX if s_ub <= 0.5 * h[_I_UB] else 0
+        # the quieter pair residual not quiet: no pair of sensors agrees (more than one
+        # fault), nothing isolated
+        return _M_CURRENT if s_ui <= 0.5 * h[_I_UI] else 0
     if mask == 0 and (max(g[_GP + _I_ME], g[_GM + _I_ME]) > h[_I_ME]
                       or max(g[_GP + _I_MC], g[_GM + _I_MC]) > h[_I_MC]):
         return _M_GAP
@@ -358,8 +361,10 @@ def cusum_step_reference(rows: np.ndarray, prev: np.ndarray, start: np.ndarray, 
         G = [max(a, b) for a, b in zip(gp, gm, strict=True)]
         bits = 0
         if mask in (0, _M_GAP) and G[_I_U] > h[_I_U]:
-            if not (G[_I_UB] > h[_I_UB] and G[_I_UI] > h[_I_UI]):
-                bits = _M_FLUX if G[_I_UB] < G[_I_UI] else _M_CURRENT
+            if G[_I_UB] < G[_I_UI]:
+                bits = _M_FLUX if G[_I_UB] <= 0.5 * h[_I_UB] else 0
+            else:
+                bits = _M_CURRENT if G[_I_UI] <= 0.5 * h[_I_UI] else 0
         elif mask == 0 and (G[_I_ME] > h[_I_ME] or G[_I_MC] > h[_I_MC]):
             bits = _M_GAP
         if bits and not rule0:
