@@ -10,14 +10,14 @@ having to cross the fixed threshold.
 **Residuals** (:data:`RESIDUALS`, read from the FDI's state row after its step):
 ``s_me``, ``s_mc`` (measured-estimated and measured-calculated gap [m]), ``s_u``
 (circuit), ``s_ub`` (flux-free circuit) and ``s_ui`` (current-free circuit) [V],
-each normalised by its fault-free spread ``sigma`` (the RMS over the validation
-split's fault-free time): ``z = s / sigma``.
+each scaled by its fault-free spread ``sigma`` (the RMS over the validation split's
+samples before any onset, after the FDI's start-up window).
 
 **Pre-change mean.** Fault-free, the residuals are not zero-mean: each episode's
 track gradient, payload and coil-resistance error leave a standing offset of a few
 ``sigma`` (measured on val: a CUSUM of the raw residuals with drift 0.25 ``sigma``
-reached 2000 ``sigma`` before any fault). The unknown pre-change mean is estimated
-online (Basseville & Nikiforov §2.4, unknown parameter before change): a reference
+reached 2000 ``sigma`` before any fault). The pre-change mean is not known in advance,
+so it is estimated online: a reference
 ``m_k`` per residual, the running mean over the first samples and then an exponential
 mean of time constant ``tau_ref`` (gain ``max(1/n, 1 - exp(-dt/tau_ref))``), frozen
 while that residual's statistic is above ``h_k / 2`` (a change building up is not
@@ -32,11 +32,11 @@ learnt; as the FDI freezes its resistance estimate). The CUSUM tests the innovat
 both starting at 0 at the episode's start (the gap residuals from the first sample;
 the circuit residuals after the FDI's start-up window, over which it holds them at 0).
 A test **alarms** while ``G_k > h_k`` (``h_k > 0``, in units of ``sigma``). For a
-residual that steps by ``m`` at sample ``k0`` (after its reference has settled), the
-reference moves by ``a m`` at ``k0`` and freezes once ``G > h/2``, so ``G`` grows by
-``x = (1 - a) m - nu`` a sample and alarms at ``k0 + floor(h / x)`` (``x > h/2``:
-frozen after one sample); the tests check this and the recursion against an
-independent implementation.
+residual that steps by ``m`` (in ``sigma``) at sample ``k0`` from a settled reference,
+the reference moves by ``a m`` at ``k0`` (``a`` its gain there), so ``G`` starts at
+``x = (1 - a) m - nu``; where ``h/2 < x`` the reference freezes at once, ``G`` grows by
+``x`` a sample and the alarm comes at ``k0 + floor(h / x)``. The tests check this and
+the recursion against an independent implementation.
 
 **Decision** (the voting FDI's isolation rules 1 and 2 with the tests replaced, the
 same residual signature table, :mod:`baselines.fdi`), per sample while nothing or only
