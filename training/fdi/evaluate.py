@@ -21,7 +21,7 @@ learned type confusion.
 
 **Fault-free operation in the loop** (``--fault-free-hours H``): fault-free
 episodes of the split's track and plant distribution (coil resistance,
-payload, sensor-noise draws as the dataset's) flown by ``clf-ftc`` and by
+payload, sensor-noise draws as the dataset's) flown by ``clf-ftc``, ``cusum-ftc`` and
 ``paper-ftc``; every alarm there is a false isolation. Reported as events,
 hours and the 95 % upper bound per method.
 
@@ -191,7 +191,8 @@ def score(arrays: SplitArrays, traces: list[dict[str, np.ndarray]], dt: float = 
 
 def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
                     chunk: int = 256, seed: int = 0) -> dict[str, Any]:
-    """False isolations of ``clf-ftc`` and ``paper-ftc`` in fault-free closed loop.
+    """False isolations of ``clf-ftc``, ``cusum-ftc`` and ``paper-ftc`` in fault-free closed
+    loop.
 
     Episodes: the dataset's episode draws of ``split`` with ``fault_prob = 0``
     (track, plant and sensor-noise randomisation), dataset seed ``seed``, env seeds
@@ -205,7 +206,10 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
     dur = cfg.duration[split]
     n = max(1, int(np.ceil(hours * 3600.0 / dur)))
     res: dict[str, Any] = {}
+    from baselines.fdi.cusum import CusumFTC
+
     for name, make in (("paper-ftc", lambda: paper_ftc()),
+                       ("cusum-ftc", lambda: CusumFTC()),
                        ("clf-ftc", lambda: ClassifierFTC(model_path))):
         events = lost = 0
         secs = 0.0
