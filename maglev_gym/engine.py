@@ -40,7 +40,9 @@ from maglev_gym.functional import (
     TRACK_FIELDS,
     batch_step,
     clip_rows,
+    info_block,
     observe_rows,
+    single_step,
     vector_step,
 )
 from maglev_gym.params import KERNEL_FIELDS
@@ -187,6 +189,8 @@ class BatchEngine:
         self.fault_active = np.zeros((n, ns), dtype=bool)
         self.fault_label = np.zeros((n, ns), dtype=np.int64)
         self.fault_onset = np.full((n, ns), np.inf)
+        self.all_rows = np.ones(n, dtype=bool)
+        self._step_all_args: tuple | None = None
         self._cache: dict[int, _ConfigArrays] = {}
 
     def _arrays(self, cfg: EpisodeConfig) -> _ConfigArrays:
@@ -298,6 +302,23 @@ class BatchEngine:
             if faulty.any():
                 self._apply_faults(np.flatnonzero(faulty))
 
+    def step_all(self, action: np.ndarray, obs: np.ndarray, block: np.ndarray) -> None:
+        """:meth:`step` of every row, writing the observation (:meth:`observation`) into
+        ``obs`` (n, n_sensors) and the info block (:meth:`info_block`) into ``block``
+        (10, n): one compiled call (``functional.single_step``) on a healthy episode."""
+        faults = self.any_faulty
+        args = self._step_all_args
+        if args is None or args[1] is not action or args[-2] is not obs or args[-1] is not block:
+            # The arrays are never replaced: their tuple is built once per set of outputs.
+            args = self._step_all_args = (
+                self.X, action, self.t, self.all_rows, self.P, self.T, self.RW, self.S, self.CH,
+                self.sens_std, self.u_span, self.dt, self.n_substeps, self.Y, self.AUX,
+                self.reward, self.term, self.lo, self.hi, obs, block)
+        single_step(self.sat, not faults, *args)
+        if faults:
+            self._apply_faults(np.flatnonzero(self.faulty))
+            clip_rows(self.Y, self.lo, self.hi, obs)
+
     def step_vector(self, action: np.ndarray, active: np.ndarray, steps: np.ndarray,
                     limits: np.ndarray):
         """:meth:`step` with the vector env's bookkeeping (see ``functional.vector_step``).
@@ -350,6 +371,12 @@ class BatchEngine:
         NaN readings (a ``dropout`` fault with ``value="nan"``) stay NaN.
         """
         return clip_rows(self.Y, self.lo, self.hi, np.empty((self.n, self.n_sensors)))
+
+    def info_block(self, block: np.ndarray) -> np.ndarray:
+        """Every row's ground truth into ``block`` (10, n), see
+        :data:`~maglev_gym.functional.INFO_BLOCK_FIELDS`; returns ``block``."""
+        info_block(self.t, self.X, self.AUX, self.P, block)
+        return block
 
     def termination_reason(self, i: int) -> str:
         """Reason string of row ``i``'s terminal code ("" when alive)."""

@@ -19,8 +19,8 @@ from maglev_gym.config import (
 )
 from maglev_gym.engine import BatchEngine
 from maglev_gym.errors import MaglevGymError
-from maglev_gym.functional import AUX_FIELDS, STATE_FIELDS
-from maglev_gym.info import build_info
+from maglev_gym.functional import AUX_FIELDS, INFO_BLOCK_FIELDS, STATE_FIELDS
+from maglev_gym.info import STATE_ROWS, build_info
 from maglev_gym.options import check_initial_current
 from maglev_gym.params import EMSParams, ParameterError
 from maglev_gym.reward import RewardSpec
@@ -36,7 +36,6 @@ high-quality track of docs/model.md §5 (A_r = 1e-7 m, V_v = 15 m/s)."""
 
 
 _ZT = AUX_FIELDS.index("zt_dot")
-_T = AUX_FIELDS.index("t_next")
 _GAP = STATE_FIELDS.index("gap")
 
 
@@ -315,7 +314,8 @@ class MaglevEMSEnv(gym.Env):
         self._engine = BatchEngine(1, self.dt, self.n_substeps, self.u_span, self.reward_spec,
                                    s.low, s.high)
         self._action = np.zeros(1)
-        self._active = np.ones(1, dtype=bool)
+        self._obs = np.zeros((1, s.n))  # the step kernel's outputs (copied out each step)
+        self._block = np.zeros((len(INFO_BLOCK_FIELDS), 1))
         n = self._engine.n_sensors  # a healthy step's fault fields (copied into each info)
         self._healthy = (np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64),
                          np.full(n, np.inf), ("none",) * n)
@@ -383,13 +383,13 @@ class MaglevEMSEnv(gym.Env):
             raise gym.error.ResetNeeded("step() called on a finished episode; call reset()")
         self._action[0] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
         eng = self._engine
-        eng.step(self._action, self._active)
-        obs = eng.observation()[0]
+        eng.step_all(self._action, self._obs, self._block)
+        obs = self._obs[0].copy()
         terminated = bool(eng.term[0] != 0)
         self._done = terminated
         self._steps += 1
         truncated = self._max_steps is not None and self._steps >= self._max_steps
-        info = self._info()
+        info = self._build_info()
         if terminated:
             info["termination_reason"] = eng.termination_reason(0)
         if self.render_mode is not None:
@@ -398,13 +398,15 @@ class MaglevEMSEnv(gym.Env):
         return obs, float(eng.reward[0]), terminated, truncated, info
 
     def _info(self) -> dict[str, Any]:
+        """The info of the engine's current state (at a reset, for a frame)."""
+        self._engine.info_block(self._block)
+        return self._build_info()
+
+    def _build_info(self) -> dict[str, Any]:
+        """The info from the info block the last step (or :meth:`_info`) wrote."""
         eng = self._engine
-        x = eng.X[:, 0].tolist()
-        aux = eng.AUX[:, 0].tolist()
-        # The info block's layout (functional.INFO_BLOCK_FIELDS): time, the state, AUX but
-        # its last row (t_next, the time), G - G_o.
-        block = [aux[_T], *x, *aux[:-1], x[_GAP] - self.config.params.G_o]
-        if not eng.faulty[0]:
+        block = self._block[:, 0]
+        if not eng.any_faulty:  # the one row's episode has no faults
             active, label, onset, types = self._healthy
             active, label, onset = active.copy(), label.copy(), onset.copy()
         else:
@@ -412,7 +414,7 @@ class MaglevEMSEnv(gym.Env):
             label = eng.fault_label[0].copy()
             onset = eng.fault_onset[0].copy()
             types = eng.fault_types(0)
-        return build_info(block, eng.X[:, 0].copy(), active, label, types, onset,
+        return build_info(block.tolist(), block[STATE_ROWS].copy(), active, label, types, onset,
                           self.sensor_names, self.config.scenario)
 
     # -------------------------------------------------------------- render

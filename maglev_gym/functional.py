@@ -44,6 +44,7 @@ __all__ = [
     "READING_FIELDS",
     "INFO_BLOCK_FIELDS",
     "batch_step",
+    "single_step",
     "observe_rows",
     "reward_scalar",
     "terminal_scalar",
@@ -328,6 +329,23 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
         clip_rows(Y, lo, hi, obs)
     info_block(t, X, AUX, P, block)
     return n_term, n_reset
+
+
+@njit(cache=True)
+def single_step(sat, clip, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y,
+                AUX, reward, term, lo, hi, obs, block):
+    """:func:`batch_step` plus the observation and the info block, in one compiled call (the
+    single env's step: one dispatch instead of one per stage).
+
+    Writes the readings clipped to the sensor ranges into ``obs`` (n, n_sensors) if ``clip``
+    (with faults the env clips after applying them) and the ground truth into ``block``
+    (10, n), see :data:`INFO_BLOCK_FIELDS`.
+    """
+    batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
+               reward, term)
+    if clip:
+        clip_rows(Y, lo, hi, obs)
+    info_block(t, X, AUX, P, block)
 
 
 @njit(cache=True)
