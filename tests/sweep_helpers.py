@@ -16,6 +16,9 @@ from typing import Any
 
 from maglev_gym.evaluation.chunks import EpisodeChunk, run_chunk
 
+WAIT_S = 600.0
+"""The longest a failing item waits for the others (a bound on a hang, not a timing)."""
+
 
 class Interrupted(RuntimeError):
     """The simulated interruption of a sweep."""
@@ -30,7 +33,8 @@ class Item:
     calls: str                  # folder of the completion files
     crash: bool = False         # kill the worker on the first attempt
     fail: bool = False          # raise (an interruption) instead of running
-    wait_for: int = 0           # before failing, wait (<= 60 s) for this many completions
+    wait_for: int = 0           # before failing, wait for this many completions ...
+    saved_in: str = ""          # ... or, if given, for this many chunk results saved there
 
 
 def completions(calls: str | Path) -> dict[int, int]:
@@ -51,10 +55,17 @@ def run_item(item: Item) -> Any:
             marker.write_text(str(os.getpid()))
             os._exit(1)  # the worker process dies mid-sweep
     if item.fail:
-        t_end = time.monotonic() + 60
-        while sum(completions(calls).values()) < item.wait_for and time.monotonic() < t_end:
+        # Wait on what the test asserts: the driver's saved results (a worker's completion
+        # file exists before its result reaches the driver, however long that takes on a
+        # busy machine). The deadline only bounds a hang; the test's counts then fail.
+        def done() -> int:
+            if item.saved_in:
+                return len(list(Path(item.saved_in).glob("chunk-*.pkl")))
+            return sum(completions(calls).values())
+
+        t_end = time.monotonic() + WAIT_S
+        while done() < item.wait_for and time.monotonic() < t_end:
             time.sleep(0.05)
-        time.sleep(0.5 if item.wait_for else 0.0)  # let those results reach the driver
         raise Interrupted(f"interrupted at chunk {item.tag}")
     out = run_chunk(item.payload) if isinstance(item.payload, EpisodeChunk) else item.payload ** 2
     calls.mkdir(parents=True, exist_ok=True)

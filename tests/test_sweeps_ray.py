@@ -29,6 +29,9 @@ from maglev_gym.sweeps import RayBackend, map_chunks, start_local_ray  # noqa: E
 ev = importlib.import_module("maglev_gym.evaluation.evaluate")  # the module, not the function
 
 TESTS = str(Path(__file__).resolve().parent)
+HANG_S = 1200
+"""A client process's bound on a hang [s], far above its run time even on a busy machine: a
+bound, not a timing the test depends on."""
 
 
 @pytest.fixture(scope="session")
@@ -128,8 +131,8 @@ def test_interrupted_ray_sweep_resumes_from_work_dir(local_ray, tmp_path):
     sc = get_scenario("nominal-rough")
     payload = [EpisodeChunk("paper", (sc,), (i,), "vector") for i in range(n)]
     with pytest.raises(Interrupted):
-        map_chunks(run_item, [Item(i, p, calls, fail=(i == n - 1), wait_for=n - 1)
-                              for i, p in enumerate(payload)],
+        map_chunks(run_item, [Item(i, p, calls, fail=(i == n - 1), wait_for=n - 1,
+                                   saved_in=str(wd)) for i, p in enumerate(payload)],
                    backend=RayBackend(), work_dir=wd, fingerprint="resume", progress=False)
     assert completions(calls) == {i: 1 for i in range(n - 1)}
     assert len(list(wd.glob("chunk-*.pkl"))) == n - 1  # every finished chunk was written
@@ -149,7 +152,7 @@ def test_address_connects_another_process_to_the_cluster(local_ray, serial_json,
     out = subprocess.run([sys.executable, "-m", "maglev_gym.evaluate", *EVAL, "--backend", "ray",
                           "--address", address, "--chunk-size", "3",
                           "--json", str(tmp_path / "client.json")],
-                         capture_output=True, text=True, timeout=240)
+                         capture_output=True, text=True, timeout=HANG_S)
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "client.json").read_bytes() == serial_json
     assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2
