@@ -193,6 +193,11 @@ class BatchEngine:
         self._step_all_args: tuple | None = None
         self._cache: dict[int, _ConfigArrays] = {}
 
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_step_all_args"] = None  # rebuilt from the unpickled arrays on the next step
+        return state
+
     def _arrays(self, cfg: EpisodeConfig) -> _ConfigArrays:
         arr = self._cache.get(id(cfg))
         if arr is None or arr.cfg is not cfg:

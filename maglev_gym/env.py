@@ -385,7 +385,7 @@ class MaglevEMSEnv(gym.Env):
         eng = self._engine
         eng.step_all(self._action, self._obs, self._block)
         obs = self._obs[0].copy()
-        terminated = bool(eng.term[0] != 0)
+        terminated = eng.term.item(0) != 0
         self._done = terminated
         self._steps += 1
         truncated = self._max_steps is not None and self._steps >= self._max_steps
@@ -395,7 +395,7 @@ class MaglevEMSEnv(gym.Env):
         if self.render_mode is not None:
             self._rail_z += eng.AUX[_ZT, 0] * self.dt
             self._record(obs)
-        return obs, float(eng.reward[0]), terminated, truncated, info
+        return obs, eng.reward.item(0), terminated, truncated, info
 
     def _info(self) -> dict[str, Any]:
         """The info of the engine's current state (at a reset, for a frame)."""
@@ -405,7 +405,6 @@ class MaglevEMSEnv(gym.Env):
     def _build_info(self) -> dict[str, Any]:
         """The info from the info block the last step (or :meth:`_info`) wrote."""
         eng = self._engine
-        block = self._block[:, 0]
         if not eng.any_faulty:  # the one row's episode has no faults
             active, label, onset, types = self._healthy
             active, label, onset = active.copy(), label.copy(), onset.copy()
@@ -414,6 +413,7 @@ class MaglevEMSEnv(gym.Env):
             label = eng.fault_label[0].copy()
             onset = eng.fault_onset[0].copy()
             types = eng.fault_types(0)
+        block = self._block[:, 0]
         return build_info(block.tolist(), block[STATE_ROWS].copy(), active, label, types, onset,
                           self.sensor_names, self.config.scenario)
 

@@ -295,15 +295,23 @@ class MaglevEMSVectorEnv(VectorEnv):
             self._scenario_names[i] = cfg.scenario
             self._scenario_names.flags.writeable = False
 
-    def _reset_envs(self, rows: np.ndarray, per_env: list[dict | None]) -> None:
+    def _reset_envs(self, rows: np.ndarray, per_env: list[dict | None] | None = None) -> None:
+        """Reset ``rows`` with one option dict each (``per_env=None``: none, an autoreset)."""
         # Every configuration is built (and validated) before any sub-env changes:
         # a bad one leaves configs and labels as they were.
         idx = rows.tolist()
-        cfgs = [self._episode_config(i, o) for i, o in zip(idx, per_env, strict=False)]
+        if per_env is None and self.scenario_sampler is None:  # their constructor's configs
+            base = self.base_configs
+            cfgs = [base[i] for i in idx]
+        else:
+            cfgs = [self._episode_config(i, o)
+                    for i, o in zip(idx, per_env or [None] * len(idx), strict=True)]
+        configs = self.configs
         for i, cfg in zip(idx, cfgs, strict=True):
-            if cfg is not self.configs[i]:
+            if cfg is not configs[i]:
                 self._commit(i, cfg)
-        self._engine.reset_rows(rows, cfgs, [self._rngs[i] for i in idx])
+        rngs = self._rngs
+        self._engine.reset_rows(rows, cfgs, [rngs[i] for i in idx])
         self._steps[rows] = 0
         first = cfgs[0]
         if all(c is first for c in cfgs):  # the common case: one configuration
@@ -380,8 +388,8 @@ class MaglevEMSVectorEnv(VectorEnv):
         eng = self._engine
         resetting = self._autoreset
         if self._n_autoreset:
-            rows = np.flatnonzero(resetting)
-            self._reset_envs(rows, [None] * len(rows))
+            rows = resetting.nonzero()[0]
+            self._reset_envs(rows)
             active = ~resetting
         else:
             active = self._true
@@ -409,7 +417,7 @@ class MaglevEMSVectorEnv(VectorEnv):
         final_obs = np.full(self.num_envs, None, dtype=object)
         for i in rows.tolist():
             final_obs[i] = obs[i].copy()
-        self._reset_envs(rows, [None] * len(rows))
+        self._reset_envs(rows)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._n_autoreset = 0
         self._n_terminated = 0
@@ -439,8 +447,12 @@ class MaglevEMSVectorEnv(VectorEnv):
                           fault_onset, self._sensor_names, self._scenario_names)
         info.update(self._masks)
         if terminated is not None and self._n_terminated:
-            # Code 0 (alive, or reset this step) maps to "".
-            info["termination_reason"] = _REASONS[eng.term]
+            # None where a sub-env did not terminate (code 0: alive, or reset this step)
+            reasons = np.empty(self.num_envs, dtype=object)
+            term = eng.term
+            for i in terminated.nonzero()[0].tolist():
+                reasons[i] = _REASONS[term[i]]
+            info["termination_reason"] = reasons
             info["_termination_reason"] = terminated.copy()
         return info
 

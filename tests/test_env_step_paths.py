@@ -47,3 +47,41 @@ def test_healthy_info_arrays_are_fresh_each_step():
     _, _, _, _, nxt = env.step(np.zeros(1, np.float32))
     assert np.isinf(nxt["fault_onset"]).all() and not nxt["fault_active"].any()
     assert (nxt["fault_label"] == 0).all() and nxt["fault_type"] == ("none",) * 3
+
+
+@pytest.mark.parametrize("scenario", ["nominal-rough", "stuck-flux", "intermittent-current"])
+def test_one_call_step_equals_the_stage_by_stage_engine_path(scenario):
+    """The env's step (one compiled call: step, observation, info block) against the engine's
+    stages run one by one on a twin env (step, faults, observation, info block from the
+    state): every observation, reward, flag and info entry identical, faults included."""
+    from maglev_gym.functional import info_block
+    from maglev_gym.info import STATE_ROWS, build_info
+
+    env, twin = (gym.make("MaglevEMS-v0", scenario=scenario).unwrapped for _ in range(2))
+    env.reset(seed=4)
+    twin.reset(seed=4)
+    eng = twin._engine
+    rng = np.random.default_rng(1)
+    steps = 0
+    while steps < 1500:
+        a = np.clip(60.0 * (env._obs[0, 0] - 0.015) + rng.normal(0, 0.1), -1, 1)
+        o, r, te, tr, info = env.step(np.array([a]))
+        eng.step(np.array([a]), np.ones(1, dtype=bool))
+        block = info_block(eng.t, eng.X, eng.AUX, eng.P, np.empty((10, 1)))[:, 0]
+        ref = build_info(block.tolist(), block[STATE_ROWS].copy(), eng.fault_active[0],
+                         eng.fault_label[0], eng.fault_types(0), eng.fault_onset[0],
+                         twin.sensor_names, twin.config.scenario)
+        assert o.tobytes() == eng.observation()[0].tobytes()
+        assert (r, te) == (float(eng.reward[0]), bool(eng.term[0] != 0))
+        assert list(info) == list(ref) + (["termination_reason"] if te else [])
+        for k, v in ref.items():
+            assert type(info[k]) is type(v), k
+            if isinstance(v, np.ndarray):
+                assert v.dtype == info[k].dtype and v.tobytes() == info[k].tobytes(), k
+            else:
+                assert info[k] == v, k
+        steps += 1
+        if te or tr:
+            env.reset()
+            twin.reset()
+    assert eng.any_faulty == (scenario != "nominal-rough")
