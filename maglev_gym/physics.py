@@ -124,9 +124,9 @@ def as_param_matrix(params: EMSParams | np.ndarray, n: int) -> np.ndarray:
 # A flux law (maglev_gym.magnet, where it is written once) maps the ideal
 # (linear) flux density ``B_lin = k I / G`` to the actual ``B`` and returns
 # ``h = dB/dB_lin``. The kernels take a loop-invariant flag ``sat`` choosing
-# the law; LLVM unswitches the loop on it, so the ideal magnet's straight-line
-# code vectorises (SIMD over the batch) while the saturating law's power
-# functions run only where asked for.
+# the law; ``rk4_rows`` runs its loop in one branch per law (the flag a constant
+# there), so the ideal magnet's straight-line code vectorises (SIMD over the
+# batch) while the saturating law's power functions run only where asked for.
 flux_ideal = njit(cache=True, inline="always")(magnet.flux_ideal)
 flux_saturating = njit(cache=True, inline="always")(magnet.flux_saturating)
 
@@ -167,7 +167,7 @@ def plant_rhs(sat, current, vel, gap, u, zt_dot, P, i):
     return idot, zddot, gdot, b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
     """Classical RK4 over ``dt`` in ``n_sub`` substeps, in place on active rows.
 
@@ -178,28 +178,42 @@ def rk4_rows(sat, X, U, ZT, P, active, dt, n_sub):
         P: Parameter columns (n_params, n).
         active: Bool (n,); inactive rows are left as they are.
         dt: Period [s]; n_sub: substeps.
+
+    The loop over rows is compiled once per flux law (the flag a constant in each
+    branch), so that the ideal law's straight-line code runs SIMD over the batch; with
+    NumPy's error model a division by zero gives inf (a non-finite state, terminal)
+    instead of raising. Either way every operation on a row is the same, in the same
+    order, as in a scalar loop: the results are identical bit for bit.
     """
     h = dt / n_sub
     hh = 0.5 * h
     h6 = h / 6.0
-    n = X.shape[1]
     for _ in range(n_sub):
-        for i in range(n):
-            a0 = X[0, i]
-            a1 = X[1, i]
-            a2 = X[2, i]
-            u = U[i]
-            z = ZT[i]
-            k1a, k1b, k1c, _ = plant_rhs(sat, a0, a1, a2, u, z, P, i)
-            k2a, k2b, k2c, _ = plant_rhs(sat, a0 + hh * k1a, a1 + hh * k1b, a2 + hh * k1c, u, z,
-                                         P, i)
-            k3a, k3b, k3c, _ = plant_rhs(sat, a0 + hh * k2a, a1 + hh * k2b, a2 + hh * k2c, u, z,
-                                         P, i)
-            k4a, k4b, k4c, _ = plant_rhs(sat, a0 + h * k3a, a1 + h * k3b, a2 + h * k3c, u, z, P, i)
-            on = active[i]
-            X[0, i] = a0 + h6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) if on else a0
-            X[1, i] = a1 + h6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) if on else a1
-            X[2, i] = a2 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c) if on else a2
+        if sat:
+            _rk4_pass(True, X, U, ZT, P, active, h, hh, h6)
+        else:
+            _rk4_pass(False, X, U, ZT, P, active, h, hh, h6)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rk4_pass(sat, X, U, ZT, P, active, h, hh, h6):
+    """One RK4 substep of ``h`` on every active row (``rk4_rows``' loop)."""
+    for i in range(X.shape[1]):
+        a0 = X[0, i]
+        a1 = X[1, i]
+        a2 = X[2, i]
+        u = U[i]
+        z = ZT[i]
+        k1a, k1b, k1c, _ = plant_rhs(sat, a0, a1, a2, u, z, P, i)
+        k2a, k2b, k2c, _ = plant_rhs(sat, a0 + hh * k1a, a1 + hh * k1b, a2 + hh * k1c, u, z,
+                                     P, i)
+        k3a, k3b, k3c, _ = plant_rhs(sat, a0 + hh * k2a, a1 + hh * k2b, a2 + hh * k2c, u, z,
+                                     P, i)
+        k4a, k4b, k4c, _ = plant_rhs(sat, a0 + h * k3a, a1 + h * k3b, a2 + h * k3c, u, z, P, i)
+        on = active[i]
+        X[0, i] = a0 + h6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) if on else a0
+        X[1, i] = a1 + h6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) if on else a1
+        X[2, i] = a2 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c) if on else a2
 
 
 @njit(cache=True)
