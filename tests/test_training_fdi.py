@@ -109,6 +109,11 @@ def test_generation_is_byte_identical_and_resumes(tiny_data, tmp_path):
     root, cfg, m = tiny_data
     assert set(m["splits"]) == {"train", "val", "test"}
     assert m["schema"]["steps"]["fault_label_flux"] == "int8" and m["packages"]["numpy"]
+    # the hashes (taken by the writer thread as it writes) are those of the files on disk
+    import hashlib
+
+    assert m["files"] == {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+                          for p in sorted(root.rglob("*.parquet"))}
     again = generate(tmp_path / "again", cfg, progress=False)
     assert again["files"] == m["files"] and again["content_hash"] == m["content_hash"]
     # a killed run: one chunk missing, one torn (only its steps file) -> resumed, same bytes

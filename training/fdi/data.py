@@ -379,11 +379,16 @@ def _fly_part(part: _Part, buffers: _Buffers | None = None) -> tuple[Any, Any]:
     return fly_chunk(specs, part.dt, part.flyer, buffers)
 
 
-def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> None:
+def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
+    """Write a part's two files; returns their sha256 by path relative to the dataset."""
     stem = Path(part.out) / part.split
     stem.mkdir(parents=True, exist_ok=True)
-    write_parquet(steps_t, stem / f"steps-{part.index:05d}.parquet")
-    write_parquet(eps_t, stem / f"episodes-{part.index:05d}.parquet")
+    hashes = {}
+    for name, table in ((f"steps-{part.index:05d}.parquet", steps_t),
+                        (f"episodes-{part.index:05d}.parquet", eps_t)):
+        write_parquet(table, stem / name)
+        hashes[str(Path(part.split) / name)] = _sha256(stem / name)  # while the next part flies
+    return hashes
 
 
 class _WriteBehind:
@@ -393,7 +398,8 @@ class _WriteBehind:
     releases the GIL while it encodes and compresses), which writes it while the next
     part is flown; at most one part waits to be written. :meth:`close` waits for the
     last one (and raises what the writer raised). The files are those of
-    :func:`write_part`.
+    :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
+    relative to the dataset), so that the manifest need not read them again.
     """
 
     def __init__(self) -> None:
@@ -402,6 +408,7 @@ class _WriteBehind:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
         self._pending: Any = None
         self._buffers = _Buffers(before_reuse=self._wait)
+        self.hashes: dict[str, str] = {}
 
     def __call__(self, part: _Part) -> int:
         tables = _fly_part(part, self._buffers)
@@ -412,7 +419,7 @@ class _WriteBehind:
     def _wait(self) -> None:
         if self._pending is not None:
             pending, self._pending = self._pending, None
-            pending.result()
+            self.hashes.update(pending.result())
 
     def close(self) -> None:
         try:
@@ -468,7 +475,11 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
             fn.close()
     wall = time.perf_counter() - t0
     files = sorted(p for p in out.rglob("*.parquet"))
-    hashes = {str(p.relative_to(out)): _sha256(p) for p in files}
+    written = fn.hashes if isinstance(fn, _WriteBehind) else {}  # hashed by the writer
+    hashes = {}
+    for p in files:
+        rel = str(p.relative_to(out))
+        hashes[rel] = written.get(rel) or _sha256(p)
     manifest = {
         "format": "maglev-gym classifier dataset v1",
         "catalogue_version": CATALOGUE_VERSION,
