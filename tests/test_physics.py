@@ -180,3 +180,30 @@ def test_batch_rows_are_independent_and_match_single_rows():
     for i in range(5):
         one = rk4_step(x[i : i + 1], u[i], zt[i], 1e-3, 1, params[i])
         np.testing.assert_array_equal(batch[i], one[0])
+
+
+@pytest.mark.parametrize("b_sat", [math.inf, 1.2])  # the ideal magnet (SIMD) and saturation
+def test_simd_batch_equals_each_row_alone_bit_for_bit(b_sat):
+    """A batch long enough for the vectorised loop (37 rows: SIMD body and remainder) equals,
+    bit for bit, each row stepped alone (one row: the loop's scalar remainder), with
+    substeps and rows left inactive."""
+    from maglev_gym.physics import param_columns, rk4_rows
+
+    rng = np.random.default_rng(5)
+    n = 37
+    X = np.vstack([rng.uniform(8, 12, n), rng.normal(0, 0.01, n), rng.uniform(0.012, 0.018, n)])
+    U, ZT = rng.uniform(50, 150, n), rng.normal(0, 0.1, n)
+    prm = param_columns(P.replace(B_sat=b_sat), n)
+    active = rng.random(n) < 0.8
+    sat = bool(np.isfinite(b_sat))
+    batch = X.copy()
+    for _ in range(20):
+        rk4_rows(sat, batch, U, ZT, prm, active, 1e-3, 3)
+    for i in range(n):
+        one = np.ascontiguousarray(X[:, i : i + 1])
+        for _ in range(20):
+            rk4_rows(sat, one, U[i : i + 1], ZT[i : i + 1], np.ascontiguousarray(prm[:, i : i + 1]),
+                     active[i : i + 1], 1e-3, 3)
+        assert batch[:, i].tobytes() == one[:, 0].tobytes(), i
+    assert not np.array_equal(batch[:, active], X[:, active])  # the active rows did move
+    np.testing.assert_array_equal(batch[:, ~active], X[:, ~active])
