@@ -316,7 +316,7 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
         if active[i]:
             steps[i] += 1
             terminated[i] = term[i] != 0
-            truncated[i] = limits[i] >= 0 and steps[i] >= limits[i]
+            truncated[i] = (limits[i] >= 0) & (steps[i] >= limits[i])  # no branch
             rewards[i] = reward[i]
         else:
             terminated[i] = False
@@ -372,9 +372,6 @@ def clip_rows(Y, lo, hi, out):
     for i in range(out.shape[0]):
         for j in range(out.shape[1]):
             v = Y[i, j]
-            if v < lo[j]:
-                v = lo[j]
-            elif v > hi[j]:
-                v = hi[j]
-            out[i, j] = v
+            v = lo[j] if v < lo[j] else v  # selects, not branches (lo < hi: as if/elif)
+            out[i, j] = hi[j] if v > hi[j] else v
     return out
