@@ -232,11 +232,7 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
     # 2. plant (vectorised RK4)
     rk4_rows(sat, X, U, ZT, P, active, dt, n_sub)
     # 3. acceleration and flux at the end of the period (vectorised; off-domain rows fixed below)
-    for i in range(n):
-        _, acc, _, b = plant_rhs(sat, X[_XI, i], X[_XV, i], X[_XG, i], U[i], ZT[i], P, i)
-        on = active[i]
-        AUX[_A_ACC, i] = acc if on else AUX[_A_ACC, i]
-        AUX[_A_B, i] = b if on else AUX[_A_B, i]
+    end_outputs(sat, X, U, ZT, P, active, AUX)
     # 4. readings, termination, reward
     for i in range(n):
         if not active[i]:
@@ -271,6 +267,27 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         # k dt exactly (k = number of periods), not a running sum that drifts by ulps.
         t[i] = math.floor(t[i] / dt + 1.5) * dt
         AUX[_A_T, i] = t[i]
+
+
+@njit(cache=True, error_model="numpy")
+def end_outputs(sat, X, U, ZT, P, active, AUX):
+    """Acceleration and flux density of every active row's state into ``AUX`` (step 3 of
+    :func:`batch_step`): the loop compiled once per flux law so that it vectorises, as in
+    :func:`maglev_gym.physics.rk4_rows` (the same operations per row, bit for bit)."""
+    if sat:
+        _end_outputs_pass(True, X, U, ZT, P, active, AUX)
+    else:
+        _end_outputs_pass(False, X, U, ZT, P, active, AUX)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _end_outputs_pass(sat, X, U, ZT, P, active, AUX):
+    for i in range(X.shape[1]):
+        _, acc, _, b = plant_rhs(sat, X[_XI, i], X[_XV, i], X[_XG, i], AUX[_A_U, i],
+                                 AUX[_A_ZT, i], P, i)
+        on = active[i]
+        AUX[_A_ACC, i] = acc if on else AUX[_A_ACC, i]
+        AUX[_A_B, i] = b if on else AUX[_A_B, i]
 
 
 @njit(cache=True)
