@@ -44,6 +44,7 @@ __all__ = [
     "READING_FIELDS",
     "INFO_BLOCK_FIELDS",
     "batch_step",
+    "single_step",
     "observe_rows",
     "reward_scalar",
     "terminal_scalar",
@@ -231,11 +232,7 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
     # 2. plant (vectorised RK4)
     rk4_rows(sat, X, U, ZT, P, active, dt, n_sub)
     # 3. acceleration and flux at the end of the period (vectorised; off-domain rows fixed below)
-    for i in range(n):
-        _, acc, _, b = plant_rhs(sat, X[_XI, i], X[_XV, i], X[_XG, i], U[i], ZT[i], P, i)
-        on = active[i]
-        AUX[_A_ACC, i] = acc if on else AUX[_A_ACC, i]
-        AUX[_A_B, i] = b if on else AUX[_A_B, i]
+    end_outputs(sat, X, U, ZT, P, active, AUX)
     # 4. readings, termination, reward
     for i in range(n):
         if not active[i]:
@@ -270,6 +267,27 @@ def batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt,
         # k dt exactly (k = number of periods), not a running sum that drifts by ulps.
         t[i] = math.floor(t[i] / dt + 1.5) * dt
         AUX[_A_T, i] = t[i]
+
+
+@njit(cache=True, error_model="numpy")
+def end_outputs(sat, X, U, ZT, P, active, AUX):
+    """Acceleration and flux density of every active row's state into ``AUX`` (step 3 of
+    :func:`batch_step`): the loop compiled once per flux law so that it vectorises, as in
+    :func:`maglev_gym.physics.rk4_rows` (the same operations per row, bit for bit)."""
+    if sat:
+        _end_outputs_pass(True, X, U, ZT, P, active, AUX)
+    else:
+        _end_outputs_pass(False, X, U, ZT, P, active, AUX)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _end_outputs_pass(sat, X, U, ZT, P, active, AUX):
+    for i in range(X.shape[1]):
+        _, acc, _, b = plant_rhs(sat, X[_XI, i], X[_XV, i], X[_XG, i], AUX[_A_U, i],
+                                 AUX[_A_ZT, i], P, i)
+        on = active[i]
+        AUX[_A_ACC, i] = acc if on else AUX[_A_ACC, i]
+        AUX[_A_B, i] = b if on else AUX[_A_B, i]
 
 
 @njit(cache=True)
@@ -315,7 +333,7 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
         if active[i]:
             steps[i] += 1
             terminated[i] = term[i] != 0
-            truncated[i] = limits[i] >= 0 and steps[i] >= limits[i]
+            truncated[i] = (limits[i] >= 0) & (steps[i] >= limits[i])  # no branch
             rewards[i] = reward[i]
         else:
             terminated[i] = False
@@ -328,6 +346,23 @@ def vector_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt
         clip_rows(Y, lo, hi, obs)
     info_block(t, X, AUX, P, block)
     return n_term, n_reset
+
+
+@njit(cache=True)
+def single_step(sat, clip, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y,
+                AUX, reward, term, lo, hi, obs, block):
+    """:func:`batch_step` plus the observation and the info block, in one compiled call (the
+    single env's step: one dispatch instead of one per stage).
+
+    Writes the readings clipped to the sensor ranges into ``obs`` (n, n_sensors) if ``clip``
+    (with faults the env clips after applying them) and the ground truth into ``block``
+    (10, n), see :data:`INFO_BLOCK_FIELDS`.
+    """
+    batch_step(sat, X, action, t, active, P, T, RW, S, CH, sens_std, u_span, dt, n_sub, Y, AUX,
+               reward, term)
+    if clip:
+        clip_rows(Y, lo, hi, obs)
+    info_block(t, X, AUX, P, block)
 
 
 @njit(cache=True)
@@ -354,9 +389,6 @@ def clip_rows(Y, lo, hi, out):
     for i in range(out.shape[0]):
         for j in range(out.shape[1]):
             v = Y[i, j]
-            if v < lo[j]:
-                v = lo[j]
-            elif v > hi[j]:
-                v = hi[j]
-            out[i, j] = v
+            v = lo[j] if v < lo[j] else v  # selects, not branches (lo < hi: as if/elif)
+            out[i, j] = hi[j] if v > hi[j] else v
     return out
