@@ -12,7 +12,13 @@ from maglev_gym.evaluation.rollout import rollout_vector  # noqa: E402
 from maglev_gym.params import EMSParams  # noqa: E402
 from training.fdi.compiled import CompiledMLPDetector, _features  # noqa: E402
 from training.fdi.decision import DecisionRule  # noqa: E402
-from training.fdi.features import FEATURES, N_CLASSES, SENSORS, feature_matrix  # noqa: E402
+from training.fdi.features import (  # noqa: E402
+    FEATURES,
+    N_CLASSES,
+    SENSORS,
+    STEP_FEATURES,
+    feature_matrix,
+)
 from training.fdi.models import build_model  # noqa: E402
 from training.fdi.policy import ClassifierFTC  # noqa: E402
 
@@ -44,7 +50,7 @@ def test_features_equal_feature_matrix_bit_for_bit_incl_non_finite():
            "current_reading": cur, "u_prev": u}
     ref = feature_matrix(sig, p)
     kc = np.array([p.G_o, p.B_o, p.I_o, p.u_o, p.R_eff])
-    got = np.empty((n, len(FEATURES)), dtype=np.float32)
+    got = np.empty((n, len(STEP_FEATURES)), dtype=np.float32)
     for j in range(n):
         _features(rows[j], flux[j], cur[j], u[j], kc, got[j])
     assert np.array_equal(got, ref)

@@ -28,7 +28,13 @@ from training.fdi.dataset import (  # noqa: E402
 )
 from training.fdi.decision import DecisionRule, isolation_trace  # noqa: E402
 from training.fdi.episodes import SPLIT_OFFSETS, DataError, EpisodeConfig, episode_spec  # noqa: E402
-from training.fdi.features import FEATURES, N_CLASSES, SENSORS  # noqa: E402
+from training.fdi.features import (  # noqa: E402
+    FEATURES,
+    N_CLASSES,
+    SENSORS,
+    STEP_FEATURES,
+    history_features,
+)
 from training.fdi.inference import (  # noqa: E402
     StreamingDetector,
     load_detector,
@@ -201,9 +207,14 @@ def test_models_are_causal_and_streaming_equals_batch(kind, hp, tmp_path):
     assert not torch.allclose(full[:, 25:], changed[:, 25:])
     norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
     save_detector(tmp_path, m, kind, hp, norm, DecisionRule(), {})
+    # the loop's detector gets the per-step features and computes the history itself
+    step = x[..., : len(STEP_FEATURES)].numpy()
+    xh = torch.from_numpy(np.stack([history_features(step[e], [0]) for e in range(2)]))
+    with torch.no_grad():
+        full = m(xh[:, idx]) if kind == "mlp" else m(xh)
     sd = StreamingDetector(load_detector(tmp_path))
     sd.reset(2)
-    stream = np.stack([sd.step(x[:, k].numpy()) for k in range(T)], axis=1)
+    stream = np.stack([sd.step(step[:, k]) for k in range(T)], axis=1)
     assert np.allclose(stream, torch.softmax(full, -1).numpy(), atol=1e-5)
 
 
@@ -498,7 +509,7 @@ def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(custom
     (lambda c: c["classes"].__setitem__(3, "warp"), "fault types \\['warp'\\]"),
     (lambda c: c.pop("classes"), "names no output classes"),
     (lambda c: c["classes"].pop(), "weights do not load"),
-    (lambda c: c.__setitem__("features", c["features"][:-1]), "trained on features"),
+    (lambda c: c.__setitem__("features", c["features"][:-1]), "trained on 76 features"),
     (lambda c: c.__setitem__("sensors", ["gap", "flux"]), "trained for sensors"),
     (lambda c: c["classes"].__setitem__(0, "bias"), "must start with 'healthy'"),
 ])

@@ -3,11 +3,12 @@
 :class:`CompiledMLPDetector` runs, per env and sample, what ``clf-ftc``
 (:class:`training.fdi.policy.ClassifierFTC`) does after the FDI's step, in one
 numba call without torch: the features of the FDI's signals
-(:func:`training.fdi.features.feature_matrix`, the same formulas, float32), the
-normalisation, the lag-window ring buffer of :class:`~training.fdi.models.MLPDetector`'s
-streaming, the three layers (float32, weights copied from the torch model), the
-softmax, the decision rule (:class:`~training.fdi.decision.DecisionRule`: run
-lengths, fast path, rule 0's stop) and the isolation
+(:func:`training.fdi.features.feature_matrix`, the same formulas, float32, and the
+history recursion :func:`training.fdi.features.history_row` itself), the normalisation,
+the lag-window ring buffer of :class:`~training.fdi.models.MLPDetector`'s streaming,
+the three layers (float32, weights copied from the torch model), the softmax, the
+decision rule (:class:`~training.fdi.decision.DecisionRule`: run lengths, fast path,
+rule 0's stop) and the isolation
 (:meth:`baselines.fdi.FaultTolerantGap.isolate`'s bookkeeping). torch stays the
 training path and the reference: the tests check this step against
 :meth:`MLPDetector.stream_step` (probabilities within 1e-5) and the loop's
@@ -30,7 +31,14 @@ from numba import njit
 from baselines.fdi.kernel import STATE_INDEX, isolate_row
 from maglev_gym.params import EMSParams
 from training.fdi.decision import DecisionRule
-from training.fdi.features import FEATURES, SENSORS
+from training.fdi.features import (
+    FEATURES,
+    N_HISTORY_STATE,
+    SENSORS,
+    STEP_FEATURES,
+    f32_clip,
+    history_row,
+)
 from training.fdi.models import MLPDetector, ModelError
 
 __all__ = ["CompiledMLPDetector", "mlp_stream_step"]
@@ -54,44 +62,31 @@ _MASK = STATE_INDEX["isolated_mask"]
 # feature coefficient vector (operating point and nominal resistance)
 _K_GO, _K_BO, _K_IO, _K_UO, _K_R = range(5)
 
-assert FEATURES == ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u", "s_ub", "s_ui",
+assert STEP_FEATURES == ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u", "s_ub", "s_ui",
                     "gap", "flux", "current", "u", "dR")  # the order _features writes
 
 
 @njit(cache=True)
-def _f32(v):  # pragma: no cover - numba
-    """feature_matrix's cast: float32, non-finite -> 0, clipped to +-1e4."""
-    x = np.float32(v)
-    if x != x or x == np.inf or x == -np.inf:
-        return np.float32(0.0)
-    if x > np.float32(1e4):
-        return np.float32(1e4)
-    if x < np.float32(-1e4):
-        return np.float32(-1e4)
-    return x
-
-
-@njit(cache=True)
 def _features(gs, flux, current, u_prev, kc, out):  # pragma: no cover - numba
-    """The :data:`FEATURES` of one env from its FDI row ``gs`` (feature_matrix's formulas)."""
+    """The :data:`STEP_FEATURES` of one env from its FDI row ``gs`` (feature_matrix's formulas)."""
     mm = 1e3
     gm = gs[_GM]
     ge = gs[_GE]
     gc = gs[_GC]
-    out[0] = _f32((gm - ge) * mm)
-    out[1] = _f32((gm - gc) * mm)
-    out[2] = _f32((ge - gc) * mm)
-    out[3] = _f32(gs[_SME] * mm)
-    out[4] = _f32(gs[_SMC] * mm)
-    out[5] = _f32(gs[_SEC] * mm)
-    out[6] = _f32(gs[_SU])
-    out[7] = _f32(gs[_SUB])
-    out[8] = _f32(gs[_SUI])
-    out[9] = _f32((gm - kc[_K_GO]) * mm)
-    out[10] = _f32(flux - kc[_K_BO])
-    out[11] = _f32(current - kc[_K_IO])
-    out[12] = _f32((u_prev - kc[_K_UO]) / 10.0)
-    out[13] = _f32(gs[_RHAT] - kc[_K_R])
+    out[0] = f32_clip((gm - ge) * mm)
+    out[1] = f32_clip((gm - gc) * mm)
+    out[2] = f32_clip((ge - gc) * mm)
+    out[3] = f32_clip(gs[_SME] * mm)
+    out[4] = f32_clip(gs[_SMC] * mm)
+    out[5] = f32_clip(gs[_SEC] * mm)
+    out[6] = f32_clip(gs[_SU])
+    out[7] = f32_clip(gs[_SUB])
+    out[8] = f32_clip(gs[_SUI])
+    out[9] = f32_clip((gm - kc[_K_GO]) * mm)
+    out[10] = f32_clip(flux - kc[_K_BO])
+    out[11] = f32_clip(current - kc[_K_IO])
+    out[12] = f32_clip((u_prev - kc[_K_UO]) / 10.0)
+    out[13] = f32_clip(gs[_RHAT] - kc[_K_R])
 
 
 @njit(cache=True)
@@ -185,11 +180,13 @@ def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  
 
 
 @njit(cache=True)
-def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
+def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags, j,
                feat, window):  # pragma: no cover - numba
-    """Env ``j``'s normalised features into its ring buffer, its lag window into ``window``."""
+    """Env ``j``'s features (per-step, then the history recursion on ``hist[j]``),
+    normalised, into its ring buffer, its lag window into ``window``."""
     u_prev = kc[_K_UO] if start[j] else prev[j, ucol]
     _features(new[j, gs0:], obs[j, 1], obs[j, 2], u_prev, kc, feat)
+    history_row(feat, hist[j], start[j] or fresh[j])
     for f in range(feat.shape[0]):
         feat[f] = (feat[f] - mean[f]) / std[f]
     _push_window(feat, start[j], buf, k, fresh, lags, j, window)
@@ -235,7 +232,8 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
 
 
 @njit(cache=True)
-def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, buf, kpos, fresh,
+def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, buf, kpos,
+              fresh,
               lags, w1, b1, w2, b2, w3, b3, thr, persistence, codes
               ):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
@@ -259,23 +257,23 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, buf,
     probs = np.empty((S, b3.shape[0] // S), dtype=np.float32)
     best = np.empty(S, dtype=np.int64)
     for j in range(obs.shape[0]):
-        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
-                   feat, window)
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
+                   j, feat, window)
         _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
         _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
                     p_out, codes)
 
 
 @njit(cache=True)
-def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, kpos, fresh, lags,
+def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos, fresh, lags,
                 windows):  # pragma: no cover - numba
     """The batched path's first half: every env's lag window into ``windows (n, n_lags * F)``."""
     k = (kpos[0] + 1) % buf.shape[0]
     kpos[0] = k
     feat = np.empty(mean.shape[0], dtype=np.float32)
     for j in range(obs.shape[0]):
-        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, buf, k, fresh, lags, j,
-                   feat, windows[j])
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
+                   j, feat, windows[j])
 
 
 @njit(cache=True)
@@ -338,7 +336,11 @@ class CompiledMLPDetector:
         self.codes = (np.arange(n_classes, dtype=np.int64) if class_codes is None
                       else np.ascontiguousarray(class_codes, dtype=np.int64))
         self.n = 0
+        if self.n_features != len(FEATURES):
+            raise ModelError(f"the model reads {self.n_features} features per lag, this "
+                             f"version computes {len(FEATURES)} ({FEATURES[0]}..)")
         self.buf = np.zeros((self.L, 0, self.n_features), dtype=np.float32)
+        self.hist = np.zeros((0, N_HISTORY_STATE))
         self.kpos = np.zeros(1, dtype=np.int64)
         self.fresh = np.ones(0, dtype=bool)
         self._windows = np.empty((0, self.weights[0].shape[0]), dtype=np.float32)
@@ -350,6 +352,7 @@ class CompiledMLPDetector:
         """Empty buffers for ``n`` envs."""
         self.n = int(n)
         self.buf = np.zeros((self.L, self.n, self.n_features), dtype=np.float32)
+        self.hist = np.zeros((self.n, N_HISTORY_STATE))
         self.kpos[0] = 0
         self.fresh = np.ones(self.n, dtype=bool)
         self._bind()
@@ -371,7 +374,8 @@ class CompiledMLPDetector:
     def _bind(self) -> None:
         # the compiled call's constant arguments, gathered once (per-call Python costs
         # as much as the network at one env)
-        self._args = (*self._layout, self.mean, self.std, self.kc, self.buf, self.kpos,
+        self._args = (*self._layout, self.mean, self.std, self.kc, self.hist, self.buf,
+                      self.kpos,
                       self.fresh, self.lags, *self.weights, self.thr, self.persistence,
                       self.codes)
 
@@ -392,8 +396,8 @@ class CompiledMLPDetector:
         if win.shape[0] != obs.shape[0]:
             win = self._windows = np.empty((obs.shape[0], self.weights[0].shape[0]),
                                            dtype=np.float32)
-        _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.buf,
-                    self.kpos, self.fresh, self.lags, win)
+        _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.hist,
+                    self.buf, self.kpos, self.fresh, self.lags, win)
         w1, b1, w2, b2, w3, b3 = self._torch
         with torch.inference_mode():
             h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))

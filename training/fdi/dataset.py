@@ -2,7 +2,8 @@
 
 :func:`load_arrays` reads one split of a generated dataset
 (:mod:`training.fdi.data`) into a :class:`SplitArrays`: the feature matrix
-(:func:`training.fdi.features.feature_matrix`), the per-sensor targets and the
+(:func:`training.fdi.features.feature_matrix` and, per episode,
+:func:`~training.fdi.features.history_features`), the per-sensor targets and the
 episode boundaries. Windows are cut **on the fly** from it, never copied to
 disk:
 
@@ -29,7 +30,13 @@ import numpy as np
 
 from maglev_gym.scenarios import check_training_split
 from training.fdi.episodes import DataError
-from training.fdi.features import FEATURES, SENSORS, SIGNAL_COLUMNS, feature_matrix
+from training.fdi.features import (
+    FEATURES,
+    SENSORS,
+    SIGNAL_COLUMNS,
+    feature_matrix,
+    history_features,
+)
 from training.fdi.parquet import load_split
 
 __all__ = ["SplitArrays", "Normaliser", "load_arrays", "LagWindows", "SequenceCrops"]
@@ -103,7 +110,7 @@ def load_arrays(root: str | Path, split: str, max_episodes: int | None = None) -
         starts = starts[: max_episodes + 1]
     n = int(starts[-1])
     cols = {c: st.column(c).to_numpy()[:n] for c in _READ}
-    feats = feature_matrix(cols)
+    feats = history_features(feature_matrix(cols), starts[:-1])
     labels = np.stack([cols[f"fault_label_{s}"].astype(np.int64) for s in SENSORS], axis=1)
     readings = np.stack([cols["gap_reading"], cols["flux_reading"], cols["current_reading"]],
                         axis=1).astype(np.float64)

@@ -28,6 +28,25 @@ point, before the per-feature normalisation fitted on the training split):
 ``dR``                    online coil-resistance estimate - ``R`` [ohm]
 ========================  =======================================================
 
+These are the **per-step** features (:data:`STEP_FEATURES`). Then the
+**history** features (:data:`HISTORY_FEATURES`), causal multi-timescale
+statistics of the per-step features :data:`HISTORY_SOURCES` (the three gap
+residuals, the three circuit residuals and the three readings) over the
+episode so far, each defined by one recursion per sample (:func:`history_row`):
+
+* ``<x>_m<tau>``: exponential mean with time constant ``tau`` [ms] of
+  :data:`MEAN_TAUS_MS`, ``m <- m + a (x - m)``, ``a = 1 - exp(-dt / tau)``;
+* ``<x>_sd<tau>``: noise level over ``tau`` of :data:`NOISE_TAUS_MS`, the
+  exponentially weighted standard deviation (``d = x - m``, ``m <- m + a d``,
+  ``v <- (1 - a) (v + a d^2)``, ``sqrt(v)``).
+
+At an episode's first sample every mean starts at that sample and every
+variance at 0. The same compiled recursion computes them offline from the
+stored columns (:func:`history_features`, episode by episode) and in the loop
+(:class:`History`, and the compiled step of :mod:`training.fdi.compiled`), so
+the two agree (tested); the detector's lag windows then give "means some time
+back".
+
 **Targets** (:data:`CLASSES`): per sensor (:data:`SENSORS`), ``0`` healthy or
 the env's fault type code (:func:`maglev_gym.faults.fault_type_name`), i.e.
 ``info["fault_label"]`` of that sensor, which is the fault's window (onset to
@@ -36,22 +55,49 @@ end) whatever its momentary effect.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
+from numba import njit
 
 from maglev_gym.faults import FAULT_TYPES, fault_type_name
 from maglev_gym.params import EMSParams
 
-__all__ = ["SENSORS", "FEATURES", "SIGNAL_COLUMNS", "CLASSES", "N_CLASSES",
-           "feature_matrix", "class_names", "invalid_readings"]
+__all__ = ["SENSORS", "FEATURES", "STEP_FEATURES", "HISTORY_FEATURES", "HISTORY_SOURCES",
+           "MEAN_TAUS_MS", "NOISE_TAUS_MS", "SIGNAL_COLUMNS", "CLASSES", "N_CLASSES",
+           "feature_matrix", "f32_clip", "history_features", "history_row", "History",
+           "class_names", "invalid_readings"]
 
 SENSORS: tuple[str, ...] = ("gap", "flux", "current")
 """Sensors the detector diagnoses (observation order)."""
 
-FEATURES: tuple[str, ...] = ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u", "s_ub",
-                             "s_ui", "gap", "flux", "current", "u", "dR")
-"""Feature columns of :func:`feature_matrix` (module docstring)."""
+STEP_FEATURES: tuple[str, ...] = ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u",
+                                  "s_ub", "s_ui", "gap", "flux", "current", "u", "dR")
+"""Per-step feature columns of :func:`feature_matrix` (module docstring)."""
+
+HISTORY_SOURCES: tuple[str, ...] = ("r_me", "r_mc", "r_ec", "s_u", "s_ub", "s_ui", "gap",
+                                    "flux", "current")
+"""Per-step features whose history :func:`history_row` summarises."""
+MEAN_TAUS_MS: tuple[int, ...] = (5, 20, 80, 300, 800)
+"""Time constants of the exponential means [ms]."""
+NOISE_TAUS_MS: tuple[int, ...] = (30, 200)
+"""Time constants of the noise levels [ms]."""
+HISTORY_FEATURES: tuple[str, ...] = tuple(
+    [f"{x}_m{t}" for x in HISTORY_SOURCES for t in MEAN_TAUS_MS]
+    + [f"{x}_sd{t}" for x in HISTORY_SOURCES for t in NOISE_TAUS_MS])
+"""History feature columns (module docstring), after :data:`STEP_FEATURES`."""
+FEATURES: tuple[str, ...] = STEP_FEATURES + HISTORY_FEATURES
+"""The detector's input columns: per-step, then history (module docstring)."""
+
+HISTORY_DT = 1e-3
+"""Sample period the history's time constants assume [s] (the benchmark's control period)."""
+_SRC = np.array([STEP_FEATURES.index(x) for x in HISTORY_SOURCES], dtype=np.int64)
+_A_MEAN = np.array([1.0 - math.exp(-HISTORY_DT / (t * 1e-3)) for t in MEAN_TAUS_MS])
+_A_NOISE = np.array([1.0 - math.exp(-HISTORY_DT / (t * 1e-3)) for t in NOISE_TAUS_MS])
+_F0 = len(STEP_FEATURES)
+N_HISTORY_STATE = len(HISTORY_SOURCES) * (len(MEAN_TAUS_MS) + 2 * len(NOISE_TAUS_MS))
+"""Float64 state values per env of the history recursion."""
 
 SIGNAL_COLUMNS: tuple[str, ...] = (
     "gap_measured", "gap_estimated", "gap_calculated", "residual_me", "residual_mc",
@@ -74,15 +120,15 @@ def class_names() -> tuple[str, ...]:
 
 def feature_matrix(cols: Mapping[str, np.ndarray], params: EMSParams | None = None,
                    out: np.ndarray | None = None) -> np.ndarray:
-    """Features :data:`FEATURES` from the columns :data:`SIGNAL_COLUMNS`.
+    """Per-step features :data:`STEP_FEATURES` from the columns :data:`SIGNAL_COLUMNS`.
 
     Args:
         cols: Each column an array of the same shape ``S`` (e.g. ``(T,)`` or ``(n,)``).
         params: Nominal plant parameters (operating point, ``R``).
-        out: Optional float32 output of shape ``S + (len(FEATURES),)``.
+        out: Optional float32 output of shape ``S + (len(STEP_FEATURES),)``.
 
     Returns:
-        float32 array ``S + (len(FEATURES),)``, finite.
+        float32 array ``S + (len(STEP_FEATURES),)``, finite.
 
     Raises:
         KeyError: a column missing.
@@ -95,7 +141,7 @@ def feature_matrix(cols: Mapping[str, np.ndarray], params: EMSParams | None = No
     ge = np.asarray(cols["gap_estimated"], dtype=np.float64)
     gc = np.asarray(cols["gap_calculated"], dtype=np.float64)
     if out is None:
-        out = np.empty(gm.shape + (len(FEATURES),), dtype=np.float32)
+        out = np.empty(gm.shape + (len(STEP_FEATURES),), dtype=np.float32)
     mm = 1e3
     out[..., 0] = (gm - ge) * mm
     out[..., 1] = (gm - gc) * mm
@@ -114,6 +160,111 @@ def feature_matrix(cols: Mapping[str, np.ndarray], params: EMSParams | None = No
     np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
     np.clip(out, -1e4, 1e4, out=out)
     return out
+
+
+@njit(cache=True)
+def f32_clip(v):  # pragma: no cover - numba
+    """feature_matrix's cast of one value: float32, non-finite -> 0, clipped to +-1e4."""
+    x = np.float32(v)
+    if x != x or x == np.inf or x == -np.inf:
+        return np.float32(0.0)
+    if x > np.float32(1e4):
+        return np.float32(1e4)
+    if x < np.float32(-1e4):
+        return np.float32(-1e4)
+    return x
+
+
+@njit(cache=True)
+def history_row(feat, h, reset):  # pragma: no cover - numba
+    """One sample of the history recursion (module docstring), in place.
+
+    Args:
+        feat: ``(len(FEATURES),)`` float32 with the per-step features filled; writes
+            the history features after them.
+        h: ``(N_HISTORY_STATE,)`` float64 state of this env (means, then per noise
+            level its mean and variance), updated.
+        reset: The episode's first sample (the state starts from this sample).
+    """
+    nm = _A_MEAN.shape[0]
+    nn_ = _A_NOISE.shape[0]
+    ns = _SRC.shape[0]
+    per = nm + 2 * nn_
+    o_sd = _F0 + ns * nm
+    for i in range(ns):
+        x = np.float64(feat[_SRC[i]])
+        b = i * per
+        for t in range(nm):
+            if reset:
+                h[b + t] = x
+            else:
+                h[b + t] += _A_MEAN[t] * (x - h[b + t])
+            feat[_F0 + i * nm + t] = f32_clip(h[b + t])
+        for t in range(nn_):
+            km = b + nm + 2 * t
+            if reset:
+                h[km] = x
+                h[km + 1] = 0.0
+            else:
+                a = _A_NOISE[t]
+                d = x - h[km]
+                h[km] += a * d
+                h[km + 1] = (1.0 - a) * (h[km + 1] + a * d * d)
+            feat[o_sd + i * nn_ + t] = f32_clip(math.sqrt(max(h[km + 1], 0.0)))
+
+
+@njit(cache=True)
+def _history_rows(feats, reset, h):  # pragma: no cover - numba
+    for k in range(feats.shape[0]):
+        history_row(feats[k], h, reset[k])
+
+
+def history_features(step: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """All :data:`FEATURES` of stored episodes from their per-step features.
+
+    Args:
+        step: ``(N, len(STEP_FEATURES))`` float32 (:func:`feature_matrix`), episodes
+            one after the other.
+        starts: Row offsets of the episodes' first samples (``(E,)`` or ``(E + 1,)``).
+
+    Returns:
+        ``(N, len(FEATURES))`` float32.
+    """
+    step = np.asarray(step, dtype=np.float32)
+    if step.ndim != 2 or step.shape[1] != _F0:
+        raise ValueError(f"history_features: step features of shape {step.shape}, expected "
+                         f"(N, {_F0})")
+    out = np.zeros((step.shape[0], len(FEATURES)), dtype=np.float32)
+    out[:, :_F0] = step
+    reset = np.zeros(step.shape[0], dtype=np.bool_)
+    st = np.asarray(starts, dtype=np.int64)
+    reset[st[(st >= 0) & (st < step.shape[0])]] = True
+    if reset.size:
+        reset[0] = True
+    _history_rows(out, reset, np.zeros(N_HISTORY_STATE))
+    return out
+
+
+class History:
+    """The history recursion for ``n`` envs stepped one sample at a time (the loop)."""
+
+    def __init__(self, n: int = 0) -> None:
+        self.h = np.zeros((n, N_HISTORY_STATE))
+
+    def step(self, step: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """All :data:`FEATURES` ``(n, F)`` from this sample's per-step features ``(n, F0)``;
+        ``start (n,)`` bool: envs at their episode's first sample."""
+        step = np.asarray(step, dtype=np.float32)
+        n = step.shape[0]
+        start = np.asarray(start, dtype=bool)
+        if self.h.shape[0] != n:
+            self.h = np.zeros((n, N_HISTORY_STATE))
+            start = np.ones(n, dtype=bool)
+        out = np.zeros((n, len(FEATURES)), dtype=np.float32)
+        out[:, :_F0] = step
+        for j in range(n):
+            history_row(out[j], self.h[j], bool(start[j]))
+        return out
 
 
 def invalid_readings(readings: np.ndarray, ranges: tuple[tuple[float, float], ...]

@@ -27,7 +27,7 @@ from maglev_gym.faults import FAULT_TYPE_IDS
 from maglev_gym.io import atomic_path, write_json
 from training.fdi.dataset import LagWindows, Normaliser, SplitArrays
 from training.fdi.decision import DecisionRule
-from training.fdi.features import CLASSES, FEATURES, SENSORS
+from training.fdi.features import CLASSES, FEATURES, SENSORS, History
 from training.fdi.models import MLPDetector, ModelError, build_model
 
 __all__ = ["SHIPPED", "DetectorBundle", "class_codes", "load_detector", "save_detector",
@@ -102,8 +102,14 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
         raise ModelError(f"{path} is not a detector folder (needs config.json and model.pt)")
     cfg = json.loads(cfg_path.read_text())
     if cfg.get("features") != list(FEATURES):
-        raise ModelError(f"{path}: trained on features {cfg.get('features')}, this version "
-                         f"computes {list(FEATURES)}")
+        got = list(cfg.get("features") or [])
+        i = next((i for i, (a, b) in enumerate(zip(got, FEATURES, strict=False)) if a != b),
+                 min(len(got), len(FEATURES)))
+        raise ModelError(f"{path}: trained on {len(got)} features, this version computes "
+                         f"{len(FEATURES)} (they differ from column {i} on: "
+                         f"{got[i] if i < len(got) else 'none'!r} against "
+                         f"{FEATURES[i] if i < len(FEATURES) else 'none'!r}); retrain it "
+                         "with python -m training.fdi train")
     if cfg.get("sensors") != list(SENSORS):
         raise ModelError(f"{path}: trained for sensors {cfg.get('sensors')}, this version "
                          f"diagnoses {list(SENSORS)}")
@@ -213,13 +219,18 @@ class StreamingDetector:
         self.std = torch.from_numpy(bundle.norm.std)
         self.state: Any = None
         self.n = 0
+        self.history = History(0)
+        self._restart = np.ones(0, dtype=bool)
 
     def reset(self, n: int, rows: np.ndarray | None = None) -> None:
         """Fresh state for all ``n`` envs, or only for the env ``rows`` (bool ``(n,)``)."""
         fresh = self.model.stream_init(n)
         if rows is None or self.state is None or self.n != n:
             self.state, self.n = fresh, n
+            self.history = History(n)
+            self._restart = np.ones(n, dtype=bool)
             return
+        self._restart[np.asarray(rows, dtype=bool)] = True
         m = torch.from_numpy(np.asarray(rows, dtype=bool))
         if isinstance(self.model, _NumpyMLPStream):
             self.state["fresh"][np.asarray(rows, dtype=bool)] = True
@@ -232,8 +243,14 @@ class StreamingDetector:
             self.state[m] = fresh[m]
 
     @torch.inference_mode()
-    def step(self, features: np.ndarray) -> np.ndarray:
-        """Probabilities ``(n, S, C)`` for the features ``(n, F)`` of this sample."""
+    def step(self, step_features: np.ndarray) -> np.ndarray:
+        """Probabilities ``(n, S, C)`` for the per-step features ``(n, F0)`` of this sample
+        (:func:`~training.fdi.features.feature_matrix`; the history features are computed
+        here, :class:`~training.fdi.features.History`)."""
+        if self.state is None or len(self._restart) != len(step_features):
+            self.reset(len(step_features))
+        features = self.history.step(step_features, self._restart)
+        self._restart[:] = False
         if isinstance(self.model, _NumpyMLPStream):
             x = (np.asarray(features, dtype=np.float32) - self.bundle.norm.mean) \
                 / self.bundle.norm.std

@@ -1,4 +1,8 @@
-"""``clf-ftc``: the published fault-tolerant controller with a learned isolation.
+"""``clf-ftc`` / ``clf-i-ftc``: a fault-tolerant controller with a learned isolation.
+
+``clf-ftc`` is ``paper-ftc`` with the learned isolation, ``clf-i-ftc`` the
+integral design's ``paper-i-ftc`` with it (the same FDI and the same detector;
+``controller="paper-i"``).
 
 :class:`ClassifierFTC` is the cascade of ``paper-ftc`` (the same Kalman
 estimate, calculated gap, vote and reconfiguration,
@@ -34,6 +38,7 @@ import numpy as np
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
 from baselines.controllers import observation_batch
 from baselines.fdi import paper_ftc
+from baselines.integral import INTEGRAL_STATE_FIELDS, integral_ftc_controller
 from maglev_gym.evaluation import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from training.fdi.compiled import CompiledMLPDetector
@@ -41,10 +46,13 @@ from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
 from training.fdi.models import MLPDetector, ModelError
 
-__all__ = ["ClassifierFTC", "clf_ftc"]
+__all__ = ["ClassifierFTC", "clf_ftc", "clf_i_ftc", "CONTROLLERS"]
 
 _U_PREV = CTRL_FIELDS.index("u_prev")
-_N_CTRL = len(CTRL_FIELDS)  # the FDI's rows follow the controller's own columns
+assert INTEGRAL_STATE_FIELDS.index("u_prev") == _U_PREV
+CONTROLLERS: dict[str, int] = {"paper": len(CTRL_FIELDS), "paper-i": len(INTEGRAL_STATE_FIELDS)}
+"""Controllers the learned isolation drives, with the column where their FDI's rows
+start (after the controller's own)."""
 _S = len(SENSORS)
 
 
@@ -62,18 +70,26 @@ class ClassifierFTC:
             in one compiled step (:class:`~training.fdi.compiled.CompiledMLPDetector`,
             default True; the same decisions as the torch path, tested); False, or
             another family: the torch path (:class:`StreamingDetector`).
+        controller: ``"paper"`` (``paper-ftc``'s cascade, default) or ``"paper-i"``
+            (the integral design of ``paper-i-ftc``).
     """
 
     def __init__(self, detector: DetectorBundle | str | Path | None = None,
                  params: EMSParams | None = None, dt: float = 1e-3,
-                 threads: int | None = 1, compiled: bool = True) -> None:
+                 threads: int | None = 1, compiled: bool = True,
+                 controller: str = "paper") -> None:
+        if controller not in CONTROLLERS:
+            raise ModelError(f"controller = {controller!r}; allowed: {tuple(CONTROLLERS)}")
         if threads is not None:
             import torch
 
             torch.set_num_threads(int(threads))
         self.bundle = detector if isinstance(detector, DetectorBundle) else \
             load_detector(detector if detector is not None else SHIPPED)
-        self.ctrl = paper_ftc(params, dt, external_isolation=True)
+        self.ctrl = (paper_ftc(params, dt, external_isolation=True) if controller == "paper"
+                     else integral_ftc_controller("paper-i", params=params, dt=dt,
+                                                  external_isolation=True))
+        self._g0 = CONTROLLERS[controller]  # the FDI's rows follow the controller's own
         self.trained_by = (f"supervised training of the {self.bundle.kind} fault detector "
                            f"(training.fdi; decision rule on val); cascade: "
                            f"{self.ctrl.trained_by}")
@@ -81,7 +97,8 @@ class ClassifierFTC:
         self.params = self.ctrl.params
         self.detector = StreamingDetector(self.bundle)
         self.rule = self.bundle.rule
-        self.card = {"policy": "paper-ftc with the learned detector's isolation",
+        base = "paper-ftc" if controller == "paper" else "paper-i-ftc"
+        self.card = {"policy": f"{base} with the learned detector's isolation",
                      **{k: v for k, v in (self.bundle.card or {}).items()
                         if k in ("name", "kind", "train_command", "seed", "versions",
                                  "dataset_manifest", "train_wall_s")}}
@@ -94,7 +111,7 @@ class ClassifierFTC:
             self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
                                                 self.bundle.norm.std, self.rule, self.params,
                                                 self.bundle.class_codes)
-            self.compiled.layout(_U_PREV, _N_CTRL, self._nc)
+            self.compiled.layout(_U_PREV, self._g0, self._nc)
 
     def reset(self) -> None:
         """Forget the stored state."""
@@ -131,7 +148,7 @@ class ClassifierFTC:
         new[:, : self._nc] = cs
         run = np.where(start[:, None], 0.0, st[:, self._nc:self._nc + _S])
         types = np.where(start[:, None], 0.0, st[:, self._nc + _S:])
-        gs = new[:, _N_CTRL: self._nc]  # the FDI's rows (a view)
+        gs = new[:, self._g0: self._nc]  # the FDI's rows (a view)
         sig = self.fdi.signals(gs)
         sig["flux_reading"] = obs2[:, 1]
         sig["current_reading"] = obs2[:, 2]
@@ -177,7 +194,7 @@ class ClassifierFTC:
 
     def gap_source_state(self, state: np.ndarray | None = None) -> np.ndarray:
         """The FDI's rows of ``state`` (default: the last returned), a view."""
-        return self._rows(state)[:, _N_CTRL: self._nc]
+        return self._rows(state)[:, self._g0: self._nc]
 
     def _rows(self, state: np.ndarray | None) -> np.ndarray:
         st = self._state if state is None else np.atleast_2d(np.asarray(state, dtype=float))
@@ -188,7 +205,7 @@ class ClassifierFTC:
     def diagnosis(self, state: np.ndarray | None = None) -> Diagnosis:
         """Alarm, first isolated sensor, its learned type (-1: isolated by rule 0), set."""
         st = self._rows(state)
-        d = self.fdi.diagnosis(st[:, _N_CTRL: self._nc])
+        d = self.fdi.diagnosis(st[:, self._g0: self._nc])
         types = st[:, self._nc + _S:].astype(np.int64)
         iso = d.isolated
         ft = np.where(iso >= 0, types[np.arange(len(iso)), np.maximum(iso, 0)], 0)
@@ -198,7 +215,7 @@ class ClassifierFTC:
     def signals(self, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The FDI's signals and ``p_fault_<sensor>`` of the last sample."""
         st = self._rows(state)
-        out = self.fdi.signals(st[:, _N_CTRL: self._nc])
+        out = self.fdi.signals(st[:, self._g0: self._nc])
         p = self._last_p if self._last_p is not None and len(self._last_p) == len(st) \
             else np.full((len(st), _S), np.nan)
         for j, s in enumerate(SENSORS):
@@ -209,3 +226,10 @@ class ClassifierFTC:
 def clf_ftc(env_params: Any = None, dt: float = 1e-3, detector: Any = None) -> ClassifierFTC:
     """The registry's ``clf-ftc`` (the shipped detector) or ``clf-ftc:<model folder>``."""
     return ClassifierFTC(detector, env_params, dt)
+
+
+def clf_i_ftc(env_params: Any = None, dt: float = 1e-3, detector: Any = None
+              ) -> ClassifierFTC:
+    """The registry's ``clf-i-ftc`` (``paper-i-ftc`` with the shipped detector's isolation)
+    or ``clf-i-ftc:<model folder>``."""
+    return ClassifierFTC(detector, env_params, dt, controller="paper-i")

@@ -5,7 +5,9 @@ Called through the ``maglev_gym.policies`` entry point (``pyproject.toml``):
 * ``"clf-ftc"``: the published fault-tolerant controller with the shipped
   learned detector's isolation (:class:`training.fdi.policy.ClassifierFTC`);
 * scheme ``"clf-ftc:<model folder>"``: the same with any trained detector
-  (``python -m training.fdi train --out <folder>``).
+  (``python -m training.fdi train --out <folder>``);
+* ``"clf-i-ftc"`` and scheme ``"clf-i-ftc:<model folder>"``: the same isolation
+  driving the integral design's fault-tolerant controller (``paper-i-ftc``).
 """
 
 from __future__ import annotations
@@ -15,34 +17,47 @@ from typing import Any
 
 from maglev_gym.evaluation import PolicyError, register_policy, register_scheme
 
-__all__ = ["register", "CLF_SCHEME", "CLF_USAGE"]
+__all__ = ["register", "CLF_SCHEME", "CLF_USAGE", "CLF_I_SCHEME", "CLF_I_USAGE"]
 
 CLF_SCHEME = "clf-ftc"
 CLF_USAGE = "clf-ftc:<detector folder with config.json and model.pt>"
+CLF_I_SCHEME = "clf-i-ftc"
+CLF_I_USAGE = "clf-i-ftc:<detector folder with config.json and model.pt>"
+_CONTROLLER = {CLF_SCHEME: "paper", CLF_I_SCHEME: "paper-i"}
 
 
-def _shipped(env_params: Any = None, dt: float = 1e-3):
-    from training.fdi.policy import clf_ftc
+def _shipped(name: str):
+    def factory(env_params: Any = None, dt: float = 1e-3):
+        from training.fdi.policy import ClassifierFTC
 
-    return clf_ftc(env_params, dt)
+        return ClassifierFTC(None, env_params, dt, controller=_CONTROLLER[name])
+
+    return factory
 
 
-def _folder(rest: str, env_params: Any = None, dt: float = 1e-3):
-    from training.fdi.models import ModelError
-    from training.fdi.policy import clf_ftc
+def _folder(name: str):
+    usage = f"{name}:<detector folder with config.json and model.pt>"
 
-    path = Path(rest)
-    if not (path / "config.json").is_file() or not (path / "model.pt").is_file():
-        raise PolicyError(f"policy 'clf-ftc:{rest}': {rest!r} is not a detector folder "
-                          f"(expected {CLF_USAGE!r})")
-    try:
-        return clf_ftc(env_params, dt, detector=path)
-    except ModelError as exc:
-        raise PolicyError(f"policy 'clf-ftc:{rest}': {exc}") from exc
+    def factory(rest: str, env_params: Any = None, dt: float = 1e-3):
+        from training.fdi.models import ModelError
+        from training.fdi.policy import ClassifierFTC
+
+        path = Path(rest)
+        if not (path / "config.json").is_file() or not (path / "model.pt").is_file():
+            raise PolicyError(f"policy '{name}:{rest}': {rest!r} is not a detector folder "
+                              f"(expected {usage!r})")
+        try:
+            return ClassifierFTC(path, env_params, dt, controller=_CONTROLLER[name])
+        except ModelError as exc:
+            raise PolicyError(f"policy '{name}:{rest}': {exc}") from exc
+
+    return factory
 
 
 def register() -> None:
-    """Register ``clf-ftc`` and the ``clf-ftc:`` scheme."""
-    register_policy("clf-ftc", _shipped)
-    register_scheme(CLF_SCHEME, _folder, label=lambda rest: f"clf-ftc:{Path(rest).name}",
-                    usage=CLF_USAGE)
+    """Register ``clf-ftc``, ``clf-i-ftc`` and their ``<name>:<folder>`` schemes."""
+    for name, usage in ((CLF_SCHEME, CLF_USAGE), (CLF_I_SCHEME, CLF_I_USAGE)):
+        register_policy(name, _shipped(name))
+        register_scheme(name, _folder(name),
+                        label=lambda rest, name=name: f"{name}:{Path(rest).name}",
+                        usage=usage)

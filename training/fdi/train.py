@@ -60,6 +60,8 @@ class Args:
     """Family: ``mlp`` (lag-window MLP), ``tcn`` (causal CNN) or ``gru`` (streaming GRU)."""
     hidden: int = 128
     """Hidden width (MLP, GRU) or channels (TCN)."""
+    lags: str = "0,1,2,4,8,16,32,64,128,256"
+    """MLP: the lags [samples] of its input window, comma-separated (0 first)."""
     seed: int = 0
     """Seed of torch and numpy (one SeedSequence)."""
     epochs: int = 30
@@ -99,9 +101,21 @@ class Args:
     """Free-form notes saved in the config."""
 
 
+def _lags(a: Args) -> tuple[int, ...]:
+    try:
+        lags = tuple(int(v) for v in str(a.lags).split(","))
+    except ValueError:
+        lags = ()
+    if not lags or lags[0] != 0 or any(v < 0 or v > 4096 for v in lags) \
+            or len(set(lags)) != len(lags):
+        raise ModelError(f"lags = {a.lags!r} must be distinct comma-separated integers in "
+                         "[0, 4096], the first 0")
+    return lags
+
+
 def _hp(a: Args) -> dict[str, Any]:
     if a.model == "mlp":
-        return {"hidden": a.hidden}
+        return {"hidden": a.hidden, "lags": _lags(a)}
     if a.model == "tcn":
         return {"channels": a.hidden}
     return {"hidden": a.hidden}
@@ -117,6 +131,7 @@ def _check(a: Args) -> None:
             raise ModelError(f"{name} = {v!r} must be an integer >= {lo}")
     if not (a.lr > 0 and math.isfinite(a.lr)):
         raise ModelError(f"lr = {a.lr!r} must be a finite number > 0")
+    _lags(a)
     if not 0 <= a.burn_in < a.crop:
         raise ModelError(f"burn_in = {a.burn_in!r} must be in [0, crop = {a.crop})")
 
