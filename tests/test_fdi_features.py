@@ -109,3 +109,11 @@ def test_recursive_equals_offline_with_episode_starts_per_env():
 def test_bad_shape_is_a_clear_error():
     with pytest.raises(ValueError, match="expected"):
         history_features(np.zeros((5, _F0 + 1), np.float32), [0])
+
+
+def test_training_and_selection_refuse_the_ood_split(tmp_path):
+    from maglev_gym.scenarios import HeldOutSplitError
+    from training.fdi.dataset import load_arrays
+
+    with pytest.raises(HeldOutSplitError, match="ood"):
+        load_arrays(tmp_path, "ood")

@@ -252,6 +252,29 @@ def test_isolation_trace_run_length_type_and_rule_0():
         DecisionRule(1.5, 2)
 
 
+def test_evidence_path_is_a_cusum_of_the_fault_logit():
+    T = 60
+    p = np.zeros((T, 3, N_CLASSES))
+    p[..., 0] = 0.99  # healthy: logit(0.01) = -4.6
+    p[..., 2] = 0.01
+    p[20:, 0, 0] = 0.3  # gap: p_fault 0.7 from sample 20, never above 0.9
+    p[20:, 0, 2] = 0.7
+    rule = DecisionRule(0.9, 3, 1.0, 0.5, 6.0)
+    lg = math.log(0.7 / 0.3) - 0.5  # 0.347 per sample
+    iso, ty = isolation_trace(p, rule)
+    k = int(np.argmax(iso[:, 0]))
+    assert k == 20 + math.floor(6.0 / lg)  # the first n with (n - 19) lg > 6
+    assert ty[k, 0] == 2 and not iso[:, 1:].any()
+    off = isolation_trace(p, DecisionRule(0.9, 3))[0]
+    assert not off.any()  # without the evidence path the noisy 0.7 never isolates
+    d = rule.to_dict()
+    assert DecisionRule.from_dict(d) == rule
+    assert DecisionRule().to_dict()["evidence_threshold"] is None
+    assert DecisionRule.from_dict(DecisionRule().to_dict()) == DecisionRule()
+    with pytest.raises(ValueError, match="evidence_threshold"):
+        DecisionRule(0.9, 3, 1.0, 0.0, -1.0)
+
+
 def _truth(T, onset, sensor, code=1):
     fa = np.zeros((T, 3), dtype=bool)
     fa[onset:, sensor] = True

@@ -83,6 +83,8 @@ COMMANDS = {
                  _generate),
     "train": ("train one detector (mlp, tcn or gru) on a dataset, its rule tuned on val",
               lazy("training.fdi.train")),
+    "tune-loop": ("choose the rule's evidence path by in-loop survival on the val split",
+                  lazy("training.fdi.loop_tune")),
     "evaluate": ("score a detector beside the voting FDI on stored test episodes",
                  lazy("training.fdi.evaluate")),
     "ship": ("copy a trained detector into the package with its model card",

@@ -193,10 +193,11 @@ def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fr
 
 
 @njit(cache=True)
-def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                p_out, codes):  # pragma: no cover - numba
+def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence, j, probs,
+                best, p_out, codes):  # pragma: no cover - numba
     """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``;
-    ``codes (C,)`` the env's fault type code of each output class."""
+    ``codes (C,)`` the env's fault type code of each output class; ``evidence``
+    ``[offset, threshold]`` of the evidence path (its statistic at ``run0 + 2 S``)."""
     S = p_out.shape[1]
     nc = probs.shape[1]
     st = start[j]
@@ -209,6 +210,10 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
         run = 0.0 if st else prev[j, run0 + s]
         run = run + 1.0 if p > thr[0] else 0.0
         new[j, run0 + s] = run
+        # the evidence path: CUSUM of the fault logit (decision.fault_logit's clipping)
+        q = min(max(np.float64(p), 1e-9), 1.0 - 1e-9)
+        g = 0.0 if st else prev[j, run0 + 2 * S + s]
+        new[j, run0 + 2 * S + s] = max(0.0, g + (np.log(q) - np.log1p(-q)) - evidence[0])
         ty = 0.0 if st else prev[j, run0 + S + s]
         new[j, run0 + S + s] = ty
         if (mask >> s) & 1 and ty <= 0.0:
@@ -224,7 +229,8 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
     for s in range(S):
         if (mask >> s) & 1:
             continue
-        if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1]:
+        if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1] \
+                or new[j, run0 + 2 * S + s] > evidence[1]:
             bits |= 1 << s
             new[j, run0 + S + s] = float(codes[best[s]])
     if bits:
@@ -233,16 +239,16 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs,
 
 @njit(cache=True)
 def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, buf, kpos,
-              fresh,
-              lags, w1, b1, w2, b2, w3, b3, thr, persistence, codes
+              fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, evidence, codes
               ):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
 
     ``obs (n, >= 3)`` readings; ``prev (n, m)`` the state rows before this sample
-    (the voltage applied over the last period at column ``ucol`` and the run lengths
-    then the types at ``run0``; ignored where ``start``); ``new (n, m)`` the rows after
-    the FDI's step, whose FDI columns (from ``gs0``) the isolation updates and whose run
-    lengths / types this writes. ``thr`` float32 ``[threshold, fast_threshold]``;
+    (the voltage applied over the last period at column ``ucol`` and the run lengths,
+    the types, then the evidence statistics at ``run0``; ignored where ``start``);
+    ``new (n, m)`` the rows after the FDI's step, whose FDI columns (from ``gs0``) the
+    isolation updates and whose run lengths / types / evidence this writes. ``thr``
+    float32 ``[threshold, fast_threshold]``;
     ``p_out (n, S)`` float32 fault probabilities ``1 - P(healthy)``.
     """
     L = buf.shape[0]
@@ -260,8 +266,8 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist
         _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
                    j, feat, window)
         _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
-        _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                    p_out, codes)
+        _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence, j, probs,
+                    best, p_out, codes)
 
 
 @njit(cache=True)
@@ -277,15 +283,15 @@ def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos
 
 
 @njit(cache=True)
-def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, p_out, codes
-                ):  # pragma: no cover - numba
+def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, evidence, p_out,
+                codes):  # pragma: no cover - numba
     """The batched path's second half: the rule and the isolation from ``logits (n, S * C)``."""
     S = p_out.shape[1]
     probs = np.empty((S, logits.shape[1] // S), dtype=np.float32)
     best = np.empty(S, dtype=np.int64)
     for j in range(logits.shape[0]):
-        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, j, probs, best,
-                    p_out, codes)
+        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, evidence, j,
+                    probs, best, p_out, codes)
 
 
 def _mlp_weights(model: MLPDetector) -> tuple[np.ndarray, ...]:
@@ -332,6 +338,7 @@ class CompiledMLPDetector:
         # the torch path compares float32 probabilities with the thresholds cast to float32
         self.thr = np.array([rule.threshold, rule.fast_threshold], dtype=np.float32)
         self.persistence = float(rule.persistence)
+        self.evidence = np.array([rule.evidence_offset, rule.evidence_threshold])
         n_classes = self.weights[-1].shape[0] // len(SENSORS)
         self.codes = (np.arange(n_classes, dtype=np.int64) if class_codes is None
                       else np.ascontiguousarray(class_codes, dtype=np.int64))
@@ -375,9 +382,8 @@ class CompiledMLPDetector:
         # the compiled call's constant arguments, gathered once (per-call Python costs
         # as much as the network at one env)
         self._args = (*self._layout, self.mean, self.std, self.kc, self.hist, self.buf,
-                      self.kpos,
-                      self.fresh, self.lags, *self.weights, self.thr, self.persistence,
-                      self.codes)
+                      self.kpos, self.fresh, self.lags, *self.weights, self.thr, self.persistence,
+                      self.evidence, self.codes)
 
     def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
              p_out: np.ndarray) -> None:
@@ -403,5 +409,5 @@ class CompiledMLPDetector:
             h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))
             h = torch.relu(torch.addmm(b2, h, w2))
             logits = torch.addmm(b3, h, w3).numpy()
-        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence, p_out,
-                    self.codes)
+        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence,
+                    self.evidence, p_out, self.codes)

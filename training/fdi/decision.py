@@ -5,7 +5,12 @@ Per sensor, the fault probability is ``p = 1 - P(healthy)``. A sensor is
 ``p > threshold`` for ``persistence`` consecutive samples, or at once when
 ``p > fast_threshold`` (a fast path for confident decisions: abrupt flux
 faults lose the loop within tens of milliseconds); its diagnosed type is the
-most probable fault class at that sample. An invalid reading (not
+most probable fault class at that sample. Third, an **evidence** path for
+slow faults whose probability rises but stays noisy: a one-sided CUSUM of the
+fault logit, ``g <- max(0, g + logit(p) - evidence_offset)`` (``g = 0`` at the
+episode's start; ``logit(p) = log p - log(1 - p)``, ``p`` clipped to
+``[1e-9, 1 - 1e-9]``), isolates once ``g > evidence_threshold`` (``inf``: off).
+An invalid reading (not
 finite or outside its range) isolates its sensor at once, as the FDI's rule 0
 does for every method, and the detector isolates nothing after that sample
 (its inputs then hold an invalid reading).
@@ -16,7 +21,10 @@ false alarm on the validation episodes' fault-free time, the one with the
 largest share of faulty episodes detected with a correct first diagnosis,
 then the lowest median delay, and then
 moves the threshold ``margin`` further (in logit units) towards 1 as a guard
-against the val set's finite fault-free time. The test split is never
+against the val set's finite fault-free time; then, with those fixed, the
+evidence path's ``(evidence_offset, evidence_threshold)`` the same way (ties
+broken by the 90th-percentile delay, which the slow faults decide), its offset
+moved by the same margin. The test split is never
 looked at.
 """
 
@@ -29,12 +37,13 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from maglev_gym.evaluation.detection import episode_detection, summarise_detection
 from training.fdi.features import SENSORS
 from training.fdi.models import ModelError
 
-__all__ = ["DecisionRule", "isolation_trace", "tune_rule"]
+__all__ = ["DecisionRule", "fault_logit", "isolation_trace", "tune_rule"]
 
 
 @dataclass(frozen=True)
@@ -44,8 +53,17 @@ class DecisionRule:
     threshold: float = 0.9
     persistence: int = 3
     fast_threshold: float = 1.0
+    evidence_offset: float = 0.0
+    evidence_threshold: float = math.inf
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.evidence_offset, float) and
+                math.isfinite(self.evidence_offset) and -20.0 <= self.evidence_offset <= 20.0):
+            raise ModelError(f"evidence_offset = {self.evidence_offset!r} must be a float in "
+                             "[-20, 20] (logit units)")
+        if not (isinstance(self.evidence_threshold, float) and self.evidence_threshold > 0):
+            raise ModelError(f"evidence_threshold = {self.evidence_threshold!r} must be a "
+                             "float > 0 (inf: no evidence path)")
         if not (isinstance(self.threshold, float) and 0.0 < self.threshold < 1.0):
             raise ModelError(f"threshold = {self.threshold!r} must be a float in (0, 1)")
         if not (isinstance(self.fast_threshold, float) and
@@ -58,8 +76,35 @@ class DecisionRule:
                              "[1, 1000]")
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain dict (JSON)."""
-        return asdict(self)
+        """Plain dict (JSON; an ``inf`` evidence threshold is written as ``None``)."""
+        d = asdict(self)
+        if not math.isfinite(d["evidence_threshold"]):
+            d["evidence_threshold"] = None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DecisionRule:
+        """Inverse of :meth:`to_dict` (the evidence path optional: off)."""
+        et = d.get("evidence_threshold")
+        return cls(float(d["threshold"]), int(d["persistence"]),
+                   float(d.get("fast_threshold", 1.0)), float(d.get("evidence_offset", 0.0)),
+                   math.inf if et is None else float(et))
+
+
+def fault_logit(p: Any) -> Any:
+    """``log p - log(1 - p)`` with ``p`` clipped to ``[1e-9, 1 - 1e-9]`` (float64)."""
+    q = np.clip(np.asarray(p, dtype=np.float64), 1e-9, 1.0 - 1e-9)
+    return np.log(q) - np.log1p(-q)
+
+
+@njit(cache=True)
+def _evidence(lg, offset, out):  # pragma: no cover - numba
+    """CUSUM ``g_k = max(0, g_{k-1} + lg_k - offset)`` along axis 0 of ``lg (T, S)``."""
+    for s in range(lg.shape[1]):
+        g = 0.0
+        for k in range(lg.shape[0]):
+            g = max(0.0, g + lg[k, s] - offset)
+            out[k, s] = g
 
 
 def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray | None = None,
@@ -87,6 +132,10 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
         last_below = np.maximum.accumulate(last_below, axis=0)
         run = idx - last_below
     fire = (run >= rule.persistence) | (pf > rule.fast_threshold)
+    if math.isfinite(rule.evidence_threshold):
+        g = np.empty(pf.shape)
+        _evidence(np.ascontiguousarray(fault_logit(pf)), rule.evidence_offset, g)
+        fire |= g > rule.evidence_threshold
     if invalid is not None:
         inv = np.asarray(invalid, dtype=bool)
         # after an invalid reading the detector isolates nothing more (clf-ftc's rule)
@@ -119,7 +168,9 @@ def tune_rule(episodes: Sequence[dict[str, Any]],
               thresholds: Sequence[float] = (0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995,
                                              0.998, 0.999),
               persistences: Sequence[int] = (2, 4, 8, 12),
-              fast: Sequence[float] = (1.0, 0.99999, 0.999999), margin: float = 0.5
+              fast: Sequence[float] = (1.0, 0.99999, 0.999999), margin: float = 0.5,
+              evidence_offsets: Sequence[float] = (-1.0, 0.0, 1.0, 2.0),
+              evidence_thresholds: Sequence[float] = (math.inf, 20.0, 50.0, 100.0, 200.0)
               ) -> tuple[DecisionRule, dict[str, Any]]:
     """Tune the rule on validation episodes (module docstring).
 
@@ -127,7 +178,9 @@ def tune_rule(episodes: Sequence[dict[str, Any]],
         episodes: Dicts with ``t (T,)``, ``probs (T, S, C)``, ``fault_active (T, S)``,
             ``labels (T, S)`` and optionally ``invalid (T, S)``: the **validation** split.
         thresholds, persistences, fast: The grid (``fast``: fast-path thresholds, 1 = none).
-        margin: Logit units added to the chosen thresholds.
+        margin: Logit units added to the chosen thresholds (and evidence offset).
+        evidence_offsets, evidence_thresholds: The evidence path's grid, tuned after
+            the rest with it fixed (``inf``: no evidence path).
 
     Returns:
         The rule and a report (the grid's figures, the choice).
@@ -160,9 +213,43 @@ def tune_rule(episodes: Sequence[dict[str, Any]],
         return float(1.0 / (1.0 + math.exp(-(math.log(p / (1 - p)) + margin))))
 
     th = min(moved(best["threshold"]), 0.9999)
-    rule = DecisionRule(th, int(best["persistence"]), max(th, moved(best["fast_threshold"])))
+    base = DecisionRule(th, int(best["persistence"]), max(th, moved(best["fast_threshold"])))
+    # the evidence path, on top of the chosen rule: the same zero-false-alarm rule, then the
+    # most episodes right, then the shortest p90 delay (what the slow faults decide)
+    ev = []
+    for off, h in itertools.product(evidence_offsets, evidence_thresholds):
+        r = DecisionRule(base.threshold, base.persistence, base.fast_threshold, float(off),
+                         float(h))
+        sc = _score(episodes, r)
+        ev.append({"evidence_offset": off, "evidence_threshold": h,
+                   "false_alarm_events": sc["false_alarm_events"],
+                   "correct_diagnosis_rate": sc["correct_diagnosis_rate"],
+                   "detection_rate": sc["detection_rate"],
+                   "detection_delay_median": sc["detection_delay_median"],
+                   "detection_delay_p90": sc["detection_delay_p90"]})
+    ev_ok = [g for g in ev if g["false_alarm_events"] == 0]
+
+    def ev_key(g):
+        cd, dr = g["correct_diagnosis_rate"], g["detection_rate"]
+        right = cd * dr if cd == cd and dr == dr else 0.0
+        p90, med = g["detection_delay_p90"], g["detection_delay_median"]
+        return (-round(right, 3), p90 if p90 == p90 else math.inf,
+                med if med == med else math.inf)
+
+    rule = base
+    chosen_ev = None
+    if ev_ok:
+        chosen_ev = min(ev_ok, key=ev_key)
+        if math.isfinite(chosen_ev["evidence_threshold"]):
+            rule = DecisionRule(base.threshold, base.persistence, base.fast_threshold,
+                                float(chosen_ev["evidence_offset"]) + margin,
+                                float(chosen_ev["evidence_threshold"]))
     final = _score(episodes, rule)
+    for g in ev:  # JSON: an infinite threshold is "no evidence path"
+        if not math.isfinite(g["evidence_threshold"]):
+            g["evidence_threshold"] = None
     return rule, {"grid": grid, "chosen_grid_point": best, "margin_logit": margin,
+                  "evidence_grid": ev, "chosen_evidence_point": chosen_ev,
                   "rule": rule.to_dict(),
                   "val": {k: final[k] for k in ("false_alarm_events", "fault_free_hours",
                                                 "detection_rate", "correct_diagnosis_rate",

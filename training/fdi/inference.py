@@ -129,8 +129,10 @@ def load_detector(path: str | Path = SHIPPED) -> DetectorBundle:
         raise ModelError(f"{w_path}: weights do not load into a {cfg['kind']} model ({exc})"
                          ) from exc
     r = cfg["rule"]
-    rule = DecisionRule(float(r["threshold"]), int(r["persistence"]),
-                        float(r.get("fast_threshold", 1.0)))
+    try:
+        rule = DecisionRule.from_dict(r)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"{cfg_path}: bad decision rule {r!r} ({exc})") from exc
     bundle = DetectorBundle(model, cfg["kind"], hp, Normaliser.from_dict(cfg["normaliser"]),
                             rule, cfg, classes)
     card = path / "card.json"

@@ -25,7 +25,8 @@ signals and ``p_fault_<sensor>``, the detector's fault probabilities).
 
 The detector's model state (GRU hidden state, lag buffer) is kept in the
 object for the batch of envs it last saw; the ``state`` that ``predict``
-returns holds the controller's rows and the rule's run lengths and types.
+returns holds the controller's rows and the rule's run lengths, types and evidence
+statistics.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from baselines.integral import INTEGRAL_STATE_FIELDS, integral_ftc_controller
 from maglev_gym.evaluation import UNKNOWN_TYPE, Diagnosis
 from maglev_gym.params import EMSParams
 from training.fdi.compiled import CompiledMLPDetector
+from training.fdi.decision import fault_logit
 from training.fdi.features import SENSORS, feature_matrix
 from training.fdi.inference import SHIPPED, DetectorBundle, StreamingDetector, load_detector
 from training.fdi.models import MLPDetector, ModelError
@@ -103,7 +105,7 @@ class ClassifierFTC:
                         if k in ("name", "kind", "train_command", "seed", "versions",
                                  "dataset_manifest", "train_wall_s")}}
         self._nc = self.ctrl.n_states
-        self.n_states = self._nc + 2 * _S  # controller rows, run lengths, types
+        self.n_states = self._nc + 3 * _S  # controller rows, run lengths, types, evidence
         self._state: np.ndarray | None = None
         self._last_p: np.ndarray | None = None
         self.compiled: CompiledMLPDetector | None = None
@@ -147,7 +149,7 @@ class ClassifierFTC:
         new = np.empty((n, self.n_states))
         new[:, : self._nc] = cs
         run = np.where(start[:, None], 0.0, st[:, self._nc:self._nc + _S])
-        types = np.where(start[:, None], 0.0, st[:, self._nc + _S:])
+        types = np.where(start[:, None], 0.0, st[:, self._nc + _S:self._nc + 2 * _S])
         gs = new[:, self._g0: self._nc]  # the FDI's rows (a view)
         sig = self.fdi.signals(gs)
         sig["flux_reading"] = obs2[:, 1]
@@ -156,18 +158,21 @@ class ClassifierFTC:
         probs = self.detector.step(feature_matrix(sig, self.params))
         self._last_p = 1.0 - probs[..., 0]
         run = np.where(self._last_p > self.rule.threshold, run + 1.0, 0.0)
+        g = np.where(start[:, None], 0.0, st[:, self._nc + 2 * _S:])
+        g = np.maximum(0.0, g + fault_logit(self._last_p) - self.rule.evidence_offset)
         mask = self.fdi.isolated_mask(gs)
         # a sensor isolated by rule 0 (an invalid reading) and not by the detector: the
         # detector's inputs are outside anything it was trained on; it stops isolating
         rule0 = (mask & (types <= 0)).any(axis=1)
-        fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)) \
-            & ~mask & ~rule0[:, None]
+        fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)
+                | (g > self.rule.evidence_threshold)) & ~mask & ~rule0[:, None]
         if fire.any():
             best = self.bundle.class_codes[probs[..., 1:].argmax(axis=-1) + 1]
             types = np.where(fire, best, types)
             self.fdi.isolate(gs, fire)
         new[:, self._nc:self._nc + _S] = run
-        new[:, self._nc + _S:] = types
+        new[:, self._nc + _S:self._nc + 2 * _S] = types
+        new[:, self._nc + 2 * _S:] = g
         self._state = new
         return (action[0] if single else action), new
 
@@ -206,7 +211,7 @@ class ClassifierFTC:
         """Alarm, first isolated sensor, its learned type (-1: isolated by rule 0), set."""
         st = self._rows(state)
         d = self.fdi.diagnosis(st[:, self._g0: self._nc])
-        types = st[:, self._nc + _S:].astype(np.int64)
+        types = st[:, self._nc + _S:self._nc + 2 * _S].astype(np.int64)
         iso = d.isolated
         ft = np.where(iso >= 0, types[np.arange(len(iso)), np.maximum(iso, 0)], 0)
         ft = np.where(d.alarm & (ft <= 0), UNKNOWN_TYPE, ft)

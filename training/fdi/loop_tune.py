@@ -1,0 +1,119 @@
+"""The decision rule's evidence path chosen by in-loop survival on the **val** split.
+
+``python -m training.fdi tune-loop --model DIR [--episodes 200]``
+
+The offline tuning (:func:`training.fdi.decision.tune_rule`) scores isolations on
+stored episodes flown by someone else; what the loop needs of a slow fault is an
+isolation before the suspension is lost, which only a closed-loop run shows. This
+step keeps the rule's threshold, persistence and fast path, and flies ``clf-ftc``
+(:class:`~training.fdi.policy.ClassifierFTC`) with each candidate evidence path
+``(evidence_offset, evidence_threshold)`` (:class:`~training.fdi.decision.DecisionRule`)
+over the first ``episodes`` fixed scenarios of the **val** split
+(:func:`maglev_gym.evaluation.evaluate.evaluate_split`; never test or ood:
+:func:`maglev_gym.scenarios.check_training_split`). Among the candidates with no
+false alarm in val's fault-free episodes it keeps the one with the highest
+survival, then the most correct isolations, then the most conservative (highest
+offset, then highest threshold); the rule offline-tuned (the first candidate) is
+kept unless another survives more. The model folder's ``config.json`` gets the
+chosen rule and the report (``loop_tuning``), written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from maglev_gym.errors import MaglevGymError
+from maglev_gym.io import write_json
+from maglev_gym.scenarios import check_training_split
+from training.fdi.inference import load_detector
+from training.fdi.models import ModelError
+
+__all__ = ["tune_loop", "main"]
+
+OFFSETS: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0)
+"""Candidate evidence offsets [logit]."""
+THRESHOLDS: tuple[float, ...] = (20.0, 50.0, 100.0)
+"""Candidate evidence thresholds [logit * samples]."""
+
+
+def tune_loop(model: str | Path, episodes: int = 200, split: str = "val",
+              offsets: Sequence[float] = OFFSETS, thresholds: Sequence[float] = THRESHOLDS,
+              progress: bool = True) -> dict[str, Any]:
+    """Choose the evidence path by in-loop survival (module docstring).
+
+    Raises:
+        HeldOutSplitError: ``split`` is ``ood``; ModelError: ``split`` is not ``val``,
+            bad ``episodes``.
+    """
+    check_training_split(split, "the in-loop rule selection (tune-loop)")
+    if split != "val":
+        raise ModelError(f"split = {split!r}: the rule is selected on 'val' only")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= 5000:
+        raise ModelError(f"episodes = {episodes!r} must be an integer in [1, 5000]")
+    from maglev_gym.evaluation.evaluate import evaluate_split
+    from training.fdi.policy import ClassifierFTC
+
+    path = Path(model)
+    bundle = load_detector(path)
+    base = bundle.rule
+    cands = [base] + [replace(base, evidence_offset=float(o), evidence_threshold=float(h))
+                      for o in offsets for h in thresholds]
+    rows = []
+    for i, rule in enumerate(cands):
+        t0 = time.perf_counter()
+        bundle.rule = rule
+        res, _ = evaluate_split(ClassifierFTC(bundle), split, episodes, vector=True)
+        m = res["metrics"]
+        row = {"rule": rule.to_dict(), "survived": m["survived"],
+               "false_alarms": m["false_alarms"], "isolation_correct": m["isolation_correct"],
+               "episodes": episodes, "wall_s": round(time.perf_counter() - t0, 1)}
+        rows.append(row)
+        if progress:
+            print(f"[{i + 1}/{len(cands)}] {row}", file=sys.stderr)
+    ok = [r for r in rows if not (r["false_alarms"] or 0) > 0] or rows[:1]
+
+    def key(r: dict[str, Any]) -> tuple[float, ...]:
+        ru = r["rule"]
+        h = ru["evidence_threshold"]
+        return (-(r["survived"] or 0.0), -(r["isolation_correct"] or 0.0),
+                -ru["evidence_offset"] if h is not None else -math.inf,
+                -(h if h is not None else math.inf))
+
+    best = min(ok, key=key)
+    if (best["survived"] or 0.0) <= (rows[0]["survived"] or 0.0) and rows[0] in ok:
+        best = rows[0]
+    cfg_path = path / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg["rule"] = best["rule"]
+    cfg["loop_tuning"] = {"split": split, "episodes": episodes, "candidates": rows,
+                          "chosen": best}
+    write_json(cfg, cfg_path)
+    return cfg["loop_tuning"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line (module docstring)."""
+    ap = argparse.ArgumentParser(prog="python -m training.fdi tune-loop",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--model", required=True, help="detector folder (rewritten in place)")
+    ap.add_argument("--episodes", type=int, default=200, help="val episodes per candidate")
+    ap.add_argument("--split", default="val", help="the split flown (val only)")
+    ap.add_argument("--no-progress", action="store_true", help="no per-candidate lines")
+    a = ap.parse_args(argv)
+    try:
+        rep = tune_loop(a.model, a.episodes, a.split, progress=not a.no_progress)
+    except MaglevGymError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    c = rep["chosen"]
+    print(f"{a.model}: rule {c['rule']}; val in the loop: survived {c['survived']:.3f}, "
+          f"false alarms {c['false_alarms']}, over {c['episodes']} episodes")
+    return 0
