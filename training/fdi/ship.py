@@ -84,13 +84,21 @@ def ship(model: str | Path, eval_json: str | Path, out: str | Path = SHIPPED,
             "dataset_manifest": cfg.get("dataset_manifest"), "val": cfg["tuning"]["val"],
             "test_split": {"split": ev["split"], "episodes": ev["episodes"], "figures": figs},
             "reproduce": reproduce(out)}
+    lt = cfg.get("loop_tuning")
+    if lt:
+        card["loop_tuning"] = {"command": f"python -m training.fdi tune-loop --model <model> "
+                                          f"--episodes {lt['episodes']}",
+                               "chosen": lt["chosen"]}
     if loop_json is not None:
         card["loop"] = read_json_object(loop_json, "loop figures", ModelError)
     lines = [f"# Model card: clf-ftc ({b.kind})", "",
              "The learned isolation of `clf-ftc` (`training/fdi/`). Trained with:", "",
              f"    {cmd}", "",
+             *([f"then its rule's evidence path chosen in the loop on val: "
+                f"`{card['loop_tuning']['command']}`", ""] if lt else []),
              f"Training {card['train_wall_s']:.0f} s on 2 CPU cores, seed {card['seed']}; "
-             f"decision rule tuned on val: {b.rule.to_dict()}.", "",
+             f"decision rule tuned on val: {b.rule.to_dict()}. `clf-ftc` (paper-ftc's "
+             "cascade) and `clf-i-ftc` (paper-i-ftc's) fly the same detector.", "",
              f"## Offline, {ev['split']} split ({ev['episodes']} episodes), beside voting", "",
              "| method | detection | first diagnosis | final | type | false alarms (h) | "
              "FA/h 95 % ub | delay median | p90 |", "|---|---|---|---|---|---|---|---|---|"]
