@@ -120,7 +120,10 @@ def test_compiled_predict_state_equals_torch_with_episode_starts():
         es = np.array([k == 1200, False, k == 900])
         ar, sr = ref.predict(obs[k], sr, es)
         af, sf = fast.predict(obs[k], sf, es)
-        assert np.array_equal(ar, af) and np.array_equal(sr, sf), k
+        # the controller's and FDI's rows, run lengths and types exactly; the evidence
+        # statistics (sums of logits of probabilities equal within 1e-5) closely
+        assert np.array_equal(ar, af) and np.array_equal(sr[:, :-3], sf[:, :-3]), k
+        assert np.allclose(sr[:, -3:], sf[:, -3:], rtol=1e-3, atol=1e-3), k
     assert ref.diagnosis().isolated.tolist() == fast.diagnosis().isolated.tolist()
     assert (fast.diagnosis().isolated >= 0).any()
 
@@ -200,3 +203,20 @@ def test_compiled_data_loop_equals_the_observer_loop():
     assert steps_t.column("fault_active_gap").to_numpy().any() or \
         steps_t.column("fault_active_flux").to_numpy().any() or \
         steps_t.column("fault_active_current").to_numpy().any()
+
+
+def test_compiled_evidence_path_takes_the_torch_paths_decisions():
+    from dataclasses import replace
+
+    from training.fdi.inference import load_detector
+
+    b = load_detector()
+    b.rule = replace(b.rule, evidence_offset=0.0, evidence_threshold=30.0)
+    scen = ["drift-flux", "drift-current", "nominal-rough"]
+    ref = rollout_vector(ClassifierFTC(b, compiled=False), scen, [0, 1, 2])
+    fast = rollout_vector(ClassifierFTC(b), scen, [0, 1, 2])
+    for a, c in zip(ref, fast, strict=True):
+        assert np.array_equal(a.isolated, c.isolated)
+        assert np.array_equal(a.isolated_mask, c.isolated_mask)
+        assert np.array_equal(a.action, c.action)
+    assert any((c.isolated >= 0).any() for c in fast)

@@ -370,6 +370,22 @@ def test_clf_scheme_errors_are_typed(tmp_path):
         make_policy(f"clf-ftc:{tmp_path}")
 
 
+def test_clf_i_ftc_is_registered_and_flies_the_integral_design(tmp_path):
+    from baselines.integral import IntegralFTCController
+    from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
+    from training.fdi.registration import register
+
+    register()  # what the entry point calls
+    p = make_policy("clf-i-ftc")
+    assert isinstance(p.ctrl, IntegralFTCController) and p.ctrl.fdi.external_isolation
+    assert policy_label("clf-i-ftc") == "clf-i-ftc"
+    with pytest.raises(PolicyError, match="clf-i-ftc:.*not a detector folder"):
+        make_policy(f"clf-i-ftc:{tmp_path}")
+    rec = rollout_vector(p, "bias-current", [0])[0]
+    assert rec.isolated[-1] == 2 and rec.truncated and not rec.terminated
+    assert rec.t[int(np.argmax(rec.alarm))] >= 1.0
+
+
 def test_clf_ftc_diagnosis_and_signals_in_the_loop():
     from training.fdi.policy import ClassifierFTC
 

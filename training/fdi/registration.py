@@ -54,10 +54,15 @@ def _folder(name: str):
     return factory
 
 
+# one factory per name, made once: registering again is a no-op, not a clash
+_FACTORIES = {name: (_shipped(name), _folder(name)) for name in _CONTROLLER}
+
+
 def register() -> None:
     """Register ``clf-ftc``, ``clf-i-ftc`` and their ``<name>:<folder>`` schemes."""
     for name, usage in ((CLF_SCHEME, CLF_USAGE), (CLF_I_SCHEME, CLF_I_USAGE)):
-        register_policy(name, _shipped(name))
-        register_scheme(name, _folder(name),
+        shipped, folder = _FACTORIES[name]
+        register_policy(name, shipped)
+        register_scheme(name, folder,
                         label=lambda rest, name=name: f"{name}:{Path(rest).name}",
                         usage=usage)
