@@ -33,10 +33,11 @@ def test_training_fdi_lists_its_subcommands(capsys):
 
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    for name in ("generate", "train", "evaluate", "ship", "minari"):
+    names = ("generate", "train", "tune-loop", "evaluate", "ship", "minari")
+    for name in names:
         line = next(ln for ln in out.splitlines() if ln.strip().startswith(name + " "))
         assert len(line.split(None, 1)[1]) > 10  # a one-line summary
-    assert set(COMMANDS) == {"generate", "train", "evaluate", "ship", "minari"}
+    assert set(COMMANDS) == set(names)
     assert main([]) == 2 and main(["nope"]) == 2
     assert "unknown subcommand 'nope'" in capsys.readouterr().err
 

@@ -117,3 +117,16 @@ def test_training_and_selection_refuse_the_ood_split(tmp_path):
 
     with pytest.raises(HeldOutSplitError, match="ood"):
         load_arrays(tmp_path, "ood")
+
+
+def test_in_loop_rule_selection_refuses_test_and_ood():
+    from maglev_gym.scenarios import HeldOutSplitError
+    from training.fdi.loop_tune import tune_loop
+    from training.fdi.models import ModelError
+
+    with pytest.raises(HeldOutSplitError, match="ood"):
+        tune_loop("unused", split="ood")
+    with pytest.raises(ModelError, match="'val' only"):
+        tune_loop("unused", split="test")
+    with pytest.raises(ModelError, match="episodes"):
+        tune_loop("unused", episodes=0)
