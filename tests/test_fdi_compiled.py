@@ -12,7 +12,13 @@ from maglev_gym.evaluation.rollout import rollout_vector  # noqa: E402
 from maglev_gym.params import EMSParams  # noqa: E402
 from training.fdi.compiled import CompiledMLPDetector, _features  # noqa: E402
 from training.fdi.decision import DecisionRule  # noqa: E402
-from training.fdi.features import FEATURES, N_CLASSES, SENSORS, feature_matrix  # noqa: E402
+from training.fdi.features import (  # noqa: E402
+    FEATURES,
+    N_CLASSES,
+    SENSORS,
+    STEP_FEATURES,
+    feature_matrix,
+)
 from training.fdi.models import build_model  # noqa: E402
 from training.fdi.policy import ClassifierFTC  # noqa: E402
 
@@ -44,7 +50,7 @@ def test_features_equal_feature_matrix_bit_for_bit_incl_non_finite():
            "current_reading": cur, "u_prev": u}
     ref = feature_matrix(sig, p)
     kc = np.array([p.G_o, p.B_o, p.I_o, p.u_o, p.R_eff])
-    got = np.empty((n, len(FEATURES)), dtype=np.float32)
+    got = np.empty((n, len(STEP_FEATURES)), dtype=np.float32)
     for j in range(n):
         _features(rows[j], flux[j], cur[j], u[j], kc, got[j])
     assert np.array_equal(got, ref)
@@ -114,7 +120,10 @@ def test_compiled_predict_state_equals_torch_with_episode_starts():
         es = np.array([k == 1200, False, k == 900])
         ar, sr = ref.predict(obs[k], sr, es)
         af, sf = fast.predict(obs[k], sf, es)
-        assert np.array_equal(ar, af) and np.array_equal(sr, sf), k
+        # the controller's and FDI's rows, run lengths and types exactly; the evidence
+        # statistics (sums of logits of probabilities equal within 1e-5) closely
+        assert np.array_equal(ar, af) and np.array_equal(sr[:, :-3], sf[:, :-3]), k
+        assert np.allclose(sr[:, -3:], sf[:, -3:], rtol=1e-3, atol=1e-3), k
     assert ref.diagnosis().isolated.tolist() == fast.diagnosis().isolated.tolist()
     assert (fast.diagnosis().isolated >= 0).any()
 
@@ -194,3 +203,20 @@ def test_compiled_data_loop_equals_the_observer_loop():
     assert steps_t.column("fault_active_gap").to_numpy().any() or \
         steps_t.column("fault_active_flux").to_numpy().any() or \
         steps_t.column("fault_active_current").to_numpy().any()
+
+
+def test_compiled_evidence_path_takes_the_torch_paths_decisions():
+    from dataclasses import replace
+
+    from training.fdi.inference import load_detector
+
+    b = load_detector()
+    b.rule = replace(b.rule, evidence_offset=0.0, evidence_threshold=30.0)
+    scen = ["drift-flux", "drift-current", "nominal-rough"]
+    ref = rollout_vector(ClassifierFTC(b, compiled=False), scen, [0, 1, 2])
+    fast = rollout_vector(ClassifierFTC(b), scen, [0, 1, 2])
+    for a, c in zip(ref, fast, strict=True):
+        assert np.array_equal(a.isolated, c.isolated)
+        assert np.array_equal(a.isolated_mask, c.isolated_mask)
+        assert np.array_equal(a.action, c.action)
+    assert any((c.isolated >= 0).any() for c in fast)

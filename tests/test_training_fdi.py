@@ -28,7 +28,13 @@ from training.fdi.dataset import (  # noqa: E402
 )
 from training.fdi.decision import DecisionRule, isolation_trace  # noqa: E402
 from training.fdi.episodes import SPLIT_OFFSETS, DataError, EpisodeConfig, episode_spec  # noqa: E402
-from training.fdi.features import FEATURES, N_CLASSES, SENSORS  # noqa: E402
+from training.fdi.features import (  # noqa: E402
+    FEATURES,
+    N_CLASSES,
+    SENSORS,
+    STEP_FEATURES,
+    history_features,
+)
 from training.fdi.inference import (  # noqa: E402
     StreamingDetector,
     load_detector,
@@ -206,9 +212,14 @@ def test_models_are_causal_and_streaming_equals_batch(kind, hp, tmp_path):
     assert not torch.allclose(full[:, 25:], changed[:, 25:])
     norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
     save_detector(tmp_path, m, kind, hp, norm, DecisionRule(), {})
+    # the loop's detector gets the per-step features and computes the history itself
+    step = x[..., : len(STEP_FEATURES)].numpy()
+    xh = torch.from_numpy(np.stack([history_features(step[e], [0]) for e in range(2)]))
+    with torch.no_grad():
+        full = m(xh[:, idx]) if kind == "mlp" else m(xh)
     sd = StreamingDetector(load_detector(tmp_path))
     sd.reset(2)
-    stream = np.stack([sd.step(x[:, k].numpy()) for k in range(T)], axis=1)
+    stream = np.stack([sd.step(step[:, k]) for k in range(T)], axis=1)
     assert np.allclose(stream, torch.softmax(full, -1).numpy(), atol=1e-5)
 
 
@@ -244,6 +255,29 @@ def test_isolation_trace_run_length_type_and_rule_0():
     assert not iso[:, 0].any()
     with pytest.raises(ValueError, match="threshold"):
         DecisionRule(1.5, 2)
+
+
+def test_evidence_path_is_a_cusum_of_the_fault_logit():
+    T = 60
+    p = np.zeros((T, 3, N_CLASSES))
+    p[..., 0] = 0.99  # healthy: logit(0.01) = -4.6
+    p[..., 2] = 0.01
+    p[20:, 0, 0] = 0.3  # gap: p_fault 0.7 from sample 20, never above 0.9
+    p[20:, 0, 2] = 0.7
+    rule = DecisionRule(0.9, 3, 1.0, 0.5, 6.0)
+    lg = math.log(0.7 / 0.3) - 0.5  # 0.347 per sample
+    iso, ty = isolation_trace(p, rule)
+    k = int(np.argmax(iso[:, 0]))
+    assert k == 20 + math.floor(6.0 / lg)  # the first n with (n - 19) lg > 6
+    assert ty[k, 0] == 2 and not iso[:, 1:].any()
+    off = isolation_trace(p, DecisionRule(0.9, 3))[0]
+    assert not off.any()  # without the evidence path the noisy 0.7 never isolates
+    d = rule.to_dict()
+    assert DecisionRule.from_dict(d) == rule
+    assert DecisionRule().to_dict()["evidence_threshold"] is None
+    assert DecisionRule.from_dict(DecisionRule().to_dict()) == DecisionRule()
+    with pytest.raises(ValueError, match="evidence_threshold"):
+        DecisionRule(0.9, 3, 1.0, 0.0, -1.0)
 
 
 def _truth(T, onset, sensor, code=1):
@@ -341,6 +375,22 @@ def test_clf_scheme_errors_are_typed(tmp_path):
         make_policy(f"clf-ftc:{tmp_path}")
 
 
+def test_clf_i_ftc_is_registered_and_flies_the_integral_design(tmp_path):
+    from baselines.integral import IntegralFTCController
+    from maglev_gym.evaluation.registry import PolicyError, make_policy, policy_label
+    from training.fdi.registration import register
+
+    register()  # what the entry point calls
+    p = make_policy("clf-i-ftc")
+    assert isinstance(p.ctrl, IntegralFTCController) and p.ctrl.fdi.external_isolation
+    assert policy_label("clf-i-ftc") == "clf-i-ftc"
+    with pytest.raises(PolicyError, match="clf-i-ftc:.*not a detector folder"):
+        make_policy(f"clf-i-ftc:{tmp_path}")
+    rec = rollout_vector(p, "bias-current", [0])[0]
+    assert rec.isolated[-1] == 2 and rec.truncated and not rec.terminated
+    assert rec.t[int(np.argmax(rec.alarm))] >= 1.0
+
+
 def test_clf_ftc_diagnosis_and_signals_in_the_loop():
     from training.fdi.policy import ClassifierFTC
 
@@ -372,12 +422,12 @@ def test_train_from_scratch_small(tmp_path):
     # it learned: on val, the trained detector (its rule tuned there) finds and isolates
     # far more faults correctly than the same family untrained, tuned the same way
     from training.fdi.decision import tune_rule
-    from training.fdi.train import _val_episodes
+    from training.fdi.train import detector_episodes
 
     va = load_arrays(root, "val")
     norm = Normaliser.fit(load_arrays(root, "train"))
     torch.manual_seed(0)
-    _, untrained = tune_rule(_val_episodes(build_model("mlp", hidden=32), va, norm))
+    _, untrained = tune_rule(detector_episodes(build_model("mlp", hidden=32), va, norm))
 
     def right(v):
         return (v["detection_rate"] or 0.0) * (v["correct_diagnosis_rate"] or 0.0)
@@ -503,7 +553,7 @@ def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(custom
     (lambda c: c["classes"].__setitem__(3, "warp"), "fault types \\['warp'\\]"),
     (lambda c: c.pop("classes"), "names no output classes"),
     (lambda c: c["classes"].pop(), "weights do not load"),
-    (lambda c: c.__setitem__("features", c["features"][:-1]), "trained on features"),
+    (lambda c: c.__setitem__("features", c["features"][:-1]), "trained on 76 features"),
     (lambda c: c.__setitem__("sensors", ["gap", "flux"]), "trained for sensors"),
     (lambda c: c["classes"].__setitem__(0, "bias"), "must start with 'healthy'"),
 ])

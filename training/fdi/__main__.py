@@ -1,10 +1,12 @@
-"""``python -m training.fdi {generate,train,evaluate,tune-cusum,ship,minari}``: the FDI's CLI.
+"""``python -m training.fdi SUBCOMMAND``: the FDI's CLI (``--help`` lists them).
 
 * ``generate --out DIR [--train N --val N --test N --chunk-size N --seed S]
   [--backend serial|ray --address ADDR]``: the Parquet dataset
   (:mod:`training.fdi.data`), its chunks serial or on Ray;
 * ``train --data DIR --model mlp|tcn|gru --out DIR [...]``: one detector
   (:mod:`training.fdi.train`, every option there);
+* ``tune-loop --model DIR --data DIR``: the decision rule's evidence path chosen
+  by in-loop survival on the validation split (:mod:`training.fdi.loop_tune`);
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
   learned detector beside the voting FDI (:mod:`training.fdi.evaluate`);
 * ``tune-cusum --data DIR --out JSON``: ``cusum-ftc``'s CUSUM parameters, on the
@@ -85,6 +87,8 @@ COMMANDS = {
                  _generate),
     "train": ("train one detector (mlp, tcn or gru) on a dataset, its rule tuned on val",
               lazy("training.fdi.train")),
+    "tune-loop": ("choose the rule's evidence path by in-loop survival on the val split",
+                  lazy("training.fdi.loop_tune")),
     "evaluate": ("score a detector beside the voting FDI on stored test episodes",
                  lazy("training.fdi.evaluate")),
     "tune-cusum": ("tune cusum-ftc's CUSUM tests on the validation split (val only)",

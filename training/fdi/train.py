@@ -37,7 +37,7 @@ from torch.nn import functional as F
 from maglev_gym.io import atomic_path, read_json_object, write_json
 from maglev_gym.provenance import package_versions
 from training.fdi.data import PACKAGES
-from training.fdi.dataset import LagWindows, Normaliser, SequenceCrops, load_arrays
+from training.fdi.dataset import LagWindows, Normaliser, SequenceCrops, SplitArrays, load_arrays
 from training.fdi.decision import tune_rule
 from training.fdi.episodes import DataError
 from training.fdi.features import N_CLASSES, invalid_readings
@@ -45,7 +45,7 @@ from training.fdi.inference import predict_episodes, save_detector
 from training.fdi.models import MODEL_KINDS, ModelError, build_model
 from training.fields import field_docs
 
-__all__ = ["Args", "train", "main"]
+__all__ = ["Args", "train", "detector_episodes", "main"]
 
 
 @dataclass
@@ -60,6 +60,8 @@ class Args:
     """Family: ``mlp`` (lag-window MLP), ``tcn`` (causal CNN) or ``gru`` (streaming GRU)."""
     hidden: int = 128
     """Hidden width (MLP, GRU) or channels (TCN)."""
+    lags: str = "0,1,2,4,8,16,32,64,128,256"
+    """MLP: the lags [samples] of its input window, comma-separated (0 first)."""
     seed: int = 0
     """Seed of torch and numpy (one SeedSequence)."""
     epochs: int = 30
@@ -99,9 +101,21 @@ class Args:
     """Free-form notes saved in the config."""
 
 
+def _lags(a: Args) -> tuple[int, ...]:
+    try:
+        lags = tuple(int(v) for v in str(a.lags).split(","))
+    except ValueError:
+        lags = ()
+    if not lags or lags[0] != 0 or any(v < 0 or v > 4096 for v in lags) \
+            or len(set(lags)) != len(lags):
+        raise ModelError(f"lags = {a.lags!r} must be distinct comma-separated integers in "
+                         "[0, 4096], the first 0")
+    return lags
+
+
 def _hp(a: Args) -> dict[str, Any]:
     if a.model == "mlp":
-        return {"hidden": a.hidden}
+        return {"hidden": a.hidden, "lags": _lags(a)}
     if a.model == "tcn":
         return {"channels": a.hidden}
     return {"hidden": a.hidden}
@@ -117,6 +131,7 @@ def _check(a: Args) -> None:
             raise ModelError(f"{name} = {v!r} must be an integer >= {lo}")
     if not (a.lr > 0 and math.isfinite(a.lr)):
         raise ModelError(f"lr = {a.lr!r} must be a finite number > 0")
+    _lags(a)
     if not 0 <= a.burn_in < a.crop:
         raise ModelError(f"burn_in = {a.burn_in!r} must be in [0, crop = {a.crop})")
 
@@ -156,7 +171,10 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
         tmp.write_bytes(buf.getvalue())
 
 
-def _val_episodes(model, arrays, norm) -> list[dict[str, Any]]:
+def detector_episodes(model: Any, arrays: SplitArrays, norm: Normaliser | None = None
+                      ) -> list[dict[str, Any]]:
+    """The detector's per-episode probabilities on ``arrays``, with the labels and
+    invalid readings :func:`~training.fdi.decision.tune_rule` scores them by."""
     probs = predict_episodes(model, arrays, norm)
     out = []
     from maglev_gym.sensors import SensorSpec
@@ -302,7 +320,7 @@ def train(a: Args) -> dict[str, Any]:
     train_s = time.perf_counter() - t0
     model.load_state_dict(best_state)
     t_tune = time.perf_counter()
-    rule, tune_report = tune_rule(_val_episodes(model, va, norm))
+    rule, tune_report = tune_rule(detector_episodes(model, va, norm))
     tune_s = time.perf_counter() - t_tune
     extra = {"args": saved, "versions": package_versions(PACKAGES), "best_val_loss": best,
              "epochs_run": epoch + 1, "train_wall_s": train_s, "load_wall_s": load_s,
