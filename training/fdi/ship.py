@@ -86,8 +86,9 @@ def ship(model: str | Path, eval_json: str | Path, out: str | Path = SHIPPED,
             "reproduce": reproduce(out)}
     lt = cfg.get("loop_tuning")
     if lt:
+        data = f"--data {lt['data']} " if lt.get("data") else ""
         card["loop_tuning"] = {"command": f"python -m training.fdi tune-loop --model <model> "
-                                          f"--episodes {lt['episodes']}",
+                                          f"{data}--episodes {lt['episodes']}",
                                "chosen": lt["chosen"]}
     if loop_json is not None:
         card["loop"] = read_json_object(loop_json, "loop figures", ModelError)
