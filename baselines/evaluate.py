@@ -1,4 +1,4 @@
-"""``python -m baselines.evaluate``: the benchmark's scoring CLI, kept under its old name.
+"""``python -m baselines.evaluate``: an alias of the benchmark's scoring CLI.
 
 The same CLI as ``python -m maglev_gym.evaluate`` (:mod:`maglev_gym.evaluation.evaluate`);
 ``--controller`` is accepted as an alias of ``--policy``.

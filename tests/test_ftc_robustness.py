@@ -58,8 +58,8 @@ def test_invalid_reading_isolated_at_once_and_survived(name):
 
 
 def test_nan_current_feeds_the_measured_gap():
-    """The issue's case: NaN current no longer drives the calculated gap to its clip,
-    isolates the gap sensor and feeds the loop ~57 mm; the voted gap follows the true one."""
+    """A NaN current does not drive the calculated gap to its clip, isolate the gap sensor
+    and feed the loop ~57 mm: the voted gap follows the true one."""
     sc = scenario("nan-current", [INVALID["nan-current"][1]])
     rec = rollout_vector(paper_ftc(), sc, [0])[0]
     k = int(1.0 / 1e-3) + 5

@@ -387,15 +387,19 @@ def test_train_from_scratch_small(tmp_path):
 
 
 def test_robustness_table_for_any_policies():
-    from baselines.fdi.robustness import CASES, table_policies
+    from baselines.fdi.robustness import CASES, results, table_policies
 
     name = next(n for n in CASES if "nan" in n.lower() or "dropout" in n.lower())
-    text = table_policies(["paper", "paper-ftc"], seeds=2, select=name)
-    lines = text.splitlines()
-    assert lines[0].startswith("| case | paper: survived | paper: false-alarm episodes")
-    assert len(lines) == 3 and f"`{name}`" in lines[2]
-    cells = [c.strip() for c in lines[2].strip("|").split("|")]
-    assert cells[2] == "-" and cells[5] in {"0", "1", "2"}  # paper has no detector
+    res = results(["paper", "paper-ftc"], seeds=2, select=name)
+    assert [c["case"] for c in res["cases"]] == [name] and res["policies"] == ["paper",
+                                                                                 "paper-ftc"]
+    assert "false_alarm_episodes" not in res["cases"][0]["results"]["paper"]  # no detector
+    lines = table_policies(["paper", "paper-ftc"], seeds=2, select=name).splitlines()
+    head = next(i for i, r in enumerate(lines) if r.startswith("| case |"))
+    assert lines[head].startswith("| case | paper: survived | paper: false-alarm episodes")
+    assert f"`{name}`" in lines[head + 2] and len(lines) == head + 3
+    cells = [c.strip() for c in lines[head + 2].strip("|").split("|")]
+    assert cells[2] == "-" and cells[6] in {"0", "1", "2"}  # paper has no detector
 
 
 def test_training_never_reads_the_test_split(tiny_data, tmp_path, monkeypatch):

@@ -18,7 +18,7 @@ from baselines.tuning.controller_problem import (
 )
 from baselines.tuning.deploy import CHECK_SCENARIOS, deployable_selection, nonlinear_check
 
-# the design the tuner selected before the noise bound (README, 2026-12-15): 160 V rms of
+# the design the tuner selects without the noise bound (docs/baseline.md): 160 V rms of
 # noise-driven voltage, feasible on every linear bound, saturating on the env with noise
 UNDEPLOYABLE = ClassicalGains(G_i=12259.0, t_i=0.00481, G_p=3.70, k=4.11, tau=0.0306)
 

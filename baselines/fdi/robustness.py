@@ -22,6 +22,7 @@ The cases (:data:`CASES`, plain :class:`~maglev_gym.scenarios.Scenario` objects,
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,7 +32,7 @@ from maglev_gym.evaluation import Policy
 from maglev_gym.scenarios import Scenario
 
 __all__ = ["GAP_FAILURE", "CASES", "R_RANGE", "PAYLOAD_RANGE", "fault", "case", "score",
-           "table", "main"]
+           "table", "results", "render", "table_policies", "main"]
 
 GAP_FAILURE: dict[str, Any] = {"type": "coloured_zero", "sensor": "gap", "onset": 1.0,
                                "duration": None, "magnitude": 1e-3, "level": 0.0,
@@ -151,27 +152,62 @@ def table(seeds: int = 10, select: str = "") -> str:
     return "\n".join(lines)
 
 
-def table_policies(policies: Sequence[str], seeds: int = 10, select: str = "") -> str:
-    """The robustness table for any registered policies, one column group each
-    (survived; for a diagnoser, false-alarm episodes, isolated at the end, fail-safe)."""
+def results(policies: Sequence[str], seeds: int = 10, select: str = "") -> dict[str, Any]:
+    """:func:`score` of every registered policy in ``policies`` on every case (or those
+    whose name contains ``select``), seeds ``0 .. seeds-1``: the ``--json`` document
+    ``{"seeds", "policies": [label, ...], "cases": [{"case", "results": {label: score}}]}``."""
     from maglev_gym.evaluation.registry import make_policy, policy_label
 
     pols = [(policy_label(p), make_policy(p)) for p in policies]
+    cases = [{"case": name, "results": {lab: score(pol, sc, range(seeds)) for lab, pol in pols}}
+             for name, sc in CASES.items() if not select or select in name]
+    return {"seeds": seeds, "policies": [lab for lab, _ in pols], "cases": cases}
+
+
+def _cells(f: dict[str, Any]) -> list[str]:
+    iso = ", ".join(f"{k}: {v}" for k, v in sorted(f.get("isolated", {}).items()))
+    return [f"{f['survived']} / {f['n']}", str(f.get("false_alarm_episodes", "-")), iso or "-",
+            str(f.get("failsafe_episodes", "-"))]
+
+
+def render(data: dict[str, Any]) -> str:
+    """The Markdown of a :func:`results` document (or a record of one): one column group
+    per policy (survived; for a diagnoser, episodes with a false alarm, the sensors isolated
+    at the end and the episodes ending in the fail-safe mode) for the cases where the
+    policies differ, then the cases where every policy gives the same figures, once."""
+    res = data.get("result", data)
+    labs = res["policies"]
+    differ = [c for c in res["cases"] if len({json.dumps(c["results"][lab], sort_keys=True)
+                                              for lab in labs}) > 1]
+    same = [c for c in res["cases"] if c not in differ]
     head = ["case"]
-    for lab, _ in pols:
-        head += [f"{lab}: survived", f"{lab}: false-alarm episodes", f"{lab}: isolated at the end"]
-    lines = ["| " + " | ".join(head) + " |", "| --- " + "| ---: | ---: | --- " * len(pols) + "|"]
-    for name, sc in CASES.items():
-        if select and select not in name:
-            continue
-        row = [f"`{name}`"]
-        for _, pol in pols:
-            f = score(pol, sc, range(seeds))
-            iso = ", ".join(f"{k}: {v}" for k, v in sorted(f.get("isolated", {}).items()))
-            row += [f"{f['survived']} / {f['n']}", str(f.get("false_alarm_episodes", "-")),
-                    iso or "-"]
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines)
+    for lab in labs:
+        head += [f"{lab}: survived", f"{lab}: false-alarm episodes", f"{lab}: isolated at the end",
+                 f"{lab}: fail-safe episodes"]
+    lines = [f"Seeds 0..{res['seeds'] - 1} per case.", ""]
+    if differ:
+        lines += [f"Cases where the policies differ ({len(differ)}):", "",
+                  "| " + " | ".join(head) + " |",
+                  "| --- " + "| ---: | ---: | --- | ---: " * len(labs) + "|"]
+        for c in differ:
+            row = [f"`{c['case']}`"]
+            for lab in labs:
+                row += _cells(c["results"][lab])
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+    if same:
+        who = "both policies" if len(labs) == 2 else "every policy"
+        lines += [f"Cases where {who} give the same figures ({len(same)}):", "",
+                  "| case | survived | false-alarm episodes | isolated at the end | fail-safe "
+                  "episodes |", "| --- | ---: | ---: | --- | ---: |"]
+        lines += [f"| `{c['case']}` | " + " | ".join(_cells(c["results"][labs[0]])) + " |"
+                  for c in same]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def table_policies(policies: Sequence[str], seeds: int = 10, select: str = "") -> str:
+    """:func:`render` of :func:`results` for any registered policies."""
+    return render(results(policies, seeds, select))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -184,9 +220,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--policy", action="append", default=None,
                     help="registered policies to compare (repeat; default: the paper/paper-ftc "
                          "table)")
+    ap.add_argument("--json", default=None, metavar="PATH",
+                    help="also write the figures of --policy as JSON (atomic)")
     args = ap.parse_args(argv)
+    if args.json and not args.policy:
+        ap.error("--json needs --policy")
     if args.policy:
-        print(table_policies(args.policy, args.seeds, args.case))
+        res = results(args.policy, args.seeds, args.case)
+        print(render(res))
+        if args.json:
+            from maglev_gym.io import write_json
+
+            write_json(res, args.json)
     else:
         print(table(args.seeds, args.case))
     return 0

@@ -3,7 +3,7 @@
 :class:`ClassifierFTC` is the cascade of ``paper-ftc`` (the same Kalman
 estimate, calculated gap, vote and reconfiguration,
 :class:`baselines.fdi.FTCController`), its FDI run with
-``external_isolation=True``: the residual tests no longer isolate; at every
+``external_isolation=True``: the residual tests do not isolate; at every
 sample the learned detector (:class:`~training.fdi.inference.StreamingDetector`)
 reads the FDI's signals (:func:`training.fdi.features.feature_matrix`), its
 decision rule (:class:`~training.fdi.decision.DecisionRule`, tuned on val)
