@@ -1,7 +1,7 @@
 """Robustness cases of the fault-tolerant controller.
 
 ``python -m baselines.fdi.robustness [--seeds N] [--case SUBSTRING] [--policy P ...]``
-prints the README's robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
+prints the robustness table: for each case, seeds ``0 .. N-1`` (default 10) of
 ``paper`` and ``paper-ftc`` on the benchmark's loop
 (:func:`maglev_gym.evaluation.rollout_vector`), survived episodes, and
 for ``paper-ftc`` the episodes with a false alarm (an alarm before the first
