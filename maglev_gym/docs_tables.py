@@ -57,8 +57,9 @@ PAGES = ("docs/*.md",)
 RECORD_PACKAGES = ("maglev-gym", "numpy", "scipy", "numba", "gymnasium", "torch",
                    "stable-baselines3", "pyarrow", "ray")
 
-_OPEN = re.compile(r"<!-- generated: (?P<name>[\w.-]+) \(from (?P<src>\S+) by "
-                   r"(?P<fn>[\w.]+:\w+)\) -->\n")
+_OPEN = re.compile(r"^<!-- generated: (?P<name>[\w.-]+) \(from (?P<src>\S+) by "
+                   r"(?P<fn>[\w.]+:\w+)\) -->\n", re.M)
+_ANY_OPEN = re.compile(r"^<!-- generated:", re.M)
 _END = "<!-- end generated: {name} -->"
 
 
@@ -78,7 +79,7 @@ class Block:
 
 
 def blocks(text: str, where: str = "page") -> list[Block]:
-    """The generated blocks of ``text``.
+    """The generated blocks of ``text`` (markers at the start of a line).
 
     Raises:
         DocsTablesError: a block without its end marker, or a name used twice.
@@ -94,7 +95,7 @@ def blocks(text: str, where: str = "page") -> list[Block]:
             raise DocsTablesError(f"{where}: block name {m['name']!r} used twice")
         out.append(Block(m["name"], m["src"], m["fn"], m.end(), end))
         pos = end
-    stray = text.count("<!-- generated:") - len(out)
+    stray = len(_ANY_OPEN.findall(text)) - len(out)
     if stray:
         raise DocsTablesError(f"{where}: {stray} malformed '<!-- generated:' marker(s); the "
                               "form is '<!-- generated: NAME (from SOURCE by MODULE:FUNCTION) "

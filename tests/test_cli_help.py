@@ -22,7 +22,9 @@ def _help(capsys, main, argv=("--help",)):
                                     "maglev_gym.evaluation.leaderboard",
                                     "maglev_gym.evaluation.results",
                                     "training.fdi.minari_export",
-                                    "baselines.calibrate_fdi"])
+                                    "baselines.calibrate_fdi",
+                                    "maglev_gym.docs_tables",
+                                    "baselines.analysis.designs"])
 def test_help_exits_0_and_shows_defaults(module, capsys):
     out = _help(capsys, importlib.import_module(module).main)
     assert out.startswith("usage: python -m ") and "default" in out
