@@ -139,7 +139,7 @@ def _drift_batch(faults, seeds=range(20)):
 
 def test_no_false_alarm_over_the_stated_drift_range():
     """R_factor 0.9-1.4 and payload -50..+50 kg, rough and gradient tracks, 20 seeds:
-    no alarm at all on fault-free runs (the issue: 10/10 episodes alarmed at 1.08)."""
+    no alarm at all on fault-free runs."""
     scs, sds = _drift_batch([])
     sums, _ = rollout_stream(paper_ftc(), scs, sds)
     assert all(e.metrics["survived"] for e in sums)

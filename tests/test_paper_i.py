@@ -98,8 +98,8 @@ def test_ftc_variant_diagnoses_gap_failure():
 
 @pytest.mark.parametrize("r_factor", [0.9, 1.4])
 def test_ftc_variant_no_false_alarm_at_plus_20_percent_payload(r_factor):
-    """The issue's case: +200 kg on nominal-gradient, R_factor 0.9 / 1.4, 20 seeds: no
-    alarm (1 of 20 alarmed while the FDI's Kalman filter was linearised at (I_o, B_o))."""
+    """+200 kg on nominal-gradient, R_factor 0.9 / 1.4, 20 seeds: no alarm (the FDI's
+    Kalman filter is linearised at the operating point it learns, not at (I_o, B_o))."""
     base = get_scenario("nominal-gradient")
     sc = Scenario(base.name, base.version, base.description, dict(base.track), (),
                   params={"payload": 200.0, "R_factor": r_factor}, duration=base.duration)

@@ -27,7 +27,7 @@ def test_shipped_models_are_registered():
 @pytest.mark.parametrize("name", MODELS)
 def test_shipped_model_reproduces_its_card(name):
     card = json.loads((MODELS_DIR / name / "card.json").read_text())
-    assert card["name"] == name and card["train_wall_s"] <= 20 * 60  # the budget
+    assert card["name"] == name and card["train_wall_s"] <= 20 * 60  # the training budget
     for key in ("command", "seed", "versions", "val", "test"):
         assert card[key] not in (None, "", {})
     got = reference_figures(make_policy(name))
