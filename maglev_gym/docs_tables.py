@@ -263,11 +263,14 @@ def _join(cmd: Sequence[str]) -> str:
 def records(recs: dict[str, dict[str, Any]]) -> str:
     """A renderer: every record of a glob, with the command that refreshes it and the wall
     time its commands took when it was written."""
-    lines = ["| result file | refresh with | wall time [s] |", "| --- | --- | ---: |"]
+    lines = ["| result file | refresh with | wall time [s] | load average before / after |",
+             "| --- | --- | ---: | ---: |"]
     for path, r in recs.items():
         wall = r.get("wall_s") or {}
         total = sum(wall.get("setup") or ()) + (wall.get("command") or 0.0)
-        lines.append(f"| `{path}` | `{r.get('refresh', '-')}` | {total:.0f} |")
+        prov = r.get("provenance") or {}
+        lines.append(f"| `{path}` | `{r.get('refresh', '-')}` | {total:.0f} | "
+                     f"{prov.get('load_before', '-')} / {prov.get('load_after', '-')} |")
     return "\n".join(lines)
 
 
