@@ -1,4 +1,4 @@
-"""Tests of the README table generator (:mod:`baselines.report`) on a tiny budget."""
+"""Tests of the baseline report generator (:mod:`baselines.report`) on a tiny budget."""
 
 from __future__ import annotations
 

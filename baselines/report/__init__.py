@@ -1,4 +1,4 @@
-"""The README's result tables for the published baseline: ``python -m baselines.report``.
+"""The published baseline's report tables: ``python -m baselines.report``.
 
 Usage::
 

@@ -27,7 +27,7 @@ __all__ = ["main"]
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m baselines.report",
-        description="Generate the README's result tables for the published baseline.")
+        description="Generate the published baseline's report tables.")
     p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="N",
                    help=f"seeds 0..N-1 per scenario and controller (default {DEFAULT_SEEDS})")
     p.add_argument("--fa-seeds", type=int, default=DEFAULT_FA_SEEDS, metavar="M",

@@ -164,7 +164,7 @@ def write_outputs(problem: Any, result: RunResult, out_dir: str | Path,
             "controller_gains": problem.gains.to_dict(),
             "selection": ("least max(det_iae, sto_iae) among feasible Pareto designs"
                           if sel["feasible"] else "NO FEASIBLE DESIGN: least constraint "
-                          "violation (see README / summary)"),
+                          "violation (see summary.json)"),
             "default_W": {**ref_row},
         }
     write_json(selected, out / "selected.json")

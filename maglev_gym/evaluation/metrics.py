@@ -2,7 +2,7 @@
 
 Pure functions over the arrays of one recorded episode (numpy, SI units). Every
 evaluation in the project (``python -m maglev_gym.evaluate``, the leaderboard,
-training callbacks, the README tables) computes its figures here, through
+training callbacks, the docs tables) computes its figures here, through
 :func:`episode_metrics` on an :class:`~maglev_gym.evaluation.rollout.EpisodeRecord`
 (or, step by step without keeping traces, :class:`StreamingMetrics`) and
 :func:`aggregate` / :func:`confidence_intervals` over episodes.
@@ -15,7 +15,7 @@ held over the period that ends at ``t_k`` (at ``k = 0`` the steady voltage of
 the initial state). ``alarm[k]`` and ``isolated[k]`` are the policy's
 diagnosis after it has seen the observation at ``t_k``.
 
-**Definitions** (quoted by the README):
+**Definitions** (quoted in docs/baseline.md):
 
 * ``zddot_rms`` [m/s^2]: root mean square of the true carriage acceleration
   ``zddot`` over the samples with ``t >= transient`` (the start-up transient,
