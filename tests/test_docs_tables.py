@@ -259,3 +259,30 @@ def test_cli_check_exit_codes(tmp_path, monkeypatch, capsys):
     assert dt.main(["--check", str(page)]) == 2
     assert "nothing.json" in capsys.readouterr().err
 
+
+
+def test_rl_goals_table_reads_met_and_missed_from_the_figures():
+    from training.rl.tables import goals
+
+    def g(policy, z, worse):
+        cat = [{"scenario": "nominal-rough", "policy": 1.0, "baseline": 1.0},
+               {"scenario": "noise-flux", "policy": 0.9 if worse else 1.0, "baseline": 0.95}]
+        return {"result": {
+            "policy": policy, "baseline": "paper-ftc", "seeds": 20,
+            "ride": {"zddot_rms": z, "baseline_zddot_rms": 0.372, "goal_le_0.30": z <= 0.3,
+                     "seeds_lower_than_baseline": 20},
+            "table1": {"gradient_gap_rms_max": 3.5e-3, "gradient_gap_peak_max": 7.05e-3,
+                       "gradient_gap_peak_mean": 6.7e-3, "u_peak_max": 178.0},
+            "catalogue": cat,
+            "robustness": [{"scenario": f"s{i}", "policy": p, "baseline": 0.0}
+                           for i, p in enumerate((1.0, 1.0, 0.95))]}}
+
+    text = goals({"a.json": g("a", 0.311, False), "b.json": g("b", 0.234, True)})
+    rows = {r.split(" | ")[0].lstrip("| "): r for r in text.splitlines() if r.startswith("| ")}
+    ride = next(v for k, v in rows.items() if k.startswith("`nominal-rough` zddot_rms"))
+    assert "**missed**: 0.311 (baseline 0.372, -16 %)" in ride and "met: 0.234" in ride
+    cat = next(v for k, v in rows.items() if k.startswith("catalogue survival"))
+    assert "met: equal or higher on all 2" in cat
+    assert "**missed**: `noise-flux` 0.90 against 0.95" in cat
+    rob = next(v for k, v in rows.items() if k.startswith("+10 % payload"))
+    assert rob.count("met: 100 % / 100 % / 95 %") == 2
