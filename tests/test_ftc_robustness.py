@@ -58,8 +58,8 @@ def test_invalid_reading_isolated_at_once_and_survived(name):
 
 
 def test_nan_current_feeds_the_measured_gap():
-    """The issue's case: NaN current no longer drives the calculated gap to its clip,
-    isolates the gap sensor and feeds the loop ~57 mm; the voted gap follows the true one."""
+    """A NaN current does not drive the calculated gap to its clip, isolate the gap sensor
+    and feed the loop ~57 mm: the voted gap follows the true one."""
     sc = scenario("nan-current", [INVALID["nan-current"][1]])
     rec = rollout_vector(paper_ftc(), sc, [0])[0]
     k = int(1.0 / 1e-3) + 5
@@ -139,7 +139,7 @@ def _drift_batch(faults, seeds=range(20)):
 
 def test_no_false_alarm_over_the_stated_drift_range():
     """R_factor 0.9-1.4 and payload -50..+50 kg, rough and gradient tracks, 20 seeds:
-    no alarm at all on fault-free runs (the issue: 10/10 episodes alarmed at 1.08)."""
+    no alarm at all on fault-free runs."""
     scs, sds = _drift_batch([])
     sums, _ = rollout_stream(paper_ftc(), scs, sds)
     assert all(e.metrics["survived"] for e in sums)
