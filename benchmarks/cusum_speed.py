@@ -14,25 +14,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
-import numpy as np
 import speed_results as sr
-
-
-def _predict_s(policy, n: int, reps: int):
-    obs = np.tile([0.015, 1.0, 10.0], (n, 1))
-    policy.reset()
-    _, s0 = policy.predict(obs)
-
-    def run() -> float:
-        s = s0
-        t = time.process_time()
-        for _ in range(reps):
-            _, s = policy.predict(obs, s)
-        return (time.process_time() - t) / reps / n
-
-    return run
 
 
 def main() -> None:
@@ -46,8 +29,8 @@ def main() -> None:
 
     figs = []
     for n, reps in ((1, 2000), (1024, 20)):
-        t = sr.best_of({"cusum": _predict_s(CusumFTC(), n, reps),
-                        "ftc": _predict_s(paper_ftc(), n, reps)}, a.rounds)
+        t = sr.best_of({"cusum": sr.predict_timer(CusumFTC(), n, reps),
+                        "ftc": sr.predict_timer(paper_ftc(), n, reps)}, a.rounds)
         c, f = t["cusum"] * 1e6, t["ftc"] * 1e6
         unit = "us per call" if n == 1 else "us per env-step"
         print(f"predict() at {n} env(s): cusum-ftc {c:.2f} {unit}, paper-ftc {f:.2f}; "

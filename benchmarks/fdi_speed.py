@@ -31,7 +31,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import speed_results as sr
 
 
@@ -66,21 +65,6 @@ def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
     return gen, anchor, one
 
 
-def _predict_s(policy, n: int, reps: int):
-    obs = np.tile([0.015, 1.0, 10.0], (n, 1))
-    policy.reset()
-    _, s0 = policy.predict(obs)
-
-    def run() -> float:  # CPU time of this process: what a call costs, not what others took
-        s = s0
-        t = time.process_time()
-        for _ in range(reps):
-            _, s = policy.predict(obs, s)
-        return (time.process_time() - t) / reps / n
-
-    return run
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="shipped")
@@ -104,10 +88,10 @@ def main() -> None:
     model = SHIPPED if a.model == "shipped" else Path(a.model)
     figs = []
     for n, reps, goal in ((1, 2000, "<= 3x paper-ftc"), (1024, 20, "<= 1 us per env-step")):
-        t = sr.best_of({"clf": _predict_s(ClassifierFTC(model), n, reps),
-                        "ftc": _predict_s(paper_ftc(), n, reps)}, a.rounds)
+        t = sr.best_of({"clf": sr.predict_timer(ClassifierFTC(model), n, reps),
+                        "ftc": sr.predict_timer(paper_ftc(), n, reps)}, a.rounds)
         # the torch path apart (its big calls between the others' disturb their caches)
-        t |= sr.best_of({"torch": _predict_s(ClassifierFTC(model, compiled=False), n,
+        t |= sr.best_of({"torch": sr.predict_timer(ClassifierFTC(model, compiled=False), n,
                                              max(reps // 4, 5))}, a.rounds)
         clf, ftc, tor = t["clf"] * 1e6, t["ftc"] * 1e6, t["torch"] * 1e6
         met = clf <= 3 * ftc if n == 1 else clf <= 1.0

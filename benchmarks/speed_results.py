@@ -21,6 +21,7 @@ import argparse
 import os
 import platform
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +76,26 @@ def write(benchmark: str, figures: list[dict[str, Any]], path: str | Path | None
            "figures": figures, **(extra or {})}
     write_json(doc, path)
     return Path(path)
+
+
+def predict_timer(policy: Any, n: int, reps: int) -> Any:
+    """A function timing ``reps`` calls of ``policy.predict`` on ``n`` envs (state carried
+    from call to call, after one call from reset), returning CPU seconds of this process
+    per env-step: what a call costs, not what other processes took."""
+    import numpy as np
+
+    obs = np.tile([0.015, 1.0, 10.0], (n, 1))
+    policy.reset()
+    _, s0 = policy.predict(obs)
+
+    def run() -> float:
+        s = s0
+        t = time.process_time()
+        for _ in range(reps):
+            _, s = policy.predict(obs, s)
+        return (time.process_time() - t) / reps / n
+
+    return run
 
 
 def best_of(fns: dict[str, Any], rounds: int) -> dict[str, float]:

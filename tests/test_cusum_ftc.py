@@ -306,14 +306,14 @@ def tiny_val(tmp_path_factory):
 
 
 def test_tuned_parameters_have_no_false_alarm_on_their_val_fault_free_time(tiny_val):
-    from training.fdi.cusum_tune import padded, tune_cusum
+    from training.fdi.cusum_tune import tune_cusum
     from training.fdi.dataset import load_arrays
     from training.fdi.evaluate import score
 
     p, rep = tune_cusum(tiny_val, "val", progress=False)
     assert rep["val"]["false_alarm_events"] == 0 and rep["val"]["fault_free_hours"] > 0
     arrays = load_arrays(tiny_val, "val")
-    obs, u, lens = padded(arrays)
+    obs, u, lens = arrays.padded()
     full = replay(obs, u, p)
     traces = [{"isolated": full["isolated"][: lens[e], e], "score": full["score"][: lens[e], e]}
               for e in range(arrays.n_episodes)]

@@ -56,7 +56,7 @@ from training.fdi.dataset import SplitArrays, load_arrays
 from training.fdi.episodes import DataError
 from training.fdi.features import SENSORS
 
-__all__ = ["TUNING_SPLIT", "check_tuning_split", "padded", "tune_cusum", "main"]
+__all__ = ["TUNING_SPLIT", "check_tuning_split", "tune_cusum", "main"]
 
 TUNING_SPLIT = "val"
 """The only split the CUSUM's tuning reads."""
@@ -79,24 +79,6 @@ def check_tuning_split(split: Any) -> str:
                                 f"only {TUNING_SPLIT!r} (test and ood are held out for the "
                                 "figures: python -m training.fdi evaluate --split test)")
     return split
-
-
-def padded(arrays: SplitArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(obs (T, E, 3), u (T, E), lengths (E,))``: the episodes side by side, each padded
-    with its last sample."""
-    E = arrays.n_episodes
-    lens = np.diff(arrays.starts)
-    T = int(lens.max()) if E else 0
-    obs = np.zeros((T, E, 3))
-    u = np.zeros((T, E))
-    for e in range(E):
-        sl = arrays.episode(e)
-        n = sl.stop - sl.start
-        obs[:n, e] = arrays.readings[sl]
-        obs[n:, e] = arrays.readings[sl.stop - 1]
-        u[:n, e] = arrays.u_prev[sl]
-        u[n:, e] = arrays.u_prev[sl.stop - 1]
-    return obs, u, lens
 
 
 def _truth(arrays: SplitArrays, e: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +136,7 @@ def tune_cusum(data: str | Path, split: str = TUNING_SPLIT, episodes: int | None
     from baselines.fdi import FaultTolerantGap
 
     arrays = load_arrays(data, split, episodes)
-    obs, u, lens = padded(arrays)
+    obs, u, lens = arrays.padded()
     t0 = time.perf_counter()
     base = replay(obs, u, None, dt, residuals=True)
     res = base["residuals"]

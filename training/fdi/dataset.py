@@ -76,6 +76,23 @@ class SplitArrays:
         """Rows of episode ``e``."""
         return slice(int(self.starts[e]), int(self.starts[e + 1]))
 
+    def padded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(readings (T, E, 3), u_prev (T, E), lengths (E,))``: the episodes side by side
+        (for a detector run batched over episodes), each padded with its last sample."""
+        E = self.n_episodes
+        lens = np.diff(self.starts)
+        T = int(lens.max()) if E else 0
+        obs = np.zeros((T, E, 3))
+        u = np.zeros((T, E))
+        for e in range(E):
+            sl = self.episode(e)
+            n = sl.stop - sl.start
+            obs[:n, e] = self.readings[sl]
+            obs[n:, e] = self.readings[sl.stop - 1]
+            u[:n, e] = self.u_prev[sl]
+            u[n:, e] = self.u_prev[sl.stop - 1]
+        return obs, u, lens
+
 
 def load_arrays(root: str | Path, split: str, max_episodes: int | None = None) -> SplitArrays:
     """One split of the dataset under ``root`` (module docstring); ``root`` may list

@@ -76,17 +76,8 @@ def voting_traces(arrays: SplitArrays, dt: float = 1e-3) -> list[dict[str, np.nd
     fdi = FaultTolerantGap(dt=dt)
     th = fdi.thresholds
     E = arrays.n_episodes
-    lens = np.diff(arrays.starts)
-    T = int(lens.max())
-    obs = np.zeros((T, E, 3))
-    u = np.zeros((T, E))
-    for e in range(E):
-        sl = arrays.episode(e)
-        n = sl.stop - sl.start
-        obs[:n, e] = arrays.readings[sl]
-        obs[n:, e] = arrays.readings[sl.stop - 1]
-        u[:n, e] = arrays.u_prev[sl]
-        u[n:, e] = arrays.u_prev[sl.stop - 1]
+    obs, u, lens = arrays.padded()
+    T = obs.shape[0]
     st = fdi.initial_state(E)
     out = np.empty((E, 2))
     mask = np.zeros((T, E, len(SENSORS)), dtype=bool)
@@ -109,10 +100,9 @@ def cusum_traces(arrays: SplitArrays, params: Any = None, dt: float = 1e-3
     ``{"isolated" (T, S) bool, "score" (T,)}`` (score: the largest alarm-test statistic
     over its threshold)."""
     from baselines.fdi.cusum import CusumParams, load_cusum_params, replay
-    from training.fdi.cusum_tune import padded
 
     p = params if isinstance(params, CusumParams) else load_cusum_params(params)
-    obs, u, lens = padded(arrays)
+    obs, u, lens = arrays.padded()
     r = replay(obs, u, p, dt)
     return [{"isolated": r["isolated"][: lens[e], e], "score": r["score"][: lens[e], e]}
             for e in range(arrays.n_episodes)]
