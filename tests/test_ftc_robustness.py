@@ -124,12 +124,13 @@ PAYLOAD_GUARANTEED = (-50.0, 0.0, 50.0)
 TRACKS = {"rough": {"mode": "stochastic"}, "gradient": {"mode": "deterministic"}}
 
 
-def _drift_batch(faults, seeds=range(20)):
+def _plant_batch(faults, r_factors=R_GUARANTEED, payloads=PAYLOAD_GUARANTEED,
+                 seeds=range(20)):
     """One env per (track, R_factor, payload, seed), as per-env scenarios."""
     scs, sds = [], []
     for tn, tr in TRACKS.items():
-        for rf in R_GUARANTEED:
-            for pl in PAYLOAD_GUARANTEED:
+        for rf in r_factors:
+            for pl in payloads:
                 sc = case(f"{tn}-R{rf}-pl{pl}", faults, tr, {"R_factor": rf, "payload": pl})
                 for s in seeds:
                     scs.append(sc)
@@ -140,7 +141,7 @@ def _drift_batch(faults, seeds=range(20)):
 def test_no_false_alarm_over_the_stated_drift_range():
     """R_factor 0.9-1.4 and payload -50..+50 kg, rough and gradient tracks, 20 seeds:
     no alarm at all on fault-free runs."""
-    scs, sds = _drift_batch([])
+    scs, sds = _plant_batch([])
     sums, _ = rollout_stream(paper_ftc(), scs, sds)
     assert all(e.metrics["survived"] for e in sums)
     alarmed = [(e.scenario, e.seed) for e in sums if e.metrics["false_alarms"]]
@@ -148,7 +149,7 @@ def test_no_false_alarm_over_the_stated_drift_range():
 
 
 def test_gap_failure_survived_over_the_stated_drift_range():
-    scs, sds = _drift_batch([CASES["R1.4-gap-failure-rough"].faults[0]])
+    scs, sds = _plant_batch([CASES["R1.4-gap-failure-rough"].faults[0]])
     sums, _ = rollout_stream(paper_ftc(), scs, sds)
     lost = [(e.scenario, e.seed) for e in sums if not e.metrics["survived"]]
     assert not lost
@@ -199,28 +200,16 @@ PAYLOADS_I = (-100.0, 100.0, 200.0)  # -10 %, +10 %, +20 % of the 1000 kg carria
 R_EXTREMES = (0.9, 1.4)
 
 
-def _payload_batch(faults, seeds=range(20)):
-    scs, sds = [], []
-    for tn, tr in TRACKS.items():
-        for rf in R_EXTREMES:
-            for pl in PAYLOADS_I:
-                sc = case(f"{tn}-R{rf}-pl{pl}", faults, tr, {"R_factor": rf, "payload": pl})
-                for s in seeds:
-                    scs.append(sc)
-                    sds.append(s)
-    return scs, sds
-
-
 def test_payload_variant_no_false_alarm_and_gap_failure_survived():
     """paper-i-ftc, R_factor 0.9 / 1.4 x payload -10 / +10 / +20 %, rough and gradient,
-    20 seeds: no alarm fault-free (before: one at +20 % on the gradient, the Kalman
-    filter linearised at the nominal (I_o, B_o)), the gap failure survived and isolated."""
+    20 seeds: no alarm fault-free (the Kalman filter is linearised at the operating point the
+    FDI learns at start-up, which a payload moves), the gap failure survived and isolated."""
     pol = make_policy("paper-i-ftc")
-    scs, sds = _payload_batch([])
+    scs, sds = _plant_batch([], R_EXTREMES, PAYLOADS_I)
     sums, _ = rollout_stream(pol, scs, sds)
     assert all(e.metrics["survived"] for e in sums)
     assert not [(e.scenario, e.seed) for e in sums if e.metrics["false_alarms"]]
-    scs, sds = _payload_batch([CASES["R1.4-gap-failure-rough"].faults[0]])
+    scs, sds = _plant_batch([CASES["R1.4-gap-failure-rough"].faults[0]], R_EXTREMES, PAYLOADS_I)
     sums, _ = rollout_stream(pol, scs, sds)
     assert not [(e.scenario, e.seed) for e in sums if not e.metrics["survived"]]
     assert all(e.metrics["isolation_correct"] for e in sums)

@@ -101,9 +101,8 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
         rows.append(row)
         if progress:
             print(f"[{i + 1}/{len(cands)}] {row}", file=sys.stderr)
-    flown = [r for r in rows if "survived" in r]
-    ok = [r for r in flown if r is rows[0] or r["offline_false_alarm_events"] == 0]
-    ok = [r for r in ok if not (r["false_alarms"] or 0) > 0] or rows[:1]
+    flown = [r for r in rows if "survived" in r]  # the offline-tuned rule and the clean ones
+    ok = [r for r in flown if not (r["false_alarms"] or 0) > 0] or rows[:1]
 
     def key(r: dict[str, Any]) -> tuple[float, ...]:
         ru = r["rule"]
