@@ -102,6 +102,7 @@ __all__ = [
     "FAULT_TYPE_IDS",
     "DEFAULT_MAGNITUDES",
     "register_fault",
+    "unregister_fault",
     "make_fault",
     "make_faults",
     "check_faults",
@@ -214,6 +215,21 @@ def register_fault(cls: _F) -> _F:
         FAULT_TYPE_IDS[name] = max(FAULT_TYPE_IDS.values()) + 1
         _ID_NAMES[FAULT_TYPE_IDS[name]] = name
     return cls
+
+
+def unregister_fault(name: str) -> None:
+    """Remove a type :func:`register_fault` added (its class and its label id).
+
+    Raises:
+        FaultError: ``name`` is a built-in type (:data:`FAULT_TYPES`) or not registered.
+    """
+    if name in FAULT_TYPES:
+        raise FaultError(f"fault type {name!r} is built in and cannot be unregistered")
+    if name not in FAULT_REGISTRY:
+        raise FaultError(f"fault type {name!r} is not registered; registered: "
+                         f"{sorted(FAULT_REGISTRY)}")
+    del FAULT_REGISTRY[name]
+    _ID_NAMES.pop(FAULT_TYPE_IDS.pop(name), None)
 
 
 @dataclass(kw_only=True)

@@ -11,12 +11,13 @@ from gymnasium.utils import seeding
 
 from maglev_gym.env import MaglevEMSEnv
 from maglev_gym.faults import (
-    _ID_NAMES,
     FAULT_REGISTRY,
     FAULT_TYPE_IDS,
     Fault,
+    FaultError,
     FaultSet,
     register_fault,
+    unregister_fault,
 )
 from maglev_gym.rng import seed_state
 from maglev_gym.scenarios import list_scenarios
@@ -89,8 +90,31 @@ def custom_fault_type():
             return value + self.magnitude * ((int(t * 100) % 2) * 2 - 1)
 
     yield "offset_square"
-    FAULT_REGISTRY.pop("offset_square")
-    _ID_NAMES.pop(FAULT_TYPE_IDS.pop("offset_square"))
+    unregister_fault("offset_square")
+
+
+def test_unregister_fault_removes_a_user_type_and_refuses_the_rest():
+    from maglev_gym.faults import fault_type_name
+
+    @register_fault
+    @dataclass(kw_only=True)
+    class Blink(Fault):
+        type_name: ClassVar[str] = "blink"
+
+        def apply(self, t, value, rng):
+            return value
+
+    code = FAULT_TYPE_IDS["blink"]
+    assert fault_type_name(code) == "blink"
+    with pytest.raises(FaultError, match="built in"):
+        unregister_fault("bias")
+    with pytest.raises(FaultError, match="not registered"):
+        unregister_fault("no_such_fault")
+    unregister_fault("blink")
+    assert "blink" not in FAULT_REGISTRY and "blink" not in FAULT_TYPE_IDS
+    with pytest.raises(FaultError, match="unknown fault type id"):
+        fault_type_name(code)
+    assert FAULT_REGISTRY["bias"] and fault_type_name(FAULT_TYPE_IDS["bias"]) == "bias"
 
 
 def test_user_registered_fault_type_runs_through_python_fallback(custom_fault_type):

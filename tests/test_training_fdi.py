@@ -483,7 +483,7 @@ def custom_fault_type():
     from dataclasses import dataclass
     from typing import ClassVar
 
-    from maglev_gym.faults import _ID_NAMES, FAULT_REGISTRY, FAULT_TYPE_IDS, Fault, register_fault
+    from maglev_gym.faults import Fault, register_fault, unregister_fault
 
     @register_fault
     @dataclass(kw_only=True)
@@ -494,8 +494,7 @@ def custom_fault_type():
             return value + self.magnitude if self.window_active(t) else value
 
     yield "flicker"
-    FAULT_REGISTRY.pop("flicker")
-    _ID_NAMES.pop(FAULT_TYPE_IDS.pop("flicker"))
+    unregister_fault("flicker")
 
 
 def _detector_copy(tmp_path, edit_config=None, permutation=None):
