@@ -75,13 +75,22 @@ import dataclasses
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from maglev_gym import fault_kernel as fk
 from maglev_gym._spec import is_real
-from maglev_gym.errors import MaglevGymError
+from maglev_gym.fault_registry import (
+    FAULT_REGISTRY,
+    FAULT_TYPE_IDS,
+    FAULT_TYPES,
+    FaultError,
+    fault_type_id,
+    fault_type_name,
+    register_fault,
+    unregister_fault,
+)
 from maglev_gym.rng import seed_state
 from maglev_gym.sensors import SENSOR_NAMES
 
@@ -111,30 +120,6 @@ __all__ = [
 ]
 
 
-class FaultError(MaglevGymError, ValueError):
-    """A fault specification is invalid, or a fault is used wrongly."""
-
-
-FAULT_TYPES: tuple[str, ...] = (
-    "bias",
-    "drift",
-    "gain",
-    "stuck",
-    "noise",
-    "dropout",
-    "intermittent",
-    "coloured_zero",
-)
-"""Built-in fault types in their stable order; label id = position + 1 (0 = healthy)."""
-
-FAULT_REGISTRY: dict[str, type[Fault]] = {}
-"""Fault classes by ``type_name`` (filled by :func:`register_fault`)."""
-
-FAULT_TYPE_IDS: dict[str, int] = {"none": 0, **{n: i + 1 for i, n in enumerate(FAULT_TYPES)}}
-"""Integer label per fault type; types registered later get the next free ids."""
-
-_ID_NAMES: dict[int, str] = {i: n for n, i in FAULT_TYPE_IDS.items()}
-
 DEFAULT_MAGNITUDES: dict[str, dict[str, float]] = {
     "bias": {"gap": 2e-3, "flux": 0.1, "current": 1.0, "accel": 0.5},
     "drift": {"gap": 2e-3, "flux": 0.1, "current": 1.0, "accel": 0.5},
@@ -162,74 +147,6 @@ def _real(owner: str, name: str, value: Any, *, low: float = -math.inf,
         bound = f"> {low}" if low_open else f">= {low}"
         raise FaultError(f"{owner}.{name} = {value!r} must be {bound}")
     return value
-
-
-def fault_type_id(name: str) -> int:
-    """Integer label of a fault type name (``"none"`` -> 0).
-
-    Raises:
-        FaultError: unknown name.
-    """
-    try:
-        return FAULT_TYPE_IDS[name]
-    except KeyError:
-        raise FaultError(
-            f"unknown fault type {name!r}; allowed: {sorted(FAULT_TYPE_IDS)}"
-        ) from None
-
-
-def fault_type_name(type_id: int) -> str:
-    """Fault type name of an integer label (0 -> ``"none"``).
-
-    Raises:
-        FaultError: unknown id.
-    """
-    try:
-        return _ID_NAMES[int(type_id)]
-    except (KeyError, TypeError, ValueError):
-        raise FaultError(
-            f"unknown fault type id {type_id!r}; allowed: 0..{max(_ID_NAMES)}"
-        ) from None
-
-
-_F = TypeVar("_F", bound="type[Fault]")
-
-
-def register_fault(cls: _F) -> _F:
-    """Class decorator adding a :class:`Fault` subclass to :data:`FAULT_REGISTRY`.
-
-    A type not among the built-in :data:`FAULT_TYPES` gets the next free label id.
-
-    Raises:
-        FaultError: the class has no ``type_name`` or the name is taken by another class.
-    """
-    name = getattr(cls, "type_name", "")
-    if not isinstance(name, str) or not name or name == "none":
-        raise FaultError(f"fault class {cls.__name__} needs a type_name other than 'none'")
-    if name in FAULT_REGISTRY and FAULT_REGISTRY[name] is not cls:
-        raise FaultError(
-            f"fault type {name!r} already registered by {FAULT_REGISTRY[name].__name__}"
-        )
-    FAULT_REGISTRY[name] = cls
-    if name not in FAULT_TYPE_IDS:
-        FAULT_TYPE_IDS[name] = max(FAULT_TYPE_IDS.values()) + 1
-        _ID_NAMES[FAULT_TYPE_IDS[name]] = name
-    return cls
-
-
-def unregister_fault(name: str) -> None:
-    """Remove a type :func:`register_fault` added (its class and its label id).
-
-    Raises:
-        FaultError: ``name`` is a built-in type (:data:`FAULT_TYPES`) or not registered.
-    """
-    if name in FAULT_TYPES:
-        raise FaultError(f"fault type {name!r} is built in and cannot be unregistered")
-    if name not in FAULT_REGISTRY:
-        raise FaultError(f"fault type {name!r} is not registered; registered: "
-                         f"{sorted(FAULT_REGISTRY)}")
-    del FAULT_REGISTRY[name]
-    _ID_NAMES.pop(FAULT_TYPE_IDS.pop(name), None)
 
 
 @dataclass(kw_only=True)
@@ -804,7 +721,7 @@ class FaultSet:
 
     def fault_types(self, t: float) -> tuple[str, ...]:
         """Per sensor, the name of the labelled fault type (``"none"`` when healthy)."""
-        return tuple(_ID_NAMES[int(k)] for k in self.labels(t))
+        return tuple(fault_type_name(k) for k in self.labels(t))
 
     def to_list(self) -> list[dict[str, Any]]:
         """Spec dicts of the faults, in list order."""
