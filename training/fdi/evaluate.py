@@ -1,7 +1,7 @@
 """Score a learned detector beside the voting FDI on the same episodes.
 
 ``python -m training.fdi evaluate --model PATH|shipped --data DIR --split test
-[--episodes N] --json PATH [--plots DIR] [--fault-free-hours H]``
+[--episodes N] --json PATH [--plots DIR] [--fault-free-hours H] [--fault-free-ood-hours H]``
 
 **Offline** (the dataset's ``--split``, default test, first ``--episodes``):
 the methods read the same stored readings. The voting FDI
@@ -23,11 +23,13 @@ learned type confusion.
 episodes of the split's track and plant distribution (coil resistance,
 payload, sensor-noise draws as the dataset's) flown by ``clf-ftc``, ``cusum-ftc`` and
 ``paper-ftc``; every alarm there is a false isolation. Reported as events,
-hours and the 95 % upper bound per method.
+hours and the 95 % upper bound per method. ``--fault-free-ood-hours H`` flies the
+``ood`` split's fault-free scenarios likewise (its tracks, noise levels and coil
+resistance), the generalisation check of the same count.
 
 JSON: ``{"split", "episodes", "methods": {"voting": {...}, "cusum": {...},
 "<model>": {...}},
-"roc": {...}, "fault_free_loop": {...}}``, each method with the
+"roc": {...}, "fault_free_loop": {...}, "fault_free_loop_ood": {...}}``, each method with the
 :func:`~maglev_gym.evaluation.detection.summarise_detection` keys
 (``correct_diagnosis_rate``, ``detection_rate``, ``false_alarms_per_hour``,
 ``detection_delay_median``, ``detection_delay_p90``, ... and ``by_fault``).
@@ -51,6 +53,8 @@ from maglev_gym.evaluation.detection import (
     summarise_detection,
 )
 from maglev_gym.io import write_json
+from maglev_gym.scenarios.sampler import OOD, ScenarioSampler
+from maglev_gym.scenarios.scenario import EPISODE_DURATION
 from maglev_gym.sensors import SensorSpec
 from training.fdi.dataset import SplitArrays, load_arrays
 from training.fdi.decision import isolation_trace
@@ -60,6 +64,7 @@ from training.fdi.inference import SHIPPED, load_detector, predict_episodes
 from training.fdi.models import ModelError
 
 __all__ = ["voting_traces", "cusum_traces", "learned_traces", "score", "fault_free_loop",
+           "fault_free_episodes",
            "evaluate", "main"]
 
 _RANGES = (SensorSpec().gap_range, SensorSpec().flux_range, SensorSpec().current_range)
@@ -179,6 +184,24 @@ def score(arrays: SplitArrays, traces: list[dict[str, np.ndarray]], dt: float = 
     return out
 
 
+def fault_free_episodes(split: str, hours: float, seed: int = 0
+                        ) -> tuple[list[Any], list[int]]:
+    """The fault-free episodes :func:`fault_free_loop` flies: ``(scenarios, env seeds)``,
+    enough of them for ``hours`` of episode time (their own durations)."""
+    if split == OOD:
+        # the generalisation split's fault-free draws: its tracks (faster, rougher), sensor
+        # noise (2.5-4x) and coil resistance (R_factor 1.4-1.5); sampler seed seed + 1, not
+        # the leaderboard's fixed ood list (seed 0)
+        n = max(1, int(np.ceil(hours * 3600.0 / EPISODE_DURATION)))
+        scenarios = ScenarioSampler(OOD, seed=seed + 1, fault_prob=0.0,
+                                    duration=EPISODE_DURATION).samples(n)
+        return scenarios, [500_000 + i for i in range(n)]
+    cfg = EpisodeConfig(seed=seed, fault_prob=0.0)
+    n = max(1, int(np.ceil(hours * 3600.0 / cfg.duration[split])))
+    specs = [episode_spec(split, 500_000 + i, cfg) for i in range(n)]
+    return [s.scenario for s in specs], [s.env_seed for s in specs]
+
+
 def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
                     chunk: int = 256, seed: int = 0) -> dict[str, Any]:
     """False isolations of ``clf-ftc``, ``cusum-ftc`` and ``paper-ftc`` in fault-free closed
@@ -186,15 +209,17 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
 
     Episodes: the dataset's episode draws of ``split`` with ``fault_prob = 0``
     (track, plant and sensor-noise randomisation), dataset seed ``seed``, env seeds
-    from episode index 500 000 on (not in any generated dataset).
+    from episode index 500 000 on (not in any generated dataset); for ``split="ood"``
+    the ``ood`` split's fault-free scenarios
+    (:class:`~maglev_gym.scenarios.ScenarioSampler`, sampler seed ``seed + 1``: its
+    faster, rougher tracks, 2.5-4x sensor noise and hotter coil), env seeds likewise.
     """
     from baselines.fdi import paper_ftc
     from maglev_gym.evaluation.rollout import rollout_stream
     from training.fdi.policy import ClassifierFTC
 
-    cfg = EpisodeConfig(seed=seed, fault_prob=0.0)
-    dur = cfg.duration[split]
-    n = max(1, int(np.ceil(hours * 3600.0 / dur)))
+    scenarios, seeds = fault_free_episodes(split, hours, seed)
+    n = len(seeds)
     res: dict[str, Any] = {}
     from baselines.fdi.cusum import CusumFTC
 
@@ -205,9 +230,7 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
         secs = 0.0
         t0 = time.perf_counter()
         for a in range(0, n, chunk):
-            specs = [episode_spec(split, 500_000 + i, cfg) for i in range(a, min(a + chunk, n))]
-            sums, _ = rollout_stream(make(), [s.scenario for s in specs],
-                                     [s.env_seed for s in specs])
+            sums, _ = rollout_stream(make(), scenarios[a:a + chunk], seeds[a:a + chunk])
             for s in sums:
                 events += int(s.metrics["false_alarms"])
                 lost += int(not s.metrics["survived"])
@@ -221,7 +244,8 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
 
 def evaluate(model: str | Path, data: str | Path, split: str = "test",
              episodes: int | None = None, fault_free_hours: float = 0.0,
-             plots: str | Path | None = None) -> dict[str, Any]:
+             plots: str | Path | None = None, fault_free_ood_hours: float = 0.0
+             ) -> dict[str, Any]:
     """The comparison (module docstring); returns the JSON dict."""
     model_path = SHIPPED if str(model) == "shipped" else Path(model)
     bundle = load_detector(model_path)
@@ -241,6 +265,8 @@ def evaluate(model: str | Path, data: str | Path, split: str = "test",
            "wall_s": {"voting": t1 - t0, "learned": t2 - t1, "cusum": t3 - t2}}
     if fault_free_hours > 0:
         res["fault_free_loop"] = fault_free_loop(model_path, fault_free_hours, split)
+    if fault_free_ood_hours > 0:
+        res["fault_free_loop_ood"] = fault_free_loop(model_path, fault_free_ood_hours, OOD)
     if plots is not None:
         from training.fdi.plots import write_plots
 
@@ -258,14 +284,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=None, help="first N episodes (all)")
     ap.add_argument("--fault-free-hours", type=float, default=0.0,
                     help="also fly this many fault-free hours in the loop")
+    ap.add_argument("--fault-free-ood-hours", type=float, default=0.0,
+                    help="also fly this many fault-free hours of the ood split in the loop")
     ap.add_argument("--json", required=True, help="output JSON")
     ap.add_argument("--plots", default=None, help="folder for the PNG plots")
     a = ap.parse_args(argv)
+    for flag, v in (("--fault-free-hours", a.fault_free_hours),
+                    ("--fault-free-ood-hours", a.fault_free_ood_hours)):
+        if not (np.isfinite(v) and 0.0 <= v <= 1000.0):
+            print(f"error: {flag} = {v} must be in [0, 1000]", file=sys.stderr)
+            return 2
     if a.episodes is not None and a.episodes < 1:
         print(f"error: --episodes = {a.episodes} must be >= 1", file=sys.stderr)
         return 2
     try:
-        res = evaluate(a.model, a.data, a.split, a.episodes, a.fault_free_hours, a.plots)
+        res = evaluate(a.model, a.data, a.split, a.episodes, a.fault_free_hours, a.plots,
+                       a.fault_free_ood_hours)
     except (DataError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -276,9 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"false alarms {r['false_alarm_events']} in {r['fault_free_hours']:.2f} h, "
               f"delay median {r['detection_delay_median'] * 1e3:.1f} ms p90 "
               f"{r['detection_delay_p90'] * 1e3:.1f} ms, AUC {r['roc']['auc']:.3f}")
-    if "fault_free_loop" in res:
-        for m, r in res["fault_free_loop"].items():
-            print(f"{m:>16} in the loop, fault-free: {r['false_isolations']} false isolations "
+    for key, where in (("fault_free_loop", a.split), ("fault_free_loop_ood", OOD)):
+        for m, r in res.get(key, {}).items():
+            print(f"{m:>16} in the loop, fault-free {where}: {r['false_isolations']} false "
+                  "isolations "
                   f"in {r['hours']:.2f} h (95 % upper bound {r['per_hour_upper95']:.3f}/h), "
                   f"{r['lost']} lost")
     return 0

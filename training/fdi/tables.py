@@ -95,17 +95,23 @@ def per_fault(data: dict[str, Any]) -> str:
 def fault_free_loop(card: dict[str, Any]) -> str:
     """Fault-free operation in the loop, from the shipped model's card
     (``loop.fault_free_loop``, written by ``python -m training.fdi evaluate
-    --fault-free-hours H`` and kept by ``ship``)."""
-    loop = (card.get("loop") or {}).get("fault_free_loop") or _result(card).get(
-        "fault_free_loop")
-    if not loop:
+    --fault-free-hours H`` and kept by ``ship``) or an evaluation record, with the ``ood``
+    split's fault-free run (``--fault-free-ood-hours H``) where there is one."""
+    res = _result(card)
+    loop = (card.get("loop") or {}).get("fault_free_loop") or res.get("fault_free_loop")
+    runs = [(f"{res.get('split', 'test')}-like", loop),
+            ("ood", res.get("fault_free_loop_ood"))]
+    runs = [(w, r) for w, r in runs if r]
+    if not runs:
         return "No fault-free loop run recorded."
-    lines = ["| policy | episodes | fault-free time [h] | false isolations | "
-             "per hour, 95 % upper bound | lost |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
-    for name, r in loop.items():
-        lines.append(f"| `{name}` | {r.get('episodes')} | {_f(r.get('hours'), '.2f')} | "
-                     f"{r.get('false_isolations')} | {_f(r.get('per_hour_upper95'), '.2f')} | "
-                     f"{r.get('lost')} |")
+    lines = ["| episodes drawn as | policy | episodes | fault-free time [h] | "
+             "false isolations | per hour, 95 % upper bound | lost |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for where, run in runs:
+        for name, r in run.items():
+            lines.append(f"| {where} | `{name}` | {r.get('episodes')} | "
+                         f"{_f(r.get('hours'), '.2f')} | {r.get('false_isolations')} | "
+                         f"{_f(r.get('per_hour_upper95'), '.2f')} | {r.get('lost')} |")
     cmd = (card.get("loop") or {}).get("fault_free_command")
     if cmd:
         lines += ["", f"Flown by `{cmd}`."]
