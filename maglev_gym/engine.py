@@ -75,6 +75,14 @@ def _fill_columns(rows, P, p, T, tr, SD, sd, CH, ch, X, x0, AUX, aux0, t, term, 
         reward[i] = 0.0
 
 
+@njit(cache=True)
+def _refill_observe(sat, rows, P, p, T, tr, SD, sd, CH, ch, X, x0, AUX, aux0, t, term, reward,
+                    S, Y):
+    """:func:`_fill_columns` then the initial reading of ``rows``, in one compiled call."""
+    _fill_columns(rows, P, p, T, tr, SD, sd, CH, ch, X, x0, AUX, aux0, t, term, reward)
+    observe_rows(sat, X, P, S, CH, SD, rows, Y, AUX)
+
+
 class _ConfigArrays:
     """The columns a configuration writes into the engine, computed once per config."""
 
@@ -240,6 +248,15 @@ class BatchEngine:
             faulty = [i for i in rows.tolist() if self.faulty[i]]
             if faulty:
                 self._apply_faults(faulty)
+
+    def reset_rows_kept(self, rows: np.ndarray, cfg: EpisodeConfig) -> None:
+        """:meth:`reset_rows` where every row keeps its configuration ``cfg`` and its generator
+        and nothing is faulty (``cfg`` has no faults, no row is faulty): a fixed-scenario
+        autoreset, in one compiled call. The caller guarantees these conditions."""
+        a = self._arrays(cfg)
+        _refill_observe(self.sat, rows, self.P, a.P, self.T, a.T, self.sens_std, a.sens_std,
+                        self.CH, a.channels, self.X, a.x0, self.AUX, a.aux0, self.t, self.term,
+                        self.reward, self.S, self.Y)
 
     def _set_faults(self, i: int, cfg: EpisodeConfig, rng: np.random.Generator) -> None:
         self.fault_count[i] = 0

@@ -263,6 +263,7 @@ class MaglevEMSVectorEnv(VectorEnv):
         self._needs_reset = True
         self._action = np.zeros(n)
         self.configs = list(self.base_configs)
+        self._one_base = all(c is self.base_configs[0] for c in self.base_configs)
         self._true = np.ones(n, dtype=bool)
 
     @property
@@ -302,6 +303,16 @@ class MaglevEMSVectorEnv(VectorEnv):
         idx = rows.tolist()
         if per_env is None and self.scenario_sampler is None:  # their constructor's configs
             base = self.base_configs
+            first = base[idx[0]]
+            configs = self.configs
+            if (self._one_base and not first.faults and not self._engine.any_faulty
+                    and all(configs[i] is first for i in idx)):
+                # an autoreset that changes no configuration, generator (only reset()
+                # seeds, and it passes per_env) or fault: the engine's one-call path
+                self._engine.reset_rows_kept(rows, first)
+                self._steps[rows] = 0
+                self._limits[rows] = self._limit(first)
+                return
             cfgs = [base[i] for i in idx]
         else:
             cfgs = [self._episode_config(i, o)

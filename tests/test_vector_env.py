@@ -107,6 +107,32 @@ def _sync(mode: gym.vector.AutoresetMode, limit: int):
 
 @pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP,
                                   gym.vector.AutoresetMode.SAME_STEP])
+def test_one_fixed_scenario_autoresets_equal_single_envs(mode):
+    """All sub-envs on one fault-free scenario: the autoreset keeps each sub-env's
+    configuration and stream (the engine's one-call reset), and every step tuple is still
+    SyncVectorEnv's of single envs, across several episodes per sub-env."""
+    from gymnasium.utils.env_checker import data_equivalence
+    from gymnasium.vector import SyncVectorEnv
+
+    n = 4
+    ref = SyncVectorEnv([lambda: gym.wrappers.TimeLimit(MaglevEMSEnv(scenario="nominal-rough"),
+                                                        120) for _ in range(n)],
+                        autoreset_mode=mode)
+    venv = MaglevEMSVectorEnv(n, scenario="nominal-rough", max_episode_steps=120,
+                              autoreset_mode=mode)
+    assert data_equivalence(venv.reset(seed=5), ref.reset(seed=5), exact=True)
+    rng = np.random.default_rng(2)
+    ends = np.zeros(n, dtype=int)
+    for _ in range(700):
+        a = rng.uniform(-0.3, 0.3, (n, 1)).astype(np.float32)
+        got, want = venv.step(a), ref.step(a)
+        assert data_equivalence(got, want, exact=True)
+        ends += got[2] | got[3]
+    assert (ends >= 3).all()  # several autoresets of every sub-env were compared
+
+
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP,
+                                  gym.vector.AutoresetMode.SAME_STEP])
 def test_infos_equal_sync_vector_env_by_gymnasiums_data_equivalence(mode):
     """Step by step, the native env's whole step tuple, infos included (object arrays of
     str and tuples, None where a sub-env has no value, same-step final infos), is what
