@@ -57,3 +57,29 @@ def test_bad_hours_are_refused_with_the_range(flag, value, tmp_path, capsys):
     err = capsys.readouterr().err
     assert flag in err and "[0, 1000]" in err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_ood_factor_runs_change_one_field_of_the_test_draws():
+    from training.fdi.evaluate import OOD_FACTORS
+
+    ood, _ = fault_free_episodes("ood", 0.02)
+    base, _ = fault_free_episodes("ood", 0.02, only="none")
+    for f in OOD_FACTORS:
+        if f == "none":
+            continue
+        got, _ = fault_free_episodes("ood", 0.02, only=f)
+        for g, b, o in zip(got, base, ood, strict=True):
+            assert getattr(g, f) == getattr(o, f)
+            for other in set(OOD_FACTORS) - {f, "none"}:
+                assert getattr(g, other) == getattr(b, other)
+            assert g.faults == ()
+    assert all(b.params == {} and b.sensors == {} for b in base)  # test draws: nominal
+
+
+def test_ood_factor_of_another_split_or_unknown_is_refused():
+    from training.fdi.episodes import DataError
+
+    with pytest.raises(DataError, match="'ood'"):
+        fault_free_episodes("test", 0.01, only="sensors")
+    with pytest.raises(DataError, match="allowed"):
+        fault_free_episodes("ood", 0.01, only="payload")

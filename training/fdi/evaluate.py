@@ -25,11 +25,13 @@ payload, sensor-noise draws as the dataset's) flown by ``clf-ftc``, ``cusum-ftc`
 ``paper-ftc``; every alarm there is a false isolation. Reported as events,
 hours and the 95 % upper bound per method. ``--fault-free-ood-hours H`` flies the
 ``ood`` split's fault-free scenarios likewise (its tracks, noise levels and coil
-resistance), the generalisation check of the same count.
+resistance), the generalisation check of the same count; ``--ood-factor-hours H``
+each of those three factors alone on test-like episodes (which one causes what).
 
 JSON: ``{"split", "episodes", "methods": {"voting": {...}, "cusum": {...},
 "<model>": {...}},
-"roc": {...}, "fault_free_loop": {...}, "fault_free_loop_ood": {...}}``, each method with the
+"roc": {...}, "fault_free_loop": {...}, "fault_free_loop_ood": {...},
+"fault_free_ood_factors": {factor: {...}}}``, each method with the
 :func:`~maglev_gym.evaluation.detection.summarise_detection` keys
 (``correct_diagnosis_rate``, ``detection_rate``, ``false_alarms_per_hour``,
 ``detection_delay_median``, ``detection_delay_p90``, ... and ``by_fault``).
@@ -38,6 +40,7 @@ JSON: ``{"split", "episodes", "methods": {"voting": {...}, "cusum": {...},
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Sequence
@@ -64,7 +67,7 @@ from training.fdi.inference import SHIPPED, load_detector, predict_episodes
 from training.fdi.models import ModelError
 
 __all__ = ["voting_traces", "cusum_traces", "learned_traces", "score", "fault_free_loop",
-           "fault_free_episodes",
+           "fault_free_episodes", "OOD_FACTORS",
            "evaluate", "main"]
 
 _RANGES = (SensorSpec().gap_range, SensorSpec().flux_range, SensorSpec().current_range)
@@ -184,10 +187,22 @@ def score(arrays: SplitArrays, traces: list[dict[str, np.ndarray]], dt: float = 
     return out
 
 
-def fault_free_episodes(split: str, hours: float, seed: int = 0
+OOD_FACTORS: dict[str, str] = {"none": "none", "sensors": "sensor noise",
+                               "params": "coil resistance", "track": "track"}
+"""The ``ood`` split's fault-free factors, by :class:`~maglev_gym.scenarios.Scenario` field:
+each can be flown alone (:func:`fault_free_episodes`' ``only``; ``"none"``: the ``test``
+split's draws as they are, the reference)."""
+
+
+def fault_free_episodes(split: str, hours: float, seed: int = 0, only: str | None = None
                         ) -> tuple[list[Any], list[int]]:
     """The fault-free episodes :func:`fault_free_loop` flies: ``(scenarios, env seeds)``,
-    enough of them for ``hours`` of episode time (their own durations)."""
+    enough of them for ``hours`` of episode time (their own durations).
+
+    ``only`` (``split="ood"``): one of :data:`OOD_FACTORS`, that field of each ``ood``
+    draw put into the ``test`` split's fault-free draw of the same index (the rest as
+    there): which off-distribution factor causes what the ``ood`` run shows.
+    """
     if split == OOD:
         # the generalisation split's fault-free draws: its tracks (faster, rougher), sensor
         # noise (2.5-4x) and coil resistance (R_factor 1.4-1.5); sampler seed seed + 1, not
@@ -195,7 +210,17 @@ def fault_free_episodes(split: str, hours: float, seed: int = 0
         n = max(1, int(np.ceil(hours * 3600.0 / EPISODE_DURATION)))
         scenarios = ScenarioSampler(OOD, seed=seed + 1, fault_prob=0.0,
                                     duration=EPISODE_DURATION).samples(n)
+        if only is not None:
+            if only not in OOD_FACTORS:
+                raise DataError(f"only = {only!r}; allowed: {sorted(OOD_FACTORS)} or None")
+            base = ScenarioSampler("test", seed=seed + 1, fault_prob=0.0,
+                                   duration=EPISODE_DURATION).samples(n)
+            scenarios = base if only == "none" else [
+                dataclasses.replace(b, **{only: getattr(o, only)})
+                for b, o in zip(base, scenarios, strict=True)]
         return scenarios, [500_000 + i for i in range(n)]
+    if only is not None:
+        raise DataError(f"only = {only!r} applies to split 'ood', not {split!r}")
     cfg = EpisodeConfig(seed=seed, fault_prob=0.0)
     n = max(1, int(np.ceil(hours * 3600.0 / cfg.duration[split])))
     specs = [episode_spec(split, 500_000 + i, cfg) for i in range(n)]
@@ -203,7 +228,8 @@ def fault_free_episodes(split: str, hours: float, seed: int = 0
 
 
 def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
-                    chunk: int = 256, seed: int = 0) -> dict[str, Any]:
+                    chunk: int = 256, seed: int = 0, only: str | None = None
+                    ) -> dict[str, Any]:
     """False isolations of ``clf-ftc``, ``cusum-ftc`` and ``paper-ftc`` in fault-free closed
     loop.
 
@@ -212,13 +238,14 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
     from episode index 500 000 on (not in any generated dataset); for ``split="ood"``
     the ``ood`` split's fault-free scenarios
     (:class:`~maglev_gym.scenarios.ScenarioSampler`, sampler seed ``seed + 1``: its
-    faster, rougher tracks, 2.5-4x sensor noise and hotter coil), env seeds likewise.
+    faster, rougher tracks, 2.5-4x sensor noise and hotter coil), env seeds likewise;
+    ``only``: one of those factors alone (:func:`fault_free_episodes`).
     """
     from baselines.fdi import paper_ftc
     from maglev_gym.evaluation.rollout import rollout_stream
     from training.fdi.policy import ClassifierFTC
 
-    scenarios, seeds = fault_free_episodes(split, hours, seed)
+    scenarios, seeds = fault_free_episodes(split, hours, seed, only)
     n = len(seeds)
     res: dict[str, Any] = {}
     from baselines.fdi.cusum import CusumFTC
@@ -244,8 +271,8 @@ def fault_free_loop(model_path: str | Path, hours: float, split: str = "test",
 
 def evaluate(model: str | Path, data: str | Path, split: str = "test",
              episodes: int | None = None, fault_free_hours: float = 0.0,
-             plots: str | Path | None = None, fault_free_ood_hours: float = 0.0
-             ) -> dict[str, Any]:
+             plots: str | Path | None = None, fault_free_ood_hours: float = 0.0,
+             ood_factor_hours: float = 0.0) -> dict[str, Any]:
     """The comparison (module docstring); returns the JSON dict."""
     model_path = SHIPPED if str(model) == "shipped" else Path(model)
     bundle = load_detector(model_path)
@@ -267,6 +294,9 @@ def evaluate(model: str | Path, data: str | Path, split: str = "test",
         res["fault_free_loop"] = fault_free_loop(model_path, fault_free_hours, split)
     if fault_free_ood_hours > 0:
         res["fault_free_loop_ood"] = fault_free_loop(model_path, fault_free_ood_hours, OOD)
+    if ood_factor_hours > 0:
+        res["fault_free_ood_factors"] = {
+            f: fault_free_loop(model_path, ood_factor_hours, OOD, only=f) for f in OOD_FACTORS}
     if plots is not None:
         from training.fdi.plots import write_plots
 
@@ -286,11 +316,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also fly this many fault-free hours in the loop")
     ap.add_argument("--fault-free-ood-hours", type=float, default=0.0,
                     help="also fly this many fault-free hours of the ood split in the loop")
+    ap.add_argument("--ood-factor-hours", type=float, default=0.0,
+                    help="also fly each ood fault-free factor (noise, coil, track) alone on "
+                         "test-like episodes for this many hours")
     ap.add_argument("--json", required=True, help="output JSON")
     ap.add_argument("--plots", default=None, help="folder for the PNG plots")
     a = ap.parse_args(argv)
     for flag, v in (("--fault-free-hours", a.fault_free_hours),
-                    ("--fault-free-ood-hours", a.fault_free_ood_hours)):
+                    ("--fault-free-ood-hours", a.fault_free_ood_hours),
+                    ("--ood-factor-hours", a.ood_factor_hours)):
         if not (np.isfinite(v) and 0.0 <= v <= 1000.0):
             print(f"error: {flag} = {v} must be in [0, 1000]", file=sys.stderr)
             return 2
@@ -299,7 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         res = evaluate(a.model, a.data, a.split, a.episodes, a.fault_free_hours, a.plots,
-                       a.fault_free_ood_hours)
+                       a.fault_free_ood_hours, a.ood_factor_hours)
     except (DataError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -310,8 +344,11 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"false alarms {r['false_alarm_events']} in {r['fault_free_hours']:.2f} h, "
               f"delay median {r['detection_delay_median'] * 1e3:.1f} ms p90 "
               f"{r['detection_delay_p90'] * 1e3:.1f} ms, AUC {r['roc']['auc']:.3f}")
-    for key, where in (("fault_free_loop", a.split), ("fault_free_loop_ood", OOD)):
-        for m, r in res.get(key, {}).items():
+    runs = [(res.get("fault_free_loop", {}), a.split), (res.get("fault_free_loop_ood", {}), OOD)]
+    runs += [(r, f"test draws, {OOD} factor: {OOD_FACTORS[f]}")
+             for f, r in res.get("fault_free_ood_factors", {}).items()]
+    for run, where in runs:
+        for m, r in run.items():
             print(f"{m:>16} in the loop, fault-free {where}: {r['false_isolations']} false "
                   "isolations "
                   f"in {r['hours']:.2f} h (95 % upper bound {r['per_hour_upper95']:.3f}/h), "

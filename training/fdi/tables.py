@@ -92,15 +92,23 @@ def per_fault(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+_OOD_FACTOR_NAMES = {"sensors": "sensor noise", "params": "coil resistance", "track": "track"}
+
+
 def fault_free_loop(card: dict[str, Any]) -> str:
     """Fault-free operation in the loop, from the shipped model's card
     (``loop.fault_free_loop``, written by ``python -m training.fdi evaluate
     --fault-free-hours H`` and kept by ``ship``) or an evaluation record, with the ``ood``
-    split's fault-free run (``--fault-free-ood-hours H``) where there is one."""
+    split's fault-free run (``--fault-free-ood-hours H``) and its factors one at a time
+    (``--ood-factor-hours H``) where there are."""
     res = _result(card)
     loop = (card.get("loop") or {}).get("fault_free_loop") or res.get("fault_free_loop")
-    runs = [(f"{res.get('split', 'test')}-like", loop),
-            ("ood", res.get("fault_free_loop_ood"))]
+    runs = [(f"detector dataset, {res.get('split', 'test')} draws", loop),
+            ("`ood` split", res.get("fault_free_loop_ood"))]
+    factors = res.get("fault_free_ood_factors") or {}
+    runs += [("`test` split" if f == "none"
+              else f"`test` split + `ood` {_OOD_FACTOR_NAMES.get(f, f)}", r)
+             for f, r in factors.items()]
     runs = [(w, r) for w, r in runs if r]
     if not runs:
         return "No fault-free loop run recorded."
