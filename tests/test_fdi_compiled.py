@@ -220,3 +220,28 @@ def test_compiled_evidence_path_takes_the_torch_paths_decisions():
         assert np.array_equal(a.isolated_mask, c.isolated_mask)
         assert np.array_equal(a.action, c.action)
     assert any((c.isolated >= 0).any() for c in fast)
+
+
+def test_compiled_first_final_rule_takes_the_torch_paths_decisions():
+    """Without a second isolation (the rule's ``second_isolation=False``) the compiled and
+    torch paths keep the first isolated set, on a catalogue case where the default rule
+    adds a second sensor later (stuck current under the integral cascade)."""
+    from dataclasses import replace
+
+    from training.fdi.inference import load_detector
+
+    b = load_detector()
+    first = replace(b.rule, second_isolation=False)
+    runs = {}
+    for name, rule in (("default", b.rule), ("first", first)):
+        b.rule = rule
+        ref = rollout_vector(ClassifierFTC(b, compiled=False, controller="paper-i"),
+                             "stuck-current", [2, 5])
+        fast = rollout_vector(ClassifierFTC(b, controller="paper-i"), "stuck-current", [2, 5])
+        for a, c in zip(ref, fast, strict=True):
+            assert np.array_equal(a.isolated_mask, c.isolated_mask)
+            assert np.array_equal(a.action, c.action)
+        runs[name] = fast
+    assert any(r.isolated_mask[-1].sum() == 2 for r in runs["default"])  # the case is hit
+    for r in runs["first"]:
+        assert r.isolated_mask[-1].tolist() == [False, False, True]

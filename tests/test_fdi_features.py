@@ -149,6 +149,7 @@ def test_in_loop_rule_selection_keeps_the_offline_val_criterion(tmp_path, monkey
 
     (tmp_path / "config.json").write_text(json.dumps({"rule": Bundle.rule.to_dict()}))
     flown = []
+    bonus = 0.0
     monkeypatch.setattr(lt, "load_detector", lambda path: Bundle())
     monkeypatch.setattr(lt, "load_arrays", lambda data, split, n=None: ("val arrays", split))
     monkeypatch.setattr(tr, "detector_episodes", lambda model, arrays, norm: [arrays])
@@ -164,6 +165,7 @@ def test_in_loop_rule_selection_keeps_the_offline_val_criterion(tmp_path, monkey
         flown.append(r)
         h = r.evidence_threshold
         survived = 0.9 if not math.isfinite(h) else (1.0 if r.evidence_offset < 0 else 0.95)
+        survived += bonus if not r.second_isolation else 0.0
         return {"metrics": {"survived": survived, "false_alarms": 0.0,
                             "isolation_correct": 0.9}}, None
 
@@ -176,8 +178,15 @@ def test_in_loop_rule_selection_keeps_the_offline_val_criterion(tmp_path, monkey
                        thresholds=(50.0,), progress=False)
     assert all(not (math.isfinite(r.evidence_threshold) and r.evidence_offset < 0)
                for r in flown)
-    assert len(flown) == 2
+    assert len(flown) == 4  # the offline-tuned rule and the clean path, each +- a second
+    assert {r.second_isolation for r in flown} == {True, False}
     assert rep["chosen"]["rule"]["evidence_offset"] == 1.0
+    assert rep["chosen"]["rule"]["second_isolation"] is True  # a tie keeps the default
     noisy = [c for c in rep["candidates"] if c["rule"]["evidence_offset"] == -1.0]
     assert noisy and "survived" not in noisy[0] and noisy[0]["offline_false_alarm_events"] == 3
     assert json.loads((tmp_path / "config.json").read_text())["rule"] == rep["chosen"]["rule"]
+    bonus = 0.01  # a first-final rule that survives more in the loop is chosen
+    rep = lt.tune_loop(tmp_path, "data", episodes=5, offsets=(-1.0, 1.0),
+                       thresholds=(50.0,), progress=False)
+    assert rep["chosen"]["rule"]["second_isolation"] is False
+    assert rep["chosen"]["rule"]["evidence_offset"] == 1.0

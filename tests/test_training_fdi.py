@@ -280,6 +280,29 @@ def test_evidence_path_is_a_cusum_of_the_fault_logit():
         DecisionRule(0.9, 3, 1.0, 0.0, -1.0)
 
 
+def test_without_second_isolation_the_first_is_final():
+    T = 50
+    p = np.zeros((T, 3, N_CLASSES))
+    p[..., 0] = 0.99
+    p[..., 2] = 0.01
+    p[10:, 2, 0], p[10:, 2, 3] = 0.0, 1.0  # current fires from sample 10
+    p[30:, 0, 0], p[30:, 0, 1] = 0.0, 1.0  # then the gap from sample 30
+    p[10:, 1, 0], p[10:, 1, 4] = 0.0, 1.0  # flux fires with the current (same sample)
+    both = isolation_trace(p, DecisionRule(0.9, 2))[0]
+    assert both[11, 1] and both[11, 2] and both[31, 0]  # default: the gap added later
+    iso, ty = isolation_trace(p, DecisionRule(0.9, 2, second_isolation=False))
+    assert iso[11, 1] and iso[11, 2] and not iso[:, 0].any()  # together, then final
+    assert ty[-1, 2] == 3 and ty[-1, 0] == 0
+    inv = np.zeros((T, 3), dtype=bool)
+    inv[40:, 0] = True  # an invalid reading still isolates its sensor (rule 0)
+    assert isolation_trace(p, DecisionRule(0.9, 2, second_isolation=False), inv)[0][40, 0]
+    r = DecisionRule(0.9, 2, second_isolation=False)
+    assert DecisionRule.from_dict(r.to_dict()) == r
+    assert DecisionRule.from_dict({"threshold": 0.9, "persistence": 2}).second_isolation
+    with pytest.raises(ValueError, match="second_isolation"):
+        DecisionRule(0.9, 2, second_isolation=1)
+
+
 def _truth(T, onset, sensor, code=1):
     fa = np.zeros((T, 3), dtype=bool)
     fa[onset:, sensor] = True
@@ -349,7 +372,7 @@ def test_shipped_model_loads_safely_and_reproduces_its_card():
 
     card = json.loads((SHIPPED / "card.json").read_text())
     b = load_detector(SHIPPED)
-    assert b.kind == card["kind"] and b.rule.to_dict() == card["rule"]
+    assert b.kind == card["kind"] and b.rule == DecisionRule.from_dict(card["rule"])
     assert card["train_wall_s"] < 20 * 60  # trains within the 20-minute budget
     p = make_policy("clf-ftc")
     assert isinstance(p, ClassifierFTC) and policy_label("clf-ftc") == "clf-ftc"

@@ -193,11 +193,13 @@ def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fr
 
 
 @njit(cache=True)
-def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence, j, probs,
+def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j, probs,
                 best, p_out, codes):  # pragma: no cover - numba
     """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``;
-    ``codes (C,)`` the env's fault type code of each output class; ``evidence``
-    ``[offset, threshold]`` of the evidence path (its statistic at ``run0 + 2 S``)."""
+    ``codes (C,)`` the env's fault type code of each output class; ``rule_p``
+    ``[evidence_offset, evidence_threshold, second_isolation]`` (the evidence path's, its
+    statistic at ``run0 + 2 S``; ``second_isolation`` 1.0 or 0.0:
+    :class:`~training.fdi.decision.DecisionRule`)."""
     S = p_out.shape[1]
     nc = probs.shape[1]
     st = start[j]
@@ -213,7 +215,7 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence,
         # the evidence path: CUSUM of the fault logit (decision.fault_logit's clipping)
         q = min(max(np.float64(p), 1e-9), 1.0 - 1e-9)
         g = 0.0 if st else prev[j, run0 + 2 * S + s]
-        new[j, run0 + 2 * S + s] = max(0.0, g + (np.log(q) - np.log1p(-q)) - evidence[0])
+        new[j, run0 + 2 * S + s] = max(0.0, g + (np.log(q) - np.log1p(-q)) - rule_p[0])
         ty = 0.0 if st else prev[j, run0 + S + s]
         new[j, run0 + S + s] = ty
         if (mask >> s) & 1 and ty <= 0.0:
@@ -225,12 +227,14 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence,
         best[s] = b
     if rule0:
         return
+    if mask != 0 and rule_p[2] < 0.5:
+        return  # one sensor isolated and no second isolation by the rule
     bits = 0
     for s in range(S):
         if (mask >> s) & 1:
             continue
         if new[j, run0 + s] >= persistence or p_out[j, s] > thr[1] \
-                or new[j, run0 + 2 * S + s] > evidence[1]:
+                or new[j, run0 + 2 * S + s] > rule_p[1]:
             bits |= 1 << s
             new[j, run0 + S + s] = float(codes[best[s]])
     if bits:
@@ -239,7 +243,7 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence,
 
 @njit(cache=True)
 def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, buf, kpos,
-              fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, evidence, codes
+              fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, rule_p, codes
               ):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
 
@@ -266,7 +270,7 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist
         _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
                    j, feat, window)
         _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
-        _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, evidence, j, probs,
+        _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j, probs,
                     best, p_out, codes)
 
 
@@ -283,14 +287,14 @@ def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos
 
 
 @njit(cache=True)
-def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, evidence, p_out,
+def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, p_out,
                 codes):  # pragma: no cover - numba
     """The batched path's second half: the rule and the isolation from ``logits (n, S * C)``."""
     S = p_out.shape[1]
     probs = np.empty((S, logits.shape[1] // S), dtype=np.float32)
     best = np.empty(S, dtype=np.int64)
     for j in range(logits.shape[0]):
-        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, evidence, j,
+        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, rule_p, j,
                     probs, best, p_out, codes)
 
 
@@ -338,7 +342,8 @@ class CompiledMLPDetector:
         # the torch path compares float32 probabilities with the thresholds cast to float32
         self.thr = np.array([rule.threshold, rule.fast_threshold], dtype=np.float32)
         self.persistence = float(rule.persistence)
-        self.evidence = np.array([rule.evidence_offset, rule.evidence_threshold])
+        self.rule_p = np.array([rule.evidence_offset, rule.evidence_threshold,
+                                1.0 if rule.second_isolation else 0.0])
         n_classes = self.weights[-1].shape[0] // len(SENSORS)
         self.codes = (np.arange(n_classes, dtype=np.int64) if class_codes is None
                       else np.ascontiguousarray(class_codes, dtype=np.int64))
@@ -383,7 +388,7 @@ class CompiledMLPDetector:
         # as much as the network at one env)
         self._args = (*self._layout, self.mean, self.std, self.kc, self.hist, self.buf,
                       self.kpos, self.fresh, self.lags, *self.weights, self.thr, self.persistence,
-                      self.evidence, self.codes)
+                      self.rule_p, self.codes)
 
     def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
              p_out: np.ndarray) -> None:
@@ -410,4 +415,4 @@ class CompiledMLPDetector:
             h = torch.relu(torch.addmm(b2, h, w2))
             logits = torch.addmm(b3, h, w3).numpy()
         _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence,
-                    self.evidence, p_out, self.codes)
+                    self.rule_p, p_out, self.codes)

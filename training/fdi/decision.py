@@ -10,6 +10,11 @@ slow faults whose probability rises but stays noisy: a one-sided CUSUM of the
 fault logit, ``g <- max(0, g + logit(p) - evidence_offset)`` (``g = 0`` at the
 episode's start; ``logit(p) = log p - log(1 - p)``, ``p`` clipped to
 ``[1e-9, 1 - 1e-9]``), isolates once ``g > evidence_threshold`` (``inf``: off).
+With ``second_isolation`` false,
+the first isolation is final: once the detector has isolated a sensor it isolates no
+other (sensors firing at the same sample are isolated together), so the published
+reconfiguration for one isolated sensor stays in place; true (the default), a sensor
+firing later is added to the set (two isolated sensors raise the fail-safe flag).
 An invalid reading (not
 finite or outside its range) isolates its sensor at once, as the FDI's rule 0
 does for every method, and the detector isolates nothing after that sample
@@ -55,8 +60,11 @@ class DecisionRule:
     fast_threshold: float = 1.0
     evidence_offset: float = 0.0
     evidence_threshold: float = math.inf
+    second_isolation: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.second_isolation, bool):
+            raise ModelError(f"second_isolation = {self.second_isolation!r} must be a bool")
         if not (isinstance(self.evidence_offset, float) and
                 math.isfinite(self.evidence_offset) and -20.0 <= self.evidence_offset <= 20.0):
             raise ModelError(f"evidence_offset = {self.evidence_offset!r} must be a float in "
@@ -84,11 +92,13 @@ class DecisionRule:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DecisionRule:
-        """Inverse of :meth:`to_dict` (the evidence path optional: off)."""
+        """Inverse of :meth:`to_dict` (the evidence path optional: off; a second isolation
+        optional: allowed)."""
         et = d.get("evidence_threshold")
         return cls(float(d["threshold"]), int(d["persistence"]),
                    float(d.get("fast_threshold", 1.0)), float(d.get("evidence_offset", 0.0)),
-                   math.inf if et is None else float(et))
+                   math.inf if et is None else float(et),
+                   d.get("second_isolation", True))
 
 
 def fault_logit(p: Any) -> Any:
@@ -136,6 +146,10 @@ def isolation_trace(probs: np.ndarray, rule: DecisionRule, invalid: np.ndarray |
         g = np.empty(pf.shape)
         _evidence(np.ascontiguousarray(fault_logit(pf)), rule.evidence_offset, g)
         fire |= g > rule.evidence_threshold
+    if not rule.second_isolation:
+        k_first = np.flatnonzero(fire.any(axis=1))
+        if k_first.size:  # the first isolation is final
+            fire[k_first[0] + 1:] = False
     if invalid is not None:
         inv = np.asarray(invalid, dtype=bool)
         # after an invalid reading the detector isolates nothing more (clf-ftc's rule)

@@ -7,7 +7,10 @@ stored episodes flown by someone else; what the loop needs of a slow fault is an
 isolation before the suspension is lost, which only a closed-loop run shows. This
 step keeps the rule's threshold, persistence and fast path, and flies ``clf-ftc``
 (:class:`~training.fdi.policy.ClassifierFTC`) with each candidate evidence path
-``(evidence_offset, evidence_threshold)`` (:class:`~training.fdi.decision.DecisionRule`)
+``(evidence_offset, evidence_threshold)``, each with and without a second isolation
+(``second_isolation``: whether a sensor may be added once one is isolated; a false second
+isolation switches the published controller to its fail-safe gap estimate)
+(:class:`~training.fdi.decision.DecisionRule`)
 over the first ``episodes`` fixed scenarios of the **val** split
 (:func:`maglev_gym.evaluation.evaluate.evaluate_split`; never test or ood:
 :func:`maglev_gym.scenarios.check_training_split`). A candidate is flown only if it
@@ -17,9 +20,12 @@ of ``data`` (the dataset the detector was trained on,
 fault-free time of those episodes is recorded and not flown. Among the flown
 candidates with no false alarm in the loop it keeps the one with the highest
 survival, then the most correct isolations, then the most conservative (highest
-offset, then highest threshold); the rule offline-tuned (the first candidate) is
-kept unless another survives more. The model folder's ``config.json`` gets the
-chosen rule and the report (``loop_tuning``), written atomically.
+offset, then highest threshold, then a second isolation allowed); the rule
+offline-tuned (the first candidate) is kept unless another survives more. The flown
+``val`` scenarios have one fault each; the stored val episodes' double faults (and the
+``ood`` split's near-simultaneous pairs) show what a first-final rule costs there.
+The model folder's ``config.json`` gets the chosen rule and the report
+(``loop_tuning``), written atomically.
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
     base = bundle.rule
     cands = [base] + [replace(base, evidence_offset=float(o), evidence_threshold=float(h))
                       for o in offsets for h in thresholds]
+    cands += [replace(r, second_isolation=not base.second_isolation) for r in list(cands)]
     rows = []
     for i, rule in enumerate(cands):
         t0 = time.perf_counter()
@@ -109,7 +116,8 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
         h = ru["evidence_threshold"]
         return (-(r["survived"] or 0.0), -(r["isolation_correct"] or 0.0),
                 -ru["evidence_offset"] if h is not None else -math.inf,
-                -(h if h is not None else math.inf))
+                -(h if h is not None else math.inf),
+                -float(ru.get("second_isolation", True)))
 
     best = min(ok, key=key)
     if (best["survived"] or 0.0) <= (rows[0]["survived"] or 0.0) and rows[0] in ok:

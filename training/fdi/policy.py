@@ -166,6 +166,8 @@ class ClassifierFTC:
         rule0 = (mask & (types <= 0)).any(axis=1)
         fire = ((run >= self.rule.persistence) | (self._last_p > self.rule.fast_threshold)
                 | (g > self.rule.evidence_threshold)) & ~mask & ~rule0[:, None]
+        if not self.rule.second_isolation:  # the first isolation is final
+            fire &= ~mask.any(axis=1)[:, None]
         if fire.any():
             best = self.bundle.class_codes[probs[..., 1:].argmax(axis=-1) + 1]
             types = np.where(fire, best, types)
