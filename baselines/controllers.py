@@ -313,6 +313,14 @@ class ClassicalController:
 
     # ------------------------------------------------------------------ state
     @property
+    def step_coefficients(self) -> np.ndarray:
+        """The coefficient vector :func:`cascade_step` takes (:data:`COEF_FIELDS`; read-only:
+        a compiled loop that calls the kernel itself, e.g. :mod:`training.fdi.fused`)."""
+        v = self._coef.view()
+        v.flags.writeable = False
+        return v
+
+    @property
     def n_states(self) -> int:
         """State entries per env."""
         return self._n_states

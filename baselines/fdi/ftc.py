@@ -45,6 +45,12 @@ __all__ = ["FaultTolerantGap", "FTCController", "ftc_controller", "paper_ftc"]
 _MASK = STATE_INDEX["isolated_mask"]
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
 class FaultTolerantGap:
     """Gap source with Kalman estimate, analytic redundancy, FDI and voting (:mod:`baselines.fdi`).
 
@@ -162,6 +168,15 @@ class FaultTolerantGap:
             "external_isolation": 1.0 if self.external_isolation else 0.0,
         })
         self._row0 = initial_row(p)
+        self._step_constants = tuple(_read_only(a) for a in (self._F, self._G, self._H,
+                                                             self._K, self._coef))
+
+    @property
+    def step_constants(self) -> tuple[np.ndarray, ...]:
+        """``(F, Gv, H, K, coef)``: the Kalman model, its gain and the coefficient vector
+        that :func:`~baselines.fdi.kernel.fdi_step` takes beside the rows (read-only: a
+        compiled loop that calls the kernel itself, e.g. :mod:`training.fdi.fused`)."""
+        return self._step_constants
 
     # ------------------------------------------------------- GapSource protocol
     def initial_state(self, n_envs: int) -> np.ndarray:

@@ -60,7 +60,7 @@ from maglev_gym.evaluation.metrics import episode_metrics
 from maglev_gym.scenarios import Scenario, get_scenario
 
 __all__ = ["RolloutError", "EpisodeRecord", "EpisodeSummary", "StepSample", "rollout",
-           "rollout_vector", "rollout_stream", "run_vector", "resolve_scenario"]
+           "rollout_vector", "rollout_stream", "run_vector", "start_vector", "resolve_scenario"]
 
 ENV_ID = "MaglevEMS-v0"
 
@@ -523,17 +523,26 @@ class _VectorRun:
         self.kw = _vector_kwargs(self.scenarios, env_kwargs)
         self.policy = policy
 
-    def run(self, on_sample) -> None:
-        n, policy = self.n, self.policy
-        venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+    def start(self) -> tuple[Any, Any, dict[str, Any]]:
+        """The vector env reset for the run: ``(venv, obs, info)`` (the caller closes it)."""
+        venv = gym.make_vec(ENV_ID, num_envs=self.n, vectorization_mode="vector_entry_point",
                             **self.kw)
         try:
-            base = self.base = venv.unwrapped
+            self.base = venv.unwrapped
             first = self.scenarios[0]
             options = ({"scenario": first} if all(s is first for s in self.scenarios)
                        else {"per_env": [{"scenario": s} for s in self.scenarios]})
             obs, info = _reset_vector(venv, self.seeds, options)
-            self.configs = list(base.configs)
+            self.configs = list(self.base.configs)
+        except BaseException:
+            venv.close()
+            raise
+        return venv, obs, info
+
+    def run(self, on_sample) -> None:
+        n, policy = self.n, self.policy
+        venv, obs, info = self.start()
+        try:
             if hasattr(policy, "reset"):
                 policy.reset()
             privileged = is_privileged(policy)
@@ -650,6 +659,22 @@ def run_vector(policy: Policy, scenario: str | Scenario | Sequence[str | Scenari
     run = _VectorRun(policy, scenario, seeds, env_kwargs)
     run.run(on_sample)
     return [{"length": int(run.ends[i]) + 1, **run.outcome(i)} for i in range(run.n)]
+
+
+def start_vector(scenario: str | Scenario | Sequence[str | Scenario], seeds: Sequence[int],
+                 env_kwargs: dict[str, Any] | None = None) -> tuple[Any, Any, dict[str, Any]]:
+    """The native vector env built and reset exactly as :func:`run_vector` starts its loop.
+
+    For a loop that steps the env's arrays itself (:mod:`training.fdi.fused`); the
+    caller closes the env.
+
+    Returns:
+        ``(venv, obs, info)``: the env, its first observation and info.
+
+    Raises:
+        RolloutError: as :func:`run_vector`.
+    """
+    return _VectorRun(None, scenario, seeds, env_kwargs).start()
 
 
 @dataclass

@@ -55,37 +55,25 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from baselines.controllers import STATE_FIELDS as CTRL_FIELDS
-from baselines.fdi.kernel import STATE_INDEX, isolate_row
 from maglev_gym.evaluation import run_vector
 from maglev_gym.io import atomic_path, dumps_json, read_json_object, write_json
 from maglev_gym.provenance import package_versions
 from maglev_gym.scenarios import SPLITS, check_training_split
+from training.fdi.collect import FLOATS as _FLOATS
+from training.fdi.collect import SIG_COLS, SIGNALS, STEP_SCHEMA, collect_step, compact
 from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode_spec
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
 
-__all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part",
+__all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part", "LOOPS",
            "SIGNALS", "STEP_SCHEMA", "load_split"]
 
-SIGNALS: tuple[str, ...] = (
-    "gap_measured", "gap_estimated", "gap_calculated", "gap_used", "flux_used",
-    "residual_me", "residual_mc", "residual_ec", "residual_circuit",
-    "residual_circuit_flux_free", "residual_circuit_current_free", "R_estimate",
-)
-"""FDI signals stored per step (:meth:`baselines.fdi.FaultTolerantGap.signals`)."""
-
-_FLOATS = ("time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage",
-           *SIGNALS, "true_gap", "reward")
-STEP_SCHEMA: tuple[tuple[str, str], ...] = (
-    ("episode", "int32"), ("step", "int32"),
-    *((c, "float32") for c in _FLOATS),
-    *((f"fault_active_{s}", "bool") for s in SENSORS),
-    *((f"fault_label_{s}", "int8") for s in SENSORS),
-)
-"""Columns of the steps table and their types."""
+LOOPS = ("fused", "reference")
+"""Data loops of :func:`fly_chunk`: the oracle flyer's sample loop in compiled calls
+(:mod:`training.fdi.fused`), or the benchmark's own loop with one compiled collection
+call per sample (the reference; any flyer)."""
 
 CATALOGUE_VERSION = 1
 PACKAGES = ("maglev-gym", "numpy", "numba", "gymnasium", "pyarrow", "torch")
@@ -129,104 +117,47 @@ class GenerateConfig:
                 "episode": self.episode.to_dict(), "flyer": self.flyer}
 
 
-_SIGNAL_COLUMN = {"gap_measured": "gap_measured", "gap_estimated": "gap_estimated",
-                  "gap_calculated": "gap_calculated", "gap_used": "gap_used",
-                  "flux_used": "flux_used", "residual_me": "s_me", "residual_mc": "s_mc",
-                  "residual_ec": "s_ec", "residual_circuit": "s_u",
-                  "residual_circuit_flux_free": "s_ub",
-                  "residual_circuit_current_free": "s_ui", "R_estimate": "R_hat"}
-# the FDI state column of each stored signal (FaultTolerantGap.signals' names)
-_SIG_COLS = np.array([STATE_INDEX[_SIGNAL_COLUMN[n]] for n in SIGNALS], dtype=np.int64)
-_C_TIME, _C_GAP, _C_FLUX, _C_CUR, _C_UPREV, _C_VOLT = (_FLOATS.index(c) for c in (
-    "time", "gap_reading", "flux_reading", "current_reading", "u_prev", "voltage"))
-_C_SIG0 = _FLOATS.index(SIGNALS[0])
-_C_TRUE_GAP = _FLOATS.index("true_gap")
-_C_REWARD = _FLOATS.index("reward")
-assert _FLOATS[_C_SIG0:_C_SIG0 + len(SIGNALS)] == SIGNALS
-
-
-@njit(cache=True)
-def _collect_step(k, obs, t, voltage, true_gap, reward, active, label, onset, state, gs0,
-                  sig_cols, action, u_last, u_o, u_span, delays, dt, cols, act_out, lab_out
-                  ):  # pragma: no cover - numba
-    """One sample of every env into the columnar buffers, then the oracle's isolation.
-
-    ``cols (len(_FLOATS), steps, n)`` float32, ``act_out`` / ``lab_out (steps, n, S)``
-    (a sample's values of all envs side by side);
-    ``state`` the flying policy's rows (the FDI's columns from ``gs0``), isolated in
-    place where a faulty sensor's oracle delay has passed.
-    """
-    n = obs.shape[0]
-    S = act_out.shape[2]
-    keep = k < cols.shape[1]
-    tk = k * dt
-    for j in range(n):
-        if keep:
-            cols[_C_TIME, k, j] = t[j]
-            cols[_C_GAP, k, j] = obs[j, 0]
-            cols[_C_FLUX, k, j] = obs[j, 1]
-            cols[_C_CUR, k, j] = obs[j, 2]
-            cols[_C_UPREV, k, j] = u_last[j]
-            cols[_C_VOLT, k, j] = voltage[j]
-            cols[_C_TRUE_GAP, k, j] = true_gap[j]
-            cols[_C_REWARD, k, j] = reward[j]
-            for i in range(sig_cols.shape[0]):
-                cols[_C_SIG0 + i, k, j] = state[j, gs0 + sig_cols[i]]
-            for s in range(S):
-                act_out[k, j, s] = active[j, s]
-                lab_out[k, j, s] = label[j, s]
-        u_last[j] = u_o + u_span * action[j, 0]
-        bits = 0
-        for s in range(S):
-            if active[j, s] and tk >= onset[j, s] + delays[j]:
-                bits |= 1 << s
-        if bits:
-            isolate_row(state[j, gs0:], bits)
-
-
-@njit(cache=True)
-def _compact(cols, act, lab, offsets, floats, active, label):  # pragma: no cover - numba
-    """The ``(steps, n)`` buffers into rows in episode order, then step: env ``i``'s
-    first ``offsets[i + 1] - offsets[i]`` samples at ``offsets[i]``."""
-    n = cols.shape[2]
-    for c in range(cols.shape[0]):  # one column at a time: n write streams, not n x cols
-        for k in range(cols.shape[1]):
-            for i in range(n):
-                r = offsets[i] + k
-                if r < offsets[i + 1]:
-                    floats[c, r] = cols[c, k, i]
-    for s in range(act.shape[2]):
-        for k in range(act.shape[0]):
-            for i in range(n):
-                r = offsets[i] + k
-                if r < offsets[i + 1]:
-                    active[s, r] = act[k, i, s]
-                    label[s, r] = lab[k, i, s]
-
-
 class _Buffers:
     """Columnar buffers reused from part to part: fresh memory costs a page fault per page
     on first touch, which measured about 1.2 s per 70 MB (one 256-episode part's
     columns) on a loaded virtual machine, while the stepping itself takes 1-2 s.
 
-    One set of the collector's ``(steps, n)`` buffers and one of the tables' columns.
-    The writer thread reads the previous part's table (zero-copy views of the columns)
-    while the next part is flown; ``before_reuse`` (:meth:`_WriteBehind._wait`) is
-    called before the columns are overwritten, i.e. after the next part is flown, by
-    when the write has normally finished.
+    The fused loop's episode-major buffers (:meth:`padded`, two sets used in turn); the
+    reference loop's sample-major ones (:meth:`collector`) and its table columns
+    (:meth:`output`). The writer thread reads the previous part's table (zero-copy
+    views of the columns) while the next part is flown: the fused loop flies into the
+    other set; the reference loop calls ``before_reuse`` (:meth:`_WriteBehind._wait`)
+    before its columns are overwritten, i.e. after the next part is flown, by when the
+    write has normally finished.
     """
 
     def __init__(self, before_reuse: Any = None) -> None:
         self._col: tuple[np.ndarray, ...] | None = None
         self._out: tuple[np.ndarray, ...] | None = None
+        self._padded: list[tuple[np.ndarray, ...] | None] = [None, None]
+        self._turn = 0
         self._before_reuse = before_reuse
 
+    @staticmethod
+    def _alloc(rows: int) -> tuple[np.ndarray, ...]:
+        return (np.empty((len(_FLOATS), rows), dtype=np.float32),
+                np.empty((len(SENSORS), rows), dtype=bool),
+                np.empty((len(SENSORS), rows), dtype=np.int8))
+
+    def padded(self, rows: int) -> tuple[np.ndarray, ...]:
+        """The next set of episode-major buffers, ``rows`` rows (the other set may still
+        be being written)."""
+        self._turn ^= 1
+        o = self._padded[self._turn]
+        if o is None or o[0].shape[1] < rows:
+            o = self._padded[self._turn] = self._alloc(rows)
+        return tuple(x[:, :rows] for x in o)
+
     def collector(self, n: int, steps: int) -> tuple[np.ndarray, ...]:
+        """Sample-major buffers of ``steps`` samples of ``n`` envs (row ``k n + j``)."""
         c = self._col
-        if c is None or c[0].shape != (len(_FLOATS), steps, n):
-            c = self._col = (np.empty((len(_FLOATS), steps, n), dtype=np.float32),
-                             np.empty((steps, n, len(SENSORS)), dtype=bool),
-                             np.empty((steps, n, len(SENSORS)), dtype=np.int8))
+        if c is None or c[0].shape[1] != steps * n:
+            c = self._col = self._alloc(steps * n)
         return c
 
     def output(self, rows: int, capacity: int) -> tuple[np.ndarray, ...]:
@@ -235,18 +166,16 @@ class _Buffers:
             self._before_reuse()
         o = self._out
         if o is None or o[0].shape[1] < rows:
-            cap = max(rows, capacity)
-            o = self._out = (np.empty((len(_FLOATS), cap), dtype=np.float32),
-                             np.empty((len(SENSORS), cap), dtype=bool),
-                             np.empty((len(SENSORS), cap), dtype=np.int8))
+            o = self._out = self._alloc(max(rows, capacity))
         return tuple(x[:, :rows] for x in o)
 
 
 class _Collector:
-    """``on_sample`` of :func:`~maglev_gym.evaluation.rollout.run_vector`: every stored
-    column of every env and sample into preallocated columnar buffers, and the oracle
-    isolation (a faulty sensor isolated ``oracle_delay`` after its onset), in one
-    compiled call per sample."""
+    """``on_sample`` of :func:`~maglev_gym.evaluation.rollout.run_vector` (the reference
+    loop): every stored column of every env and sample into preallocated sample-major
+    buffers, and the oracle isolation (a faulty sensor isolated ``oracle_delay`` after
+    its onset), in one compiled call per sample
+    (:func:`~training.fdi.collect.collect_step`)."""
 
     def __init__(self, n: int, steps: int, u_o: float, u_span: float, delays: np.ndarray,
                  dt: float, gs0: int, buffers: _Buffers | None = None) -> None:
@@ -261,18 +190,18 @@ class _Collector:
                  state: np.ndarray, valid: np.ndarray, reward: np.ndarray) -> None:
         S = len(SENSORS)
         f64 = np.float64
-        _collect_step(k, np.ascontiguousarray(obs), np.asarray(info["time"], dtype=f64),
-                      np.asarray(info["voltage"], dtype=f64),
-                      np.asarray(info["true_gap"], dtype=f64), np.asarray(reward, dtype=f64),
-                      np.ascontiguousarray(np.asarray(info["fault_active"], dtype=bool)[:, :S]),
-                      np.ascontiguousarray(np.asarray(info["fault_label"])[:, :S]),
-                      np.ascontiguousarray(np.asarray(info["fault_onset"], dtype=f64)[:, :S]),
-                      state, self.gs0, _SIG_COLS, action, self.u_last, self.u_o, self.u_span,
-                      self.delays, self.dt, self.cols, self.active, self.label)
+        collect_step(k, np.ascontiguousarray(obs), np.asarray(info["time"], dtype=f64),
+                     np.asarray(info["voltage"], dtype=f64),
+                     np.asarray(info["true_gap"], dtype=f64), np.asarray(reward, dtype=f64),
+                     np.ascontiguousarray(np.asarray(info["fault_active"], dtype=bool)[:, :S]),
+                     np.ascontiguousarray(np.asarray(info["fault_label"])[:, :S]),
+                     np.ascontiguousarray(np.asarray(info["fault_onset"], dtype=f64)[:, :S]),
+                     state, self.gs0, SIG_COLS, action, self.u_last, self.u_o, self.u_span,
+                     self.delays, self.dt, self.cols, self.active, self.label)
 
 
 def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
-              buffers: _Buffers | None = None) -> tuple[Any, Any]:
+              buffers: _Buffers | None = None, loop: str = "fused") -> tuple[Any, Any]:
     """Fly one chunk of episodes (consecutive env seeds) and build its two tables.
 
     Args:
@@ -280,15 +209,25 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         dt: Control period [s].
         flyer: See :class:`GenerateConfig`.
         buffers: Reused columnar buffers (:class:`_Buffers`; the steps table is a view
-            of them, valid until the next call with them); ``None``: fresh ones.
+            of them, valid until the next two calls with them); ``None``: fresh ones.
+        loop: ``"fused"`` (default): the oracle flyer's sample loop in compiled calls
+            (:mod:`training.fdi.fused`); a detector flyer, and a chunk with a fault type
+            stepped in Python, take the reference loop. ``"reference"``: the benchmark's
+            :func:`~maglev_gym.evaluation.rollout.run_vector` with one compiled
+            collection call per sample. Both give the same tables, bit for bit.
 
     Returns:
         ``(steps, episodes)`` as :class:`pyarrow.Table`.
-    """
-    import pyarrow as pa
 
+    Raises:
+        DataError: no episodes, env seeds not consecutive, or an unknown ``loop``.
+    """
     from baselines.fdi import paper_ftc
 
+    if loop not in LOOPS:
+        raise DataError(f"loop = {loop!r} unknown; allowed: {LOOPS}")
+    if not specs:
+        raise DataError("a chunk needs at least one episode")
     seeds = [s.env_seed for s in specs]
     if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
         raise DataError("a chunk's env seeds must be consecutive")
@@ -298,24 +237,45 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         from training.fdi.policy import ClassifierFTC
 
         ctrl = ClassifierFTC(flyer, dt=dt)
+    buffers = buffers or _Buffers()
+    n = len(specs)
     steps = max(int(round(s.scenario.duration / dt)) for s in specs) + 1
-    u_span = ctrl.u_span if flyer == "oracle" else ctrl.ctrl.u_span
-    # the FDI's columns of the flyer's state rows (the controller's own columns first)
-    gs0 = len(CTRL_FIELDS)
-    col = _Collector(len(specs), steps, ctrl.params.u_o, u_span,
-                     np.array([s.oracle_delay for s in specs]), dt, gs0, buffers)
-    outcome = run_vector(ctrl, [s.scenario for s in specs], seeds, col,
-                         env_kwargs={"dt": dt})
-    lengths = np.array([o["length"] for o in outcome])
-    ep_ids = np.repeat(np.array([s.index for s in specs], dtype=np.int32), lengths)
-    data: dict[str, Any] = {"episode": ep_ids,
-                            "step": np.concatenate([np.arange(n, dtype=np.int32)
-                                                    for n in lengths])}
-    # rows in episode order, then step, from the (steps, n) buffers
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    floats, active, label = (buffers or _Buffers()).output(int(offsets[-1]),
-                                                           len(specs) * steps)
-    _compact(col.cols, col.active, col.label, offsets, floats, active, label)
+    delays = np.array([s.oracle_delay for s in specs])
+    scenarios = [s.scenario for s in specs]
+    flown = None
+    if flyer == "oracle" and loop == "fused":
+        from training.fdi import fused
+
+        floats, active, label = buffers.padded(n * steps)
+        flown = fused.fly_oracle(ctrl, scenarios, seeds, delays, dt, floats, active, label,
+                                 steps, fused.BLOCK)
+    if flown is not None:
+        lengths, lost = flown
+        rows = int(lengths.sum())
+        floats, active, label = floats[:, :rows], active[:, :rows], label[:, :rows]
+    else:
+        u_span = ctrl.u_span if flyer == "oracle" else ctrl.ctrl.u_span
+        # the FDI's columns of the flyer's state rows (the controller's own columns first)
+        col = _Collector(n, steps, ctrl.params.u_o, u_span, delays, dt, len(CTRL_FIELDS),
+                         buffers)
+        outcome = run_vector(ctrl, scenarios, seeds, col, env_kwargs={"dt": dt})
+        lengths = np.array([o["length"] for o in outcome], dtype=np.int64)
+        lost = np.array([o["terminated"] for o in outcome], dtype=bool)
+        # rows in episode order, then step, from the sample-major buffers
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        floats, active, label = buffers.output(int(offsets[-1]), n * steps)
+        compact(col.cols, col.active, col.label, offsets, floats, active, label)
+    return _tables(specs, lengths, lost, floats, active, label)
+
+
+def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
+            floats: np.ndarray, active: np.ndarray, label: np.ndarray) -> tuple[Any, Any]:
+    """The steps table (zero-copy views of the float columns) and the episodes table."""
+    import pyarrow as pa
+
+    data: dict[str, Any] = {
+        "episode": np.repeat(np.array([s.index for s in specs], dtype=np.int32), lengths),
+        "step": np.concatenate([np.arange(m, dtype=np.int32) for m in lengths])}
     for i, name in enumerate(_FLOATS):
         data[name] = floats[i]
     for j, sname in enumerate(SENSORS):
@@ -325,10 +285,9 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     schema = pa.schema([(n, pa.bool_() if t == "bool" else getattr(pa, t)())
                         for n, t in STEP_SCHEMA])
     step_table = pa.table(data, schema=schema)
-    rows = [s.row() | {"steps": int(n), "lost": bool(o["terminated"])}
-            for s, n, o in zip(specs, lengths, outcome, strict=True)]
-    ep_table = pa.Table.from_pylist(rows)
-    return step_table, ep_table
+    rows = [s.row() | {"steps": int(m), "lost": bool(x)}
+            for s, m, x in zip(specs, lengths, lost, strict=True)]
+    return step_table, pa.Table.from_pylist(rows)
 
 
 def write_parquet(table: Any, path: Path) -> None:
@@ -374,9 +333,14 @@ def write_part(part: _Part) -> int:
     return int(tables[0].num_rows)
 
 
-def _fly_part(part: _Part, buffers: _Buffers | None = None) -> tuple[Any, Any]:
-    specs = [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
-    return fly_chunk(specs, part.dt, part.flyer, buffers)
+def _part_specs(part: _Part) -> list[EpisodeSpec]:
+    return [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
+
+
+def _fly_part(part: _Part, buffers: _Buffers | None = None,
+              specs: list[EpisodeSpec] | None = None) -> tuple[Any, Any]:
+    return fly_chunk(_part_specs(part) if specs is None else specs, part.dt, part.flyer,
+                     buffers)
 
 
 def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
@@ -400,18 +364,29 @@ class _WriteBehind:
     last one (and raises what the writer raised). The files are those of
     :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
     relative to the dataset), so that the manifest need not read them again.
+
+    The episodes of the part after the one called for (the next of ``parts``) are drawn
+    on another thread while this one flies (the compiled loop releases the GIL).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, parts: Sequence[_Part] = ()) -> None:
         from concurrent.futures import ThreadPoolExecutor
 
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
+        self._draw = ThreadPoolExecutor(1, thread_name_prefix="dataset-episodes")
+        self._parts = list(parts)
+        self._specs: dict[int, Any] = {}  # drawing, by position in parts
         self._pending: Any = None
         self._buffers = _Buffers(before_reuse=self._wait)
         self.hashes: dict[str, str] = {}
 
     def __call__(self, part: _Part) -> int:
-        tables = _fly_part(part, self._buffers)
+        i = next((j for j, p in enumerate(self._parts) if p is part), -1)
+        drawn = self._specs.pop(i, None)
+        specs = drawn.result() if drawn is not None else None
+        if 0 <= i < len(self._parts) - 1 and i + 1 not in self._specs:
+            self._specs[i + 1] = self._draw.submit(_part_specs, self._parts[i + 1])
+        tables = _fly_part(part, self._buffers, specs)
         self._wait()
         self._pending = self._pool.submit(_write_tables, part, *tables)
         return int(tables[0].num_rows)
@@ -426,6 +401,7 @@ class _WriteBehind:
             self._wait()
         finally:
             self._pool.shutdown(wait=True)
+            self._draw.shutdown(wait=True, cancel_futures=True)
 
 
 def generate(out: str | Path, config: GenerateConfig | None = None, progress: bool = True,
@@ -466,7 +442,7 @@ def generate(out: str | Path, config: GenerateConfig | None = None, progress: bo
             if not ((out / p.split / f"steps-{p.index:05d}.parquet").exists()
                     and (out / p.split / f"episodes-{p.index:05d}.parquet").exists())]
     t0 = time.perf_counter()
-    fn: Any = _WriteBehind() if backend == "serial" else write_part
+    fn: Any = _WriteBehind(todo) if backend == "serial" else write_part
     try:
         n_steps = sum(map_chunks(fn, todo, backend=backend, progress=progress,
                                  desc="dataset chunks")) if todo else 0
