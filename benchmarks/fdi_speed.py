@@ -1,24 +1,34 @@
 """Speed of the learned FDI: data generation and inference, each beside its anchor.
 
-``python benchmarks/fdi_speed.py [--model shipped|DIR] [--episodes 256] [--chunks 4]``
+``python benchmarks/fdi_speed.py [--model shipped|DIR] [--episodes 256] [--chunks 4]
+[--data-only] [--blocks 16,32,64,128,256]``
 
 * **Data generation**: labelled env-steps/s of :func:`training.fdi.data.generate`
-  (``--chunks`` parts of ``--episodes`` 3 s training episodes each, serial: every part
-  flown on the native vector env with its columns collected in the compiled step, and
-  written to Parquet on a writer thread while the next one flies), beside the anchor:
-  the same episodes flown by the same controller through the same loop
-  (:func:`maglev_gym.evaluation.rollout.run_vector`) keeping nothing. Goal: >= 1 M
-  labelled env-steps/s including the write. Also one part flown and written on one
-  thread (``fly_chunk`` then the write), the figure before writing moved off the
-  stepping thread.
+  (``--chunks`` parts of ``--episodes`` 3 s training episodes each, serial), from the
+  start of ``generate`` to its manifest: every part flown by the fused loop
+  (:mod:`training.fdi.fused`: the oracle-isolated FTC, the env's step and the column
+  writes of a block of episodes in one compiled call), its columns compacted in place
+  and written to Parquet (zstd) and hashed on a writer thread while the next part
+  flies; the next part's episodes are drawn on a third thread meanwhile. Beside it,
+  the anchor: the same episodes flown by the same controller through the benchmark's
+  own loop (:func:`maglev_gym.evaluation.rollout.run_vector`) keeping nothing. Goal:
+  >= 1 M labelled env-steps/s including the write. Also one part flown then written
+  on one thread (nothing overlapped), and the same part through the reference data
+  loop (``fly_chunk(..., loop="reference")``: ``run_vector`` with one compiled
+  collection call per sample, what every part took before the fused loop) then
+  written. ``--blocks`` prints the fused loop's CPU time per env-step (one part, no
+  write) for each number of episodes per compiled call (:data:`training.fdi.fused.BLOCK`
+  is chosen from it).
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
   1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run, best
   of interleaved rounds, in CPU time of this process (torch runs on one thread), so
   that time the other processes of a shared machine take is not counted. Goals: <= 3x
   ``paper-ftc`` at one env, <= 1 us per env-step at 1024 envs. The torch path
-  (``compiled=False``) is printed beside for reference.
+  (``compiled=False``) is printed beside for reference. ``--data-only`` skips them.
 
-Each line prints the figure, its anchor and their ratio; the figures go to
+Each line prints the figure, its anchor and their ratio (the data figures in wall
+time, with the process's CPU time beside: on a shared machine other processes take
+the cores the writer and drawing threads would use); the figures go to
 ``benchmarks/results/fdi_speed.json`` (:mod:`speed_results`, which renders
 ``docs/speed.md``).
 """
@@ -30,11 +40,14 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import speed_results as sr
 
 
-def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
+def _gen(episodes: int, chunks: int) -> dict[str, tuple[float, float]]:
+    """``{name: (labelled env-steps/s wall, CPU seconds of the process)}`` of the data
+    figures (module docstring) and of the anchor."""
     from baselines.fdi import paper_ftc
     from maglev_gym.evaluation.rollout import run_vector
     from training.fdi.data import GenerateConfig, fly_chunk, generate, write_parquet
@@ -43,26 +56,61 @@ def _gen(episodes: int, chunks: int) -> tuple[float, float, float]:
     n_ep = episodes * chunks
     specs = [episode_spec("train", i, EpisodeConfig()) for i in range(n_ep)]
     fly_chunk(specs[:2])  # compile
-    t = time.perf_counter()
-    steps = 0
-    for a in range(0, n_ep, episodes):
-        part = specs[a:a + episodes]
-        out = run_vector(paper_ftc(dt=1e-3, external_isolation=True),
-                         [s.scenario for s in part], [s.env_seed for s in part],
-                         lambda *_: None, env_kwargs={"dt": 1e-3})
-        steps += sum(o["length"] for o in out)
-    anchor = steps / (time.perf_counter() - t)
+    fly_chunk(specs[:2], loop="reference")
+    out: dict[str, tuple[float, float]] = {}
+
+    def timed(name: str, fn: Any) -> None:
+        t, c = time.perf_counter(), time.process_time()
+        steps = fn()
+        out[name] = (steps / (time.perf_counter() - t), time.process_time() - c)
+
+    def anchor() -> int:
+        steps = 0
+        for a in range(0, n_ep, episodes):
+            part = specs[a:a + episodes]
+            res = run_vector(paper_ftc(dt=1e-3, external_isolation=True),
+                             [s.scenario for s in part], [s.env_seed for s in part],
+                             lambda *_: None, env_kwargs={"dt": 1e-3})
+            steps += sum(o["length"] for o in res)
+        return steps
+
+    timed("anchor", anchor)
     with tempfile.TemporaryDirectory() as d:
-        t = time.perf_counter()
-        m = generate(Path(d) / "data", GenerateConfig({"train": n_ep}, chunk_size=episodes),
-                     progress=False)
-        gen = m["generated_steps_this_run"] / (time.perf_counter() - t)
-        t = time.perf_counter()
-        st, ep = fly_chunk(specs[:episodes])
-        write_parquet(st, Path(d) / "s.parquet")
-        write_parquet(ep, Path(d) / "e.parquet")
-        one = st.num_rows / (time.perf_counter() - t)
-    return gen, anchor, one
+        cfg = GenerateConfig({"train": n_ep}, chunk_size=episodes)
+        timed("generate", lambda: generate(Path(d) / "data", cfg, progress=False)[
+            "generated_steps_this_run"])
+        for name, loop in (("one part", "fused"), ("one part, reference loop", "reference")):
+            def one(loop: str = loop) -> int:
+                st, ep = fly_chunk(specs[:episodes], loop=loop)
+                write_parquet(st, Path(d) / "s.parquet")
+                write_parquet(ep, Path(d) / "e.parquet")
+                return st.num_rows
+
+            timed(name, one)
+    return out
+
+
+def _blocks(episodes: int, blocks: list[int]) -> None:
+    """The fused loop's CPU time per env-step for each block size (one part, no write)."""
+    from training.fdi import fused
+    from training.fdi.data import ColumnBuffers, fly_chunk
+    from training.fdi.episodes import EpisodeConfig, episode_spec
+
+    specs = [episode_spec("train", i, EpisodeConfig()) for i in range(episodes)]
+    buf = ColumnBuffers()
+    fly_chunk(specs, buffers=buf)  # compile, and touch both sets of buffers
+    fly_chunk(specs, buffers=buf)
+    default = fused.BLOCK
+    try:
+        for b in blocks:
+            fused.BLOCK = b
+            c = time.thread_time()
+            st, _ = fly_chunk(specs, buffers=buf)
+            ns = (time.thread_time() - c) / st.num_rows * 1e9
+            print(f"  fused loop, {b} episodes per compiled call: {ns:.0f} ns CPU per "
+                  f"env-step ({episodes} episodes, nothing written)")
+    finally:
+        fused.BLOCK = default
 
 
 def main() -> None:
@@ -74,9 +122,51 @@ def main() -> None:
     ap.add_argument("--torch-threads", type=int, default=None,
                     help="torch's intra-op threads (default: torch's own, one per core); "
                          "on a busy machine 2 threads can cost several times 1 thread's CPU")
+    ap.add_argument("--data-only", action="store_true",
+                    help="the data-generation figures alone (written only with --result)")
+    ap.add_argument("--blocks", default="",
+                    help="comma-separated episodes per compiled call to time the fused loop "
+                         "at (printed, not written), e.g. 16,32,64,128,256")
     sr.add_result_arg(ap, "fdi_speed")
+    ap.set_defaults(result=None)
     a = ap.parse_args()
+    if a.result is None:
+        a.result = "" if a.data_only else str(sr.RESULTS / "fdi_speed.json")
     load0 = os.getloadavg()[0]
+    figs = [] if a.data_only else _inference(a)
+    d = _gen(a.episodes, a.chunks)
+    (g, g_cpu), (anchor, a_cpu) = d["generate"], d["anchor"]
+    met = g >= 1e6
+    print(f"data generation ({a.chunks} x {a.episodes} episodes): {g:,.0f} labelled "
+          f"env-steps/s incl. writing ({g_cpu:.2f} s CPU); anchor (same loop, nothing kept) "
+          f"{anchor:,.0f} ({a_cpu:.2f} s CPU); ratio {g / anchor:.2f}; goal >= 1,000,000: "
+          f"{'met' if met else 'missed'}")
+    figs.append(sr.figure("labelled FDI data incl. Parquet write", g, "env-steps/s",
+                          "the same loop keeping nothing", anchor, g / anchor,
+                          "speed / anchor's", ">= 1,000,000 env-steps/s", met))
+    for name, what in (("one part", "one part, fused loop, write on the stepping thread"),
+                       ("one part, reference loop",
+                        "one part, reference loop, write on the stepping thread")):
+        v, cpu = d[name]
+        print(f"  {what}: {v:,.0f} env-steps/s ({cpu:.2f} s CPU); ratio {v / anchor:.2f}")
+        figs.append(sr.figure(f"labelled FDI data, {what}", v, "env-steps/s",
+                              "the same loop keeping nothing", anchor, v / anchor,
+                              "speed / anchor's"))
+    if a.blocks:
+        _blocks(a.episodes, [int(b) for b in a.blocks.split(",")])
+    extra = {} if a.data_only else {"torch_threads": _torch_threads()}
+    path = sr.write("fdi_speed", figs, a.result, load0, extra)
+    if path:
+        print(f"figures: {path}")
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def _inference(a: argparse.Namespace) -> list[dict[str, Any]]:
     import torch
 
     if a.torch_threads is not None:
@@ -103,21 +193,7 @@ def main() -> None:
                               clf / ftc, "cost / anchor's", goal, met))
         figs.append(sr.figure(f"clf-ftc predict(), {n} env(s), torch path", tor, unit,
                               "paper-ftc", ftc, tor / ftc, "cost / anchor's"))
-    g, anchor, one = _gen(a.episodes, a.chunks)
-    print(f"data generation ({a.chunks} x {a.episodes} episodes): {g:,.0f} labelled "
-          f"env-steps/s incl. writing; anchor (same loop, nothing kept) {anchor:,.0f}; "
-          f"ratio {g / anchor:.2f}; goal >= 1,000,000: {'met' if g >= 1e6 else 'missed'}")
-    print(f"  one part flown then written on one thread: {one:,.0f} env-steps/s")
-    figs.append(sr.figure("labelled FDI data incl. Parquet write", g, "env-steps/s",
-                          "the same loop keeping nothing", anchor, g / anchor,
-                          "speed / anchor's", ">= 1,000,000 env-steps/s", g >= 1e6))
-    figs.append(sr.figure("labelled FDI data, one part, write on the stepping thread", one,
-                          "env-steps/s", "the same loop keeping nothing", anchor,
-                          one / anchor, "speed / anchor's"))
-    path = sr.write("fdi_speed", figs, a.result, load0,
-                    {"torch_threads": torch.get_num_threads()})
-    if path:
-        print(f"figures: {path}")
+    return figs
 
 
 if __name__ == "__main__":

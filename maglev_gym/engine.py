@@ -391,6 +391,12 @@ class BatchEngine:
         """Active fault type per sensor of row ``i`` ("none" when healthy)."""
         return tuple(fault_type_names()[self.fault_label[i]].tolist())
 
+    @property
+    def python_faults(self) -> bool:
+        """Some row's faults are stepped in Python (a user-registered fault type), not
+        by the compiled slots (:func:`~maglev_gym.fault_kernel.apply_slots`)."""
+        return bool(self._py_faulty.any())
+
 
 def fault_type_names() -> np.ndarray:
     """Fault type name of each label id (0 = "none"), as a fixed-width str array."""

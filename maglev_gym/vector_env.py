@@ -278,6 +278,20 @@ class MaglevEMSVectorEnv(VectorEnv):
             raise OptionsError(f"max_episode_steps = {value!r} must be None or an integer >= 1")
         self._max_episode_steps = None if value is None else int(value)
 
+    @property
+    def engine(self) -> BatchEngine:
+        """The batch engine whose arrays the sub-envs live in (for a compiled loop that
+        steps them with the env's own kernels, e.g. :mod:`training.fdi.fused`)."""
+        return self._engine
+
+    @property
+    def episode_limits(self) -> np.ndarray:
+        """Each sub-env's step limit of its current episode, ``(num_envs,)`` (-1: none):
+        the first of the time limit and its scenario's end (read-only)."""
+        v = self._limits.view()
+        v.flags.writeable = False
+        return v
+
     # ----------------------------------------------------------------- reset
     def _episode_config(self, i: int, options: dict | None):
         """Sub-env ``i``'s next configuration (nothing is changed here)."""

@@ -78,7 +78,7 @@ def test_fused_loop_equals_the_reference_loop_bit_for_bit(mixed, monkeypatch):
 
 def test_fused_buffers_are_reused_in_turn_and_tables_stay_valid(mixed):
     specs, ref = mixed
-    buf = data._Buffers()
+    buf = data.ColumnBuffers()
     first = fly_chunk(specs, buffers=buf)
     second = fly_chunk(specs[:7], buffers=buf)  # the other set: the first table intact
     _assert_same_tables(ref, first)
@@ -141,3 +141,22 @@ def test_fly_chunk_rejects_bad_input():
         fly_chunk([])
     with pytest.raises(DataError, match="consecutive"):
         fly_chunk([specs[1], specs[0]])
+
+
+def test_fly_oracle_rejects_bad_blocks_buffers_and_strides():
+    from baselines.fdi import paper_ftc
+
+    specs = _specs(0, 2, {0: 0.1, 1: 0.1})
+    ctrl = paper_ftc(external_isolation=True)
+    args = (ctrl, [s.scenario for s in specs], [s.env_seed for s in specs], np.zeros(2), 1e-3)
+    buf = data.ColumnBuffers.alloc(2 * 101)
+    with pytest.raises(DataError, match="block = 0 must be an integer >= 1"):
+        fused.fly_oracle(*args, *buf, 101, 0)
+    with pytest.raises(DataError, match=r"floats buffer must be a float32 array of shape"):
+        fused.fly_oracle(*args, buf[0].astype(np.float64), *buf[1:], 101)
+    with pytest.raises(DataError, match=r"label buffer .* \(3, >= 202\)"):
+        fused.fly_oracle(*args, *buf[:2], buf[2][:, :150], 101)
+    with pytest.raises(DataError, match="episodes of up to 101 samples .* stride = 100"):
+        fused.fly_oracle(*args, *buf, 100)
+    lengths, lost = fused.fly_oracle(*args, *buf, 101)
+    assert lengths.tolist() == [101, 101] and not lost.any()

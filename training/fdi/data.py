@@ -3,14 +3,18 @@
 ``python -m training.fdi generate --out DIR [--train N --val N --test N]``
 
 **The data loop.** Every chunk of episodes (:mod:`training.fdi.episodes`) is
-flown at once on the native vector env through the benchmark's own loop
+flown at once on the native vector env, as the benchmark's own loop
 (:func:`maglev_gym.evaluation.rollout.run_vector`, the loop of
-:func:`~maglev_gym.evaluation.rollout.rollout_vector`) by the published
+:func:`~maglev_gym.evaluation.rollout.rollout_vector`) flies it, by the published
 fault-tolerant controller whose FDI runs with ``external_isolation``
 (:class:`baselines.fdi.FaultTolerantGap`): its residuals, Kalman estimate and
 vote are the deployed ones, but the isolated set comes from the **ground
 truth**, each faulty sensor added ``oracle_delay`` (0-50 ms, per episode) after
-its fault's onset (collected and isolated in one compiled call per sample). Why: with the
+its fault's onset. Two loops give the same tables bit for bit (:data:`LOOPS`): the
+fused one (:mod:`training.fdi.fused`, the default for this flyer: every sample of a
+block of episodes in one compiled call) and the reference one (``run_vector`` itself,
+the samples collected and isolated in one compiled call each,
+:mod:`training.fdi.collect`; a detector flyer takes it). Why: with the
 voting FDI in the loop a drift-flux episode is lost within about 0.3 s of a
 wrong isolation, so its residuals after that would be those of a crashing
 loop, which no deployed detector sees; with the oracle the faulty episodes
@@ -41,7 +45,9 @@ atomically; ``DIR/config.json`` (written first: a rerun with another
 configuration into the same folder is refused); ``DIR/manifest.json`` last
 (schema, catalogue version, splits, seeds, package versions, a SHA-256 per
 file and of all of them). A killed generation resumes: finished chunks are
-kept, the rest generated. The same configuration gives the same bytes.
+kept, the rest generated. The same configuration gives the same bytes. Serially,
+while a part flies, the previous one is written and hashed on a writer thread and the
+next one's episodes are drawn on another.
 """
 
 from __future__ import annotations
@@ -68,7 +74,7 @@ from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
 
 __all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part", "LOOPS",
-           "SIGNALS", "STEP_SCHEMA", "load_split"]
+           "ColumnBuffers", "SIGNALS", "STEP_SCHEMA", "load_split"]
 
 LOOPS = ("fused", "reference")
 """Data loops of :func:`fly_chunk`: the oracle flyer's sample loop in compiled calls
@@ -117,10 +123,10 @@ class GenerateConfig:
                 "episode": self.episode.to_dict(), "flyer": self.flyer}
 
 
-class _Buffers:
-    """Columnar buffers reused from part to part: fresh memory costs a page fault per page
-    on first touch, which measured about 1.2 s per 70 MB (one 256-episode part's
-    columns) on a loaded virtual machine, while the stepping itself takes 1-2 s.
+class ColumnBuffers:
+    """Columnar buffers that :func:`fly_chunk` reuses from part to part (pass the same
+    object to each call): fresh memory costs a page fault per page on first touch (tens
+    to hundreds of ms per 70 MB, one 256-episode part's columns).
 
     The fused loop's episode-major buffers (:meth:`padded`, two sets used in turn); the
     reference loop's sample-major ones (:meth:`collector`) and its table columns
@@ -139,7 +145,9 @@ class _Buffers:
         self._before_reuse = before_reuse
 
     @staticmethod
-    def _alloc(rows: int) -> tuple[np.ndarray, ...]:
+    def alloc(rows: int) -> tuple[np.ndarray, ...]:
+        """Fresh ``(floats, active, label)`` buffers of ``rows`` rows
+        (:mod:`training.fdi.collect`'s layout)."""
         return (np.empty((len(_FLOATS), rows), dtype=np.float32),
                 np.empty((len(SENSORS), rows), dtype=bool),
                 np.empty((len(SENSORS), rows), dtype=np.int8))
@@ -150,14 +158,14 @@ class _Buffers:
         self._turn ^= 1
         o = self._padded[self._turn]
         if o is None or o[0].shape[1] < rows:
-            o = self._padded[self._turn] = self._alloc(rows)
+            o = self._padded[self._turn] = self.alloc(rows)
         return tuple(x[:, :rows] for x in o)
 
     def collector(self, n: int, steps: int) -> tuple[np.ndarray, ...]:
         """Sample-major buffers of ``steps`` samples of ``n`` envs (row ``k n + j``)."""
         c = self._col
         if c is None or c[0].shape[1] != steps * n:
-            c = self._col = self._alloc(steps * n)
+            c = self._col = self.alloc(steps * n)
         return c
 
     def output(self, rows: int, capacity: int) -> tuple[np.ndarray, ...]:
@@ -166,7 +174,7 @@ class _Buffers:
             self._before_reuse()
         o = self._out
         if o is None or o[0].shape[1] < rows:
-            o = self._out = self._alloc(max(rows, capacity))
+            o = self._out = self.alloc(max(rows, capacity))
         return tuple(x[:, :rows] for x in o)
 
 
@@ -178,9 +186,9 @@ class _Collector:
     (:func:`~training.fdi.collect.collect_step`)."""
 
     def __init__(self, n: int, steps: int, u_o: float, u_span: float, delays: np.ndarray,
-                 dt: float, gs0: int, buffers: _Buffers | None = None) -> None:
+                 dt: float, gs0: int, buffers: ColumnBuffers | None = None) -> None:
         # every env's samples up to its episode's end are written (the rest is never read)
-        self.cols, self.active, self.label = (buffers or _Buffers()).collector(n, steps)
+        self.cols, self.active, self.label = (buffers or ColumnBuffers()).collector(n, steps)
         self.u_last = np.full(n, u_o)
         self.u_o, self.u_span = float(u_o), float(u_span)
         self.delays = np.ascontiguousarray(delays, dtype=np.float64)
@@ -201,15 +209,16 @@ class _Collector:
 
 
 def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
-              buffers: _Buffers | None = None, loop: str = "fused") -> tuple[Any, Any]:
+              buffers: ColumnBuffers | None = None, loop: str = "fused") -> tuple[Any, Any]:
     """Fly one chunk of episodes (consecutive env seeds) and build its two tables.
 
     Args:
         specs: The episodes.
         dt: Control period [s].
         flyer: See :class:`GenerateConfig`.
-        buffers: Reused columnar buffers (:class:`_Buffers`; the steps table is a view
-            of them, valid until the next two calls with them); ``None``: fresh ones.
+        buffers: Reused columnar buffers (:class:`ColumnBuffers`; the steps table is a view
+            of them, valid until the next call with them, the fused loop's until the
+            next two); ``None``: fresh ones.
         loop: ``"fused"`` (default): the oracle flyer's sample loop in compiled calls
             (:mod:`training.fdi.fused`); a detector flyer, and a chunk with a fault type
             stepped in Python, take the reference loop. ``"reference"``: the benchmark's
@@ -237,7 +246,7 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         from training.fdi.policy import ClassifierFTC
 
         ctrl = ClassifierFTC(flyer, dt=dt)
-    buffers = buffers or _Buffers()
+    buffers = buffers or ColumnBuffers()
     n = len(specs)
     steps = max(int(round(s.scenario.duration / dt)) for s in specs) + 1
     delays = np.array([s.oracle_delay for s in specs])
@@ -337,7 +346,7 @@ def _part_specs(part: _Part) -> list[EpisodeSpec]:
     return [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
 
 
-def _fly_part(part: _Part, buffers: _Buffers | None = None,
+def _fly_part(part: _Part, buffers: ColumnBuffers | None = None,
               specs: list[EpisodeSpec] | None = None) -> tuple[Any, Any]:
     return fly_chunk(_part_specs(part) if specs is None else specs, part.dt, part.flyer,
                      buffers)
@@ -377,7 +386,7 @@ class _WriteBehind:
         self._parts = list(parts)
         self._specs: dict[int, Any] = {}  # drawing, by position in parts
         self._pending: Any = None
-        self._buffers = _Buffers(before_reuse=self._wait)
+        self._buffers = ColumnBuffers(before_reuse=self._wait)
         self.hashes: dict[str, str] = {}
 
     def __call__(self, part: _Part) -> int:

@@ -16,7 +16,8 @@ functions in the same order as the reference loop:
 2. the sample into the buffers and the oracle's isolation
    (:func:`~training.fdi.collect.collect_row`, :func:`~training.fdi.collect.oracle_row`);
 3. the env's step: the action through float32 (the loop hands the env ``float32``
-   actions) and the env's clip, :func:`~maglev_gym.functional.vector_step` (physics,
+   actions; the cascade's are finite and in ``[-1, 1]``, which the env's clip keeps),
+   :func:`~maglev_gym.functional.vector_step` (physics,
    reward, termination, time limit), the sensor faults
    (:func:`~maglev_gym.fault_kernel.apply_slots`) and the clip to the sensor ranges.
 
@@ -42,8 +43,9 @@ from baselines.controllers import cascade_step
 from baselines.fdi.kernel import fdi_step
 from maglev_gym.fault_kernel import apply_slots
 from maglev_gym.functional import INFO_BLOCK_FIELDS, clip_rows, info_block, vector_step
-from maglev_gym.vector_env import _clip_actions
-from training.fdi.collect import SIG_COLS, collect_row, compact_padded, oracle_row
+from training.fdi.collect import FLOATS, SIG_COLS, collect_row, compact_padded, oracle_row
+from training.fdi.episodes import DataError
+from training.fdi.features import SENSORS
 
 __all__ = ["BLOCK", "fly_oracle"]
 
@@ -79,7 +81,6 @@ def _fly_block(sat, X, t, P, T, RW, S, CH, sens_std, u_span_env, dt, n_sub, Y, A
     rewards = np.zeros(n)  # the step into sample 0: none
     ctrl_in = np.empty((n, 2))
     act = np.empty((n, 1))
-    a32 = np.empty(n)
     action = np.empty(n)
     empty = np.zeros(1)
     rows = np.empty(n, dtype=np.int64)
@@ -108,9 +109,8 @@ def _fly_block(sat, X, t, P, T, RW, S, CH, sens_std, u_span_env, dt, n_sub, Y, A
         if n_alive == 0:
             break
         # 3. the env's step of the episodes still running
-        for j in range(n):
-            a32[j] = np.float32(act[j, 0])
-        _clip_actions(a32, action)
+        for j in range(n):  # the env gets float32 actions (finite, in [-1, 1]: its clip
+            action[j] = np.float32(act[j, 0])  # leaves them as they are)
         vector_step(sat, X, action, t, alive, P, T, RW, S, CH, sens_std, u_span_env, dt,
                     n_sub, Y, AUX, reward, term, steps, limits, lo, hi, False, terminated,
                     truncated, rewards, autoreset, obs, block)
@@ -158,16 +158,35 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
     Returns:
         ``(lengths, terminated)`` per episode, ``(n,)`` int64 and bool; ``None`` (nothing
         flown) where a fault type is stepped in Python.
+
+    Raises:
+        DataError: ``block`` not an integer >= 1, buffers of the wrong types or too few
+            rows, or an episode longer than ``stride`` samples (or without a time limit).
     """
     from maglev_gym.evaluation.rollout import start_vector
 
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise DataError(f"block = {block!r} must be an integer >= 1 (episodes per call)")
+    n = len(seeds)
+    for name, buf, rows, dtype in (("floats", floats, len(FLOATS), np.float32),
+                                   ("active", active, len(SENSORS), np.bool_),
+                                   ("label", label, len(SENSORS), np.int8)):
+        if not isinstance(buf, np.ndarray) or buf.dtype != dtype or buf.ndim != 2 \
+                or buf.shape[0] != rows or buf.shape[1] < n * stride:
+            raise DataError(f"{name} buffer must be a {np.dtype(dtype).name} array of shape "
+                            f"({rows}, >= {n * stride}), got "
+                            f"{getattr(buf, 'dtype', type(buf).__name__)} "
+                            f"{getattr(buf, 'shape', '')}")
     venv, obs0, _ = start_vector(list(scenarios), list(seeds), {"dt": dt})
     try:
         env = venv.unwrapped
-        eng = env._engine  # the env's own arrays, stepped by the env's own kernels below
-        if eng._py_faulty.any():
+        eng = env.engine  # the env's own arrays, stepped by the env's own kernels below
+        limits = env.episode_limits
+        if limits.min() < 0 or limits.max() + 1 > stride:
+            raise DataError(f"episodes of up to {int(limits.max()) + 1} samples (-1: no time "
+                            f"limit) do not fit stride = {stride} rows per episode")
+        if eng.python_faults:
             return None
-        n = eng.n
         K = eng.f_kind.shape[0] // n  # fault slots per env
         fdi = ctrl.fdi
         F, Gv, H, Kg, fcoef = fdi.step_constants
@@ -186,8 +205,8 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
                 _cols(eng.T, a, b), _cols(eng.RW, a, b), _cols(eng.S, a, b),
                 _cols(eng.CH, a, b), _cols(eng.sens_std, a, b), eng.u_span[a:b].copy(),
                 eng.dt, eng.n_substeps, eng.Y[a:b].copy(), _cols(eng.AUX, a, b),
-                eng.reward[a:b].copy(), eng.term[a:b].copy(), env._steps[a:b].copy(),
-                env._limits[a:b].copy(), eng.lo, eng.hi, eng.faulty[a:b].copy(),
+                eng.reward[a:b].copy(), eng.term[a:b].copy(), np.zeros(b - a, dtype=np.int64),
+                limits[a:b].copy(), eng.lo, eng.hi, eng.faulty[a:b].copy(),
                 eng.fault_count[a:b].copy(), eng.f_kind[fs].copy(), eng.f_sensor[fs].copy(),
                 eng.f_onset[fs].copy(), eng.f_end[fs].copy(), eng.f_mag[fs].copy(),
                 eng.f_p0[fs].copy(), eng.f_p1[fs].copy(), np.ascontiguousarray(eng.f_state[:, fs]),
