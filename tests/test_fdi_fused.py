@@ -160,3 +160,19 @@ def test_fly_oracle_rejects_bad_blocks_buffers_and_strides():
         fused.fly_oracle(*args, *buf, 100)
     lengths, lost = fused.fly_oracle(*args, *buf, 101)
     assert lengths.tolist() == [101, 101] and not lost.any()
+
+
+def test_a_detector_flyer_takes_the_reference_loop(monkeypatch):
+    pytest.importorskip("torch")
+    from training.fdi.inference import SHIPPED
+
+    specs = _specs(19, 21, {19: 0.3, 20: 0.3})
+    specs = [replace(s, scenario=replace(s.scenario, faults=(
+        {"type": "bias", "sensor": "gap", "magnitude": 0.004, "onset": 0.1},))) for s in specs]
+    ref = fly_chunk(specs, flyer=str(SHIPPED), loop="reference")
+    calls = []
+    run_vector = data.run_vector
+    monkeypatch.setattr(data, "run_vector", lambda *a, **k: calls.append(1) or run_vector(*a, **k))
+    _assert_same_tables(ref, fly_chunk(specs, flyer=str(SHIPPED)))
+    assert calls == [1] and ref[0].num_rows == 2 * 301
+    assert ref[0].column("fault_active_gap").to_numpy().sum() == 2 * 201

@@ -52,7 +52,8 @@ __all__ = ["BLOCK", "fly_oracle"]
 BLOCK = 64
 """Episodes per compiled call: each call's working set (the env's and controller's
 columns and the lines of the output buffers it writes per sample) stays in a core's
-L2 cache (measured, ``benchmarks/fdi_speed.py --block``)."""
+L2 cache (measured, ``benchmarks/fdi_speed.py --data-only --blocks 16,32,64,128,256``:
+32-128 alike, 16 and 256 slower)."""
 
 _U_PREV = CTRL_FIELDS.index("u_prev")
 _GS0 = len(CTRL_FIELDS)  # the FDI's columns of the controller's state rows
