@@ -34,7 +34,8 @@ truth); every FDI signal (:meth:`baselines.fdi.FaultTolerantGap.signals`:
 measured / estimated / calculated gap, the smoothed residuals, the circuit
 residuals, the resistance estimate); the labels ``fault_active_<sensor>``
 and ``fault_label_<sensor>`` (type code, 0 healthy) per sensor; ``true_gap``;
-``reward``, the env's reward of the step into sample ``k`` (0 at ``k = 0``, as in the benchmark's records).
+``reward``, the env's reward of the step into sample ``k`` (0 at ``k = 0``, as in the
+benchmark's records).
 **Per episode** (a second table): scenario JSON, fault type, sensor,
 onset, severity, the second fault, plant and noise draws, seeds, oracle delay,
 length, whether it was lost.
