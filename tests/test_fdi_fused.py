@@ -14,7 +14,7 @@ pytest.importorskip("pyarrow")
 
 import training.fdi.data as data  # noqa: E402
 from maglev_gym import faults  # noqa: E402
-from maglev_gym.faults import FAULT_REGISTRY, FAULT_TYPE_IDS, Fault, register_fault  # noqa: E402
+from maglev_gym.faults import Fault, register_fault  # noqa: E402
 from training.fdi import fused  # noqa: E402
 from training.fdi.data import DataError, GenerateConfig, fly_chunk, generate  # noqa: E402
 from training.fdi.episodes import EpisodeConfig, episode_spec  # noqa: E402
@@ -117,11 +117,7 @@ def python_fault_type():
             return value + self.magnitude * ((int(t * 100) % 2) * 2 - 1)
 
     yield "square_offset_fused"
-    if hasattr(faults, "unregister_fault"):
-        faults.unregister_fault("square_offset_fused")
-    else:  # the registry's tables, as the other tests' user fault types are removed
-        FAULT_REGISTRY.pop("square_offset_fused")
-        faults._ID_NAMES.pop(FAULT_TYPE_IDS.pop("square_offset_fused"))
+    faults.unregister_fault("square_offset_fused")
 
 
 def test_a_python_fault_type_takes_the_reference_loop(python_fault_type, monkeypatch):
