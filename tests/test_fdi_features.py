@@ -173,15 +173,18 @@ def test_in_loop_rule_selection_keeps_the_offline_val_criterion(tmp_path, monkey
     pol = importlib.import_module("training.fdi.policy")
     monkeypatch.setattr(lt, "score_rule", offline)
     monkeypatch.setattr(ev, "evaluate_split", fly)
-    monkeypatch.setattr(pol, "ClassifierFTC", lambda b: type("P", (), {"rule": b.rule})())
+    monkeypatch.setattr(pol, "ClassifierFTC",
+                        lambda b, controller: type("P", (), {"rule": b.rule})())
     rep = lt.tune_loop(tmp_path, "data", episodes=5, offsets=(-1.0, 1.0),
                        thresholds=(50.0,), progress=False)
     assert all(not (math.isfinite(r.evidence_threshold) and r.evidence_offset < 0)
                for r in flown)
-    assert len(flown) == 4  # the offline-tuned rule and the clean path, each +- a second
+    # the offline-tuned rule and the clean path, each +- a second, in both cascades
+    assert len(flown) == 8
     assert {r.second_isolation for r in flown} == {True, False}
     assert rep["chosen"]["rule"]["evidence_offset"] == 1.0
     assert rep["chosen"]["rule"]["second_isolation"] is True  # a tie keeps the default
+    assert set(rep["chosen"]["per_policy"]) == {"clf-ftc", "clf-i-ftc"}
     noisy = [c for c in rep["candidates"] if c["rule"]["evidence_offset"] == -1.0]
     assert noisy and "survived" not in noisy[0] and noisy[0]["offline_false_alarm_events"] == 3
     assert json.loads((tmp_path / "config.json").read_text())["rule"] == rep["chosen"]["rule"]

@@ -5,8 +5,10 @@
 The offline tuning (:func:`training.fdi.decision.tune_rule`) scores isolations on
 stored episodes flown by someone else; what the loop needs of a slow fault is an
 isolation before the suspension is lost, which only a closed-loop run shows. This
-step keeps the rule's threshold, persistence and fast path, and flies ``clf-ftc``
-(:class:`~training.fdi.policy.ClassifierFTC`) with each candidate evidence path
+step keeps the rule's threshold, persistence and fast path, and flies ``clf-ftc`` and
+``clf-i-ftc`` (:class:`~training.fdi.policy.ClassifierFTC` on the published and the
+integral cascade: the rule is shipped in both; their mean is what is compared) with
+each candidate evidence path
 ``(evidence_offset, evidence_threshold)``, each with and without a second isolation
 (``second_isolation``: whether a sensor may be added once one is isolated; a false second
 isolation switches the published controller to its fail-safe gap estimate)
@@ -50,6 +52,8 @@ from training.fdi.models import ModelError
 
 __all__ = ["tune_loop", "main"]
 
+CONTROLLERS: dict[str, str] = {"clf-ftc": "paper", "clf-i-ftc": "paper-i"}
+"""The policies the detector's rule is shipped in, flown per candidate (their cascades)."""
 OFFSETS: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0)
 """Candidate evidence offsets [logit]."""
 THRESHOLDS: tuple[float, ...] = (20.0, 50.0, 100.0)
@@ -100,10 +104,15 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
                                "offline_episodes": len(stored)}
         if i == 0 or off["false_alarm_events"] == 0:
             bundle.rule = rule
-            res, _ = evaluate_split(ClassifierFTC(bundle), split, episodes, vector=True)
-            m = res["metrics"]
-            row.update({"survived": m["survived"], "false_alarms": m["false_alarms"],
-                        "isolation_correct": m["isolation_correct"], "episodes": episodes})
+            per = {}
+            for name, ctrl in CONTROLLERS.items():  # the loops the detector ships in
+                res, _ = evaluate_split(ClassifierFTC(bundle, controller=ctrl), split,
+                                        episodes, vector=True)
+                per[name] = {k: res["metrics"][k]
+                             for k in ("survived", "false_alarms", "isolation_correct")}
+            row.update({k: sum((v[k] or 0.0) for v in per.values()) / len(per)
+                        for k in ("survived", "false_alarms", "isolation_correct")})
+            row.update({"episodes": episodes, "per_policy": per})
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)
         if progress:
