@@ -223,6 +223,7 @@ def test_models_are_causal_and_streaming_equals_batch(kind, hp, tmp_path):
     assert np.allclose(stream, torch.softmax(full, -1).numpy(), atol=1e-5)
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")  # the planted pickle
 def test_weights_load_without_unpickling(tmp_path):
     m = build_model("gru", hidden=4)
     norm = Normaliser(np.zeros(len(FEATURES), np.float32), np.ones(len(FEATURES), np.float32))
