@@ -75,24 +75,6 @@ def test_vector_env_with_faults_matches_single_envs():
             assert vterm[i] == te
 
 
-@pytest.fixture
-def custom_fault_type():
-    """Register a user fault type for one test and remove it afterwards."""
-
-    @register_fault
-    @dataclass(kw_only=True)
-    class OffsetSquare(Fault):
-        type_name: ClassVar[str] = "offset_square"
-
-        def apply(self, t, value, rng):
-            if not self.window_active(t):
-                return value
-            return value + self.magnitude * ((int(t * 100) % 2) * 2 - 1)
-
-    yield "offset_square"
-    unregister_fault("offset_square")
-
-
 def test_unregister_fault_removes_a_user_type_and_refuses_the_rest():
     from maglev_gym.faults import fault_type_name
 
@@ -117,12 +99,12 @@ def test_unregister_fault_removes_a_user_type_and_refuses_the_rest():
     assert FAULT_REGISTRY["bias"] and fault_type_name(FAULT_TYPE_IDS["bias"]) == "bias"
 
 
-def test_user_registered_fault_type_runs_through_python_fallback(custom_fault_type):
+def test_user_registered_fault_type_runs_through_python_fallback(user_fault_type):
     env = MaglevEMSEnv(track="none", sensors={"flux_noise": 0.0},
-                       faults=[{"type": custom_fault_type, "sensor": "flux", "magnitude": 0.1,
+                       faults=[{"type": user_fault_type, "sensor": "flux", "magnitude": 0.1,
                                 "onset": 0.0}])
     obs, info = env.reset(seed=0)
     assert obs[1] == 1.0 - 0.1
-    assert info["fault_type"][1] == custom_fault_type and info["fault_active"][1]
+    assert info["fault_type"][1] == user_fault_type and info["fault_active"][1]
     obs, *_ = env.step(np.zeros(1))
     assert obs[1] == pytest.approx(1.0 - 0.1, abs=1e-9)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, replace
-from typing import ClassVar
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,8 +12,6 @@ import pytest
 pytest.importorskip("pyarrow")
 
 import training.fdi.data as data  # noqa: E402
-from maglev_gym import faults  # noqa: E402
-from maglev_gym.faults import Fault, register_fault  # noqa: E402
 from training.fdi import fused  # noqa: E402
 from training.fdi.data import DataError, GenerateConfig, fly_chunk, generate  # noqa: E402
 from training.fdi.episodes import EpisodeConfig, episode_spec  # noqa: E402
@@ -102,27 +99,9 @@ def test_generate_writes_the_reference_loops_tables(tmp_path):
                 assert m["files"][rel] == hashlib.sha256(path.read_bytes()).hexdigest(), rel
 
 
-@pytest.fixture
-def python_fault_type():
-    """A user fault type (stepped in Python by the env), registered for one test."""
-
-    @register_fault
-    @dataclass(kw_only=True)
-    class SquareOffset(Fault):
-        type_name: ClassVar[str] = "square_offset_fused"
-
-        def apply(self, t, value, rng):
-            if not self.window_active(t):
-                return value
-            return value + self.magnitude * ((int(t * 100) % 2) * 2 - 1)
-
-    yield "square_offset_fused"
-    faults.unregister_fault("square_offset_fused")
-
-
-def test_a_python_fault_type_takes_the_reference_loop(python_fault_type, monkeypatch):
+def test_a_python_fault_type_takes_the_reference_loop(user_fault_type, monkeypatch):
     specs = _specs(0, 3, {0: 0.4, 1: 0.4, 2: 0.4})
-    user = {"type": python_fault_type, "sensor": "current", "magnitude": 2.0, "onset": 0.1}
+    user = {"type": user_fault_type, "sensor": "current", "magnitude": 2.0, "onset": 0.1}
     specs[1] = replace(specs[1], scenario=replace(specs[1].scenario, faults=(user,)))
     ref = fly_chunk(specs, loop="reference")
     assert ref[0].column("fault_active_current").to_numpy().any()

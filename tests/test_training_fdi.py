@@ -501,26 +501,6 @@ def test_training_never_reads_the_test_split(tiny_data, tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------ classes by name
-@pytest.fixture
-def custom_fault_type():
-    """A user fault type registered for one test (the env's label ids grow by one)."""
-    from dataclasses import dataclass
-    from typing import ClassVar
-
-    from maglev_gym.faults import Fault, register_fault, unregister_fault
-
-    @register_fault
-    @dataclass(kw_only=True)
-    class Flicker(Fault):
-        type_name: ClassVar[str] = "flicker"
-
-        def apply(self, t, value, rng):
-            return value + self.magnitude if self.window_active(t) else value
-
-    yield "flicker"
-    unregister_fault("flicker")
-
-
 def _detector_copy(tmp_path, edit_config=None, permutation=None):
     """A copy of the shipped detector folder, its config edited and its output classes
     (the last layer's rows of every sensor head) put in ``permutation`` order."""
@@ -547,13 +527,13 @@ def _detector_copy(tmp_path, edit_config=None, permutation=None):
     return out
 
 
-def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(custom_fault_type,
+def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(user_fault_type,
                                                                           tmp_path):
     from maglev_gym.faults import FAULT_TYPE_IDS, FAULT_TYPES
     from training.fdi.inference import SHIPPED
     from training.fdi.policy import ClassifierFTC
 
-    assert FAULT_TYPE_IDS[custom_fault_type] == len(FAULT_TYPES) + 1
+    assert FAULT_TYPE_IDS[user_fault_type] == len(FAULT_TYPES) + 1
     b = load_detector(SHIPPED)
     assert b.classes == ("healthy", *FAULT_TYPES)
     assert b.class_codes.tolist() == [0] + [FAULT_TYPE_IDS[c] for c in FAULT_TYPES]
@@ -570,10 +550,10 @@ def test_shipped_detector_names_its_classes_and_survives_a_new_fault_type(custom
             np.testing.assert_array_equal(getattr(got, name), getattr(r, name))
     # a model trained with the new type among its classes maps it to the env's code
     def rename_last(cfg):
-        cfg["classes"][-1] = custom_fault_type
+        cfg["classes"][-1] = user_fault_type
 
     b2 = load_detector(_detector_copy(tmp_path / "2", rename_last))
-    assert b2.class_codes[-1] == FAULT_TYPE_IDS[custom_fault_type]
+    assert b2.class_codes[-1] == FAULT_TYPE_IDS[user_fault_type]
 
 
 @pytest.mark.parametrize("edit, match", [
