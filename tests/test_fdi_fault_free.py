@@ -60,17 +60,17 @@ def test_bad_hours_are_refused_with_the_range(flag, value, tmp_path, capsys):
 
 
 def test_ood_factor_runs_change_one_field_of_the_test_draws():
-    from training.fdi.evaluate import OOD_FACTORS
+    from maglev_gym.scenarios.sampler import OOD_FACTORS
+    from training.fdi.evaluate import OOD_FACTOR_RUNS
 
+    assert OOD_FACTOR_RUNS == ("none", *OOD_FACTORS)
     ood, _ = fault_free_episodes("ood", 0.02)
     base, _ = fault_free_episodes("ood", 0.02, only="none")
     for f in OOD_FACTORS:
-        if f == "none":
-            continue
         got, _ = fault_free_episodes("ood", 0.02, only=f)
         for g, b, o in zip(got, base, ood, strict=True):
             assert getattr(g, f) == getattr(o, f)
-            for other in set(OOD_FACTORS) - {f, "none"}:
+            for other in set(OOD_FACTORS) - {f}:
                 assert getattr(g, other) == getattr(b, other)
             assert g.faults == ()
     assert all(b.params == {} and b.sensors == {} for b in base)  # test draws: nominal

@@ -36,6 +36,7 @@ __all__ = [
     "SPLITS",
     "OOD",
     "OOD_RANGES",
+    "OOD_FACTORS",
     "HeldOutSplitError",
     "check_training_split",
     "SPLIT_SEEDS",
@@ -89,6 +90,11 @@ are calibrated over; in a share ``pair_share`` of the faulty episodes a second f
 on another sensor ``pair_lag`` [s] after the first (near-simultaneous: the
 classifier's data pair faults 0.2-1.0 s apart, the other splits never), kept where
 its onset is still in the ``onset`` ranges."""
+
+OOD_FACTORS: dict[str, str] = {"sensors": "sensor noise", "params": "coil resistance",
+                               "track": "track"}
+"""The :class:`~maglev_gym.scenarios.Scenario` fields in which a fault-free ``ood`` draw
+differs from the other splits' (:data:`OOD_RANGES`), each with what it holds."""
 
 
 class HeldOutSplitError(MaglevGymError, ValueError):

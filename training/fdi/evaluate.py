@@ -56,7 +56,7 @@ from maglev_gym.evaluation.detection import (
     summarise_detection,
 )
 from maglev_gym.io import write_json
-from maglev_gym.scenarios.sampler import OOD, ScenarioSampler
+from maglev_gym.scenarios.sampler import OOD, OOD_FACTORS, ScenarioSampler
 from maglev_gym.scenarios.scenario import EPISODE_DURATION
 from maglev_gym.sensors import SensorSpec
 from training.fdi.dataset import SplitArrays, load_arrays
@@ -67,7 +67,7 @@ from training.fdi.inference import SHIPPED, load_detector, predict_episodes
 from training.fdi.models import ModelError
 
 __all__ = ["voting_traces", "cusum_traces", "learned_traces", "score", "fault_free_loop",
-           "fault_free_episodes", "OOD_FACTORS",
+           "fault_free_episodes", "OOD_FACTOR_RUNS",
            "evaluate", "main"]
 
 _RANGES = (SensorSpec().gap_range, SensorSpec().flux_range, SensorSpec().current_range)
@@ -187,11 +187,10 @@ def score(arrays: SplitArrays, traces: list[dict[str, np.ndarray]], dt: float = 
     return out
 
 
-OOD_FACTORS: dict[str, str] = {"none": "none", "sensors": "sensor noise",
-                               "params": "coil resistance", "track": "track"}
-"""The ``ood`` split's fault-free factors, by :class:`~maglev_gym.scenarios.Scenario` field:
-each can be flown alone (:func:`fault_free_episodes`' ``only``; ``"none"``: the ``test``
-split's draws as they are, the reference)."""
+OOD_FACTOR_RUNS: tuple[str, ...] = ("none", *OOD_FACTORS)
+"""The ``ood`` split's fault-free factors (:data:`~maglev_gym.scenarios.sampler.OOD_FACTORS`)
+flown one at a time (:func:`fault_free_episodes`' ``only``), after ``"none"``: the
+``test`` split's draws as they are, the reference."""
 
 
 def fault_free_episodes(split: str, hours: float, seed: int = 0, only: str | None = None
@@ -199,7 +198,7 @@ def fault_free_episodes(split: str, hours: float, seed: int = 0, only: str | Non
     """The fault-free episodes :func:`fault_free_loop` flies: ``(scenarios, env seeds)``,
     enough of them for ``hours`` of episode time (their own durations).
 
-    ``only`` (``split="ood"``): one of :data:`OOD_FACTORS`, that field of each ``ood``
+    ``only`` (``split="ood"``): one of :data:`OOD_FACTOR_RUNS`, that field of each ``ood``
     draw put into the ``test`` split's fault-free draw of the same index (the rest as
     there): which off-distribution factor causes what the ``ood`` run shows.
     """
@@ -211,8 +210,8 @@ def fault_free_episodes(split: str, hours: float, seed: int = 0, only: str | Non
         scenarios = ScenarioSampler(OOD, seed=seed + 1, fault_prob=0.0,
                                     duration=EPISODE_DURATION).samples(n)
         if only is not None:
-            if only not in OOD_FACTORS:
-                raise DataError(f"only = {only!r}; allowed: {sorted(OOD_FACTORS)} or None")
+            if only not in OOD_FACTOR_RUNS:
+                raise DataError(f"only = {only!r}; allowed: {sorted(OOD_FACTOR_RUNS)} or None")
             base = ScenarioSampler("test", seed=seed + 1, fault_prob=0.0,
                                    duration=EPISODE_DURATION).samples(n)
             scenarios = base if only == "none" else [
@@ -296,7 +295,8 @@ def evaluate(model: str | Path, data: str | Path, split: str = "test",
         res["fault_free_loop_ood"] = fault_free_loop(model_path, fault_free_ood_hours, OOD)
     if ood_factor_hours > 0:
         res["fault_free_ood_factors"] = {
-            f: fault_free_loop(model_path, ood_factor_hours, OOD, only=f) for f in OOD_FACTORS}
+            f: fault_free_loop(model_path, ood_factor_hours, OOD, only=f)
+            for f in OOD_FACTOR_RUNS}
     if plots is not None:
         from training.fdi.plots import write_plots
 
@@ -345,7 +345,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"delay median {r['detection_delay_median'] * 1e3:.1f} ms p90 "
               f"{r['detection_delay_p90'] * 1e3:.1f} ms, AUC {r['roc']['auc']:.3f}")
     runs = [(res.get("fault_free_loop", {}), a.split), (res.get("fault_free_loop_ood", {}), OOD)]
-    runs += [(r, f"test draws, {OOD} factor: {OOD_FACTORS[f]}")
+    runs += [(r, f"test draws, {OOD} factor: {OOD_FACTORS.get(f, f)}")
              for f, r in res.get("fault_free_ood_factors", {}).items()]
     for run, where in runs:
         for m, r in run.items():

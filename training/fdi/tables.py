@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from maglev_gym.scenarios.sampler import OOD_FACTORS
+
 __all__ = ["methods", "per_fault", "fault_free_loop", "card", "method_label"]
 
 _LABELS = {"voting": "voting FDI"}
@@ -92,9 +94,6 @@ def per_fault(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-_OOD_FACTOR_NAMES = {"sensors": "sensor noise", "params": "coil resistance", "track": "track"}
-
-
 def fault_free_loop(card: dict[str, Any]) -> str:
     """Fault-free operation in the loop, from the shipped model's card
     (``loop.fault_free_loop``, written by ``python -m training.fdi evaluate
@@ -107,7 +106,7 @@ def fault_free_loop(card: dict[str, Any]) -> str:
             ("`ood` split", res.get("fault_free_loop_ood"))]
     factors = res.get("fault_free_ood_factors") or {}
     runs += [("`test` split" if f == "none"
-              else f"`test` split + `ood` {_OOD_FACTOR_NAMES.get(f, f)}", r)
+              else f"`test` split + `ood` {OOD_FACTORS.get(f, f)}", r)
              for f, r in factors.items()]
     runs = [(w, r) for w, r in runs if r]
     if not runs:
