@@ -152,7 +152,7 @@ def test_in_loop_rule_selection_keeps_the_offline_val_criterion(tmp_path, monkey
     bonus = 0.0
     monkeypatch.setattr(lt, "load_detector", lambda path: Bundle())
     monkeypatch.setattr(lt, "load_arrays", lambda data, split, n=None: ("val arrays", split))
-    monkeypatch.setattr(tr, "detector_episodes", lambda model, arrays, norm: [arrays])
+    monkeypatch.setattr(tr, "detector_episodes", lambda model, arrays, norm=None: [arrays])
 
     def offline(stored, rule):
         assert stored == [("val arrays", "val")]

@@ -7,6 +7,8 @@
   (:mod:`training.fdi.train`, every option there);
 * ``tune-loop --model DIR --data DIR``: the decision rule's evidence path chosen
   by in-loop survival on the validation split (:mod:`training.fdi.loop_tune`);
+* ``tune-noise --model DIR --data DIR``: the noise scaling's reference levels, fitted
+  on the training split, their quantile chosen in the loop on val (:mod:`training.fdi.noise`);
 * ``evaluate --model PATH|shipped --split test --episodes N --json PATH``: the
   learned detector beside the voting FDI (:mod:`training.fdi.evaluate`);
 * ``tune-cusum --data DIR --out JSON``: ``cusum-ftc``'s CUSUM parameters, on the
@@ -89,6 +91,8 @@ COMMANDS = {
               lazy("training.fdi.train")),
     "tune-loop": ("choose the rule's evidence path by in-loop survival on the val split",
                   lazy("training.fdi.loop_tune")),
+    "tune-noise": ("fit the noise scaling's reference on train, its quantile chosen on val",
+                   lazy("training.fdi.noise")),
     "evaluate": ("score a detector beside the voting FDI on stored test episodes",
                  lazy("training.fdi.evaluate")),
     "tune-cusum": ("tune cusum-ftc's CUSUM tests on the validation split (val only)",

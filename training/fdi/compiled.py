@@ -34,10 +34,13 @@ from training.fdi.decision import DecisionRule
 from training.fdi.features import (
     FEATURES,
     N_HISTORY_STATE,
+    N_NOISE_STATE,
     SENSORS,
     STEP_FEATURES,
     f32_clip,
     history_row,
+    noise_reference,
+    noise_row,
 )
 from training.fdi.models import MLPDetector, ModelError
 
@@ -180,12 +183,14 @@ def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  
 
 
 @njit(cache=True)
-def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags, j,
-               feat, window):  # pragma: no cover - numba
-    """Env ``j``'s features (per-step, then the history recursion on ``hist[j]``),
+def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, nstate, nref, buf, k,
+               fresh, lags, j, feat, window):  # pragma: no cover - numba
+    """Env ``j``'s features (per-step, the noise scaling on ``nstate[j]`` with reference
+    levels ``nref`` (empty: none), then the history recursion on ``hist[j]``),
     normalised, into its ring buffer, its lag window into ``window``."""
     u_prev = kc[_K_UO] if start[j] else prev[j, ucol]
     _features(new[j, gs0:], obs[j, 1], obs[j, 2], u_prev, kc, feat)
+    noise_row(feat, nstate[j], start[j] or fresh[j], nref)
     history_row(feat, hist[j], start[j] or fresh[j])
     for f in range(feat.shape[0]):
         feat[f] = (feat[f] - mean[f]) / std[f]
@@ -242,8 +247,8 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j
 
 
 @njit(cache=True)
-def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, buf, kpos,
-              fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, rule_p, codes
+def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, nstate, nref,
+              buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, rule_p, codes
               ):  # pragma: no cover - numba
     """The detector's sample for every env, after the controller's and the FDI's step.
 
@@ -267,23 +272,23 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist
     probs = np.empty((S, b3.shape[0] // S), dtype=np.float32)
     best = np.empty(S, dtype=np.int64)
     for j in range(obs.shape[0]):
-        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
-                   j, feat, window)
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, nstate, nref, buf, k,
+                   fresh, lags, j, feat, window)
         _mlp_row(window, w1, b1, w2, b2, w3, b3, h1, h2, logits)
         _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j, probs,
                     best, p_out, codes)
 
 
 @njit(cache=True)
-def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos, fresh, lags,
-                windows):  # pragma: no cover - numba
+def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, nstate, nref, buf, kpos,
+                fresh, lags, windows):  # pragma: no cover - numba
     """The batched path's first half: every env's lag window into ``windows (n, n_lags * F)``."""
     k = (kpos[0] + 1) % buf.shape[0]
     kpos[0] = k
     feat = np.empty(mean.shape[0], dtype=np.float32)
     for j in range(obs.shape[0]):
-        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
-                   j, feat, windows[j])
+        _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, nstate, nref, buf, k,
+                   fresh, lags, j, feat, windows[j])
 
 
 @njit(cache=True)
@@ -323,6 +328,8 @@ class CompiledMLPDetector:
         class_codes: The env's fault type code of each output class
             (:attr:`~training.fdi.inference.DetectorBundle.class_codes`; ``None``: the
             class index).
+        noise_ref: The noise scaling's reference levels
+            (:func:`~training.fdi.features.noise_row`; ``None``: none).
     """
 
     BATCH: int = 32
@@ -330,8 +337,10 @@ class CompiledMLPDetector:
 
     def __init__(self, model: MLPDetector, mean: np.ndarray, std: np.ndarray,
                  rule: DecisionRule, params: EMSParams | None = None,
-                 class_codes: np.ndarray | None = None) -> None:
+                 class_codes: np.ndarray | None = None,
+                 noise_ref: np.ndarray | None = None) -> None:
         p = params or EMSParams()
+        self.nref = noise_reference(noise_ref)
         self.lags = np.asarray(model.lags, dtype=np.int64)
         self.L = int(self.lags.max()) + 1
         self.weights = _mlp_weights(model)
@@ -353,6 +362,7 @@ class CompiledMLPDetector:
                              f"version computes {len(FEATURES)} ({FEATURES[0]}..)")
         self.buf = np.zeros((self.L, 0, self.n_features), dtype=np.float32)
         self.hist = np.zeros((0, N_HISTORY_STATE))
+        self.nstate = np.zeros((0, N_NOISE_STATE))
         self.kpos = np.zeros(1, dtype=np.int64)
         self.fresh = np.ones(0, dtype=bool)
         self._windows = np.empty((0, self.weights[0].shape[0]), dtype=np.float32)
@@ -365,6 +375,7 @@ class CompiledMLPDetector:
         self.n = int(n)
         self.buf = np.zeros((self.L, self.n, self.n_features), dtype=np.float32)
         self.hist = np.zeros((self.n, N_HISTORY_STATE))
+        self.nstate = np.zeros((self.n, N_NOISE_STATE))
         self.kpos[0] = 0
         self.fresh = np.ones(self.n, dtype=bool)
         self._bind()
@@ -386,7 +397,8 @@ class CompiledMLPDetector:
     def _bind(self) -> None:
         # the compiled call's constant arguments, gathered once (per-call Python costs
         # as much as the network at one env)
-        self._args = (*self._layout, self.mean, self.std, self.kc, self.hist, self.buf,
+        self._args = (*self._layout, self.mean, self.std, self.kc, self.hist, self.nstate,
+                      self.nref, self.buf,
                       self.kpos, self.fresh, self.lags, *self.weights, self.thr, self.persistence,
                       self.rule_p, self.codes)
 
@@ -408,7 +420,7 @@ class CompiledMLPDetector:
             win = self._windows = np.empty((obs.shape[0], self.weights[0].shape[0]),
                                            dtype=np.float32)
         _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.hist,
-                    self.buf, self.kpos, self.fresh, self.lags, win)
+                    self.nstate, self.nref, self.buf, self.kpos, self.fresh, self.lags, win)
         w1, b1, w2, b2, w3, b3 = self._torch
         with torch.inference_mode():
             h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))

@@ -22,7 +22,7 @@ model; the val and test splits are transformed with it, never refitted.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from training.fdi.features import (
     FEATURES,
     SENSORS,
     SIGNAL_COLUMNS,
+    STEP_FEATURES,
     feature_matrix,
     history_features,
 )
@@ -75,6 +76,17 @@ class SplitArrays:
     def episode(self, e: int) -> slice:
         """Rows of episode ``e``."""
         return slice(int(self.starts[e]), int(self.starts[e + 1]))
+
+    def with_noise_reference(self, ref: np.ndarray | None) -> SplitArrays:
+        """These episodes with their features through the noise scaling
+        (:func:`~training.fdi.features.noise_row`, reference levels ``ref``) before the
+        history, as a detector with that reference computes them in the loop; ``None``:
+        ``self``."""
+        if ref is None:
+            return self
+        feats = history_features(self.features[:, : len(STEP_FEATURES)], self.starts[:-1],
+                                 ref)
+        return replace(self, features=feats)
 
     def padded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(readings (T, E, 3), u_prev (T, E), lengths (E,))``: the episodes side by side

@@ -66,7 +66,10 @@ from maglev_gym.params import EMSParams
 
 __all__ = ["SENSORS", "FEATURES", "STEP_FEATURES", "HISTORY_FEATURES", "HISTORY_SOURCES",
            "MEAN_TAUS_MS", "NOISE_TAUS_MS", "SIGNAL_COLUMNS", "CLASSES", "N_CLASSES",
-           "feature_matrix", "f32_clip", "history_features", "history_row", "History",
+           "NOISE_LEVELS", "NOISE_SCALED", "NOISE_WINDOW_MS", "NOISE_WINDOW_SAMPLES",
+           "N_NOISE_STATE",
+           "feature_matrix", "f32_clip", "history_features",
+           "history_row", "History", "noise_row", "noise_scale", "noise_reference",
            "class_names", "invalid_readings"]
 
 SENSORS: tuple[str, ...] = ("gap", "flux", "current")
@@ -213,19 +216,166 @@ def history_row(feat, h, reset):  # pragma: no cover - numba
             feat[o_sd + i * nn_ + t] = f32_clip(math.sqrt(max(h[km + 1], 0.0)))
 
 
+NOISE_LEVELS: tuple[str, ...] = ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "gap",
+                                  "flux", "current", "u")
+"""Per-step features whose noise level the noise scaling (:func:`noise_row`) estimates."""
+NOISE_SCALED: dict[str, tuple[str, ...]] = {
+    **{x: (x,) for x in NOISE_LEVELS},
+    "s_u": ("flux", "current"), "s_ub": ("current",), "s_ui": ("flux",)}
+"""Per-step features the noise scaling divides by a noise factor, each with the features
+whose levels give it (the largest of their factors): its own, except the coil-circuit
+residuals, which the FDI starts only after its first 0.4 s (after the calibration
+window) and whose noise is that of the readings they use (the flux-free variant the
+current's, the current-free one the flux's, the residual both). Not ``dR``, a slow
+estimate."""
+NOISE_WINDOW_MS = 100
+"""The noise scaling's calibration window [ms]: each episode's levels are estimated over
+its first samples and then kept (:func:`noise_row`)."""
+NOISE_WINDOW_SAMPLES = int(round(NOISE_WINDOW_MS * 1e-3 / HISTORY_DT))
+"""Samples of the calibration window."""
+NOISE_PRIOR_SAMPLES = 20
+"""Weight of the reference level in the noise factor [samples] (:func:`noise_row`)."""
+NOISE_CAP = 9.0
+"""Winsorising cap of one squared first difference, in units of the mean so far (3
+standard deviations of a difference; from the window's 11th sample on): a spike moves
+the level little."""
+_CAP_AFTER = 10.0
+_NL = len(NOISE_LEVELS)
+_LV = np.array([STEP_FEATURES.index(x) for x in NOISE_LEVELS], dtype=np.int64)
+_SC = np.array([STEP_FEATURES.index(x) for x in NOISE_SCALED], dtype=np.int64)
+_SC_SRC = np.array([[NOISE_LEVELS.index(v) for v in srcs] + [-1] * (2 - len(srcs))
+                    for srcs in NOISE_SCALED.values()], dtype=np.int64)
+N_NOISE_STATE = 2 * _NL + 1
+"""Float64 state values per env of the noise scaling (previous values, levels, count)."""
+
+
+@njit(cache=True)
+def noise_row(feat, ns, reset, ref):  # pragma: no cover - numba
+    """One sample of the noise scaling, in place: each of :data:`NOISE_SCALED`'s values
+    divided by its noise factor, the largest ``max(1, sqrt(level / ref))`` of its sources.
+
+    The level of a feature (:data:`NOISE_LEVELS`) is the mean square of its first
+    differences over the episode's first :data:`NOISE_WINDOW_MS` (each winsorised at
+    :data:`NOISE_CAP` times the mean of the ones before), a calibration at the start kept for the
+    rest of the episode: for white noise of std ``s`` on a slowly varying signal it is
+    about ``2 s^2``; a spike or a slow change (the track, a drift) barely moves it, and a
+    fault that comes after the window, however noisy, is never scaled away. The factor
+    reads the level shrunk towards ``ref`` with :data:`NOISE_PRIOR_SAMPLES`' weight
+    (``(P ref + n level) / (P + n)`` after ``n`` samples), so it starts at 1 and
+    settles as the window fills. ``ref`` is the level at the top of the training data's
+    noise (:mod:`training.fdi.noise`), so on the training distribution every factor is
+    1 and the features are unchanged; with more noise than training saw, the features
+    are brought back to training's noise, their fault signatures shrunk by the same
+    factor.
+
+    Args:
+        feat: ``(>= len(STEP_FEATURES),)`` float32 per-step features, scaled in place.
+        ns: ``(N_NOISE_STATE,)`` float64 state of this env (previous values, levels,
+            count), updated.
+        reset: The episode's first sample (the state starts here; factors 1).
+        ref: ``(len(NOISE_LEVELS),)`` float64 reference levels (a level 0: no factor;
+            :func:`noise_scale` computes the levels a reference is fitted on so); empty:
+            nothing done at all.
+    """
+    if ref.shape[0] == 0:
+        return
+    if reset:
+        for i in range(_NL):
+            ns[i] = feat[_LV[i]]
+            ns[_NL + i] = 0.0
+        ns[2 * _NL] = 0.0
+        return
+    n = ns[2 * _NL]
+    if n < NOISE_WINDOW_SAMPLES:
+        n += 1.0
+        ns[2 * _NL] = n
+        for i in range(_NL):
+            x = np.float64(feat[_LV[i]])
+            d = x - ns[i]
+            ns[i] = x
+            v = ns[_NL + i]
+            d2 = d * d
+            if n > _CAP_AFTER and d2 > NOISE_CAP * v:
+                d2 = NOISE_CAP * v
+            ns[_NL + i] = v + (d2 - v) / n
+    w = n / (NOISE_PRIOR_SAMPLES + n)
+    for k in range(_SC.shape[0]):
+        c = 1.0
+        for m in range(_SC_SRC.shape[1]):
+            i = _SC_SRC[k, m]
+            if i >= 0 and ref[i] > 0.0:
+                v = (1.0 - w) * ref[i] + w * ns[_NL + i]
+                if v > ref[i]:
+                    c = max(c, math.sqrt(v / ref[i]))
+        if c > 1.0:
+            feat[_SC[k]] = np.float32(np.float64(feat[_SC[k]]) / c)
+
+
+@njit(cache=True)
+def _noise_rows(feats, reset, ns, ref, levels):  # pragma: no cover - numba
+    for k in range(feats.shape[0]):
+        noise_row(feats[k], ns, reset[k], ref)
+        for i in range(levels.shape[1]):
+            levels[k, i] = ns[_NL + i]
+
+
+def _resets(n: int, starts: np.ndarray) -> np.ndarray:
+    reset = np.zeros(n, dtype=np.bool_)
+    st = np.asarray(starts, dtype=np.int64)
+    reset[st[(st >= 0) & (st < n)]] = True
+    if reset.size:
+        reset[0] = True
+    return reset
+
+
+def noise_scale(step: np.ndarray, starts: np.ndarray, ref: np.ndarray | None,
+                levels: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """:func:`noise_row` over stored episodes: the per-step features ``(N, F0)``
+    scaled (a copy), and with ``levels`` also the levels ``(N, len(NOISE_LEVELS))``.
+
+    ``ref`` None: nothing scaled (the levels are still computed, started from 0)."""
+    out = np.array(step, dtype=np.float32, copy=True)
+    if out.ndim != 2 or out.shape[1] != _F0:
+        raise ValueError(f"noise_scale: step features of shape {out.shape}, expected "
+                         f"(N, {_F0})")
+    r = np.zeros(_NL) if ref is None else noise_reference(ref)
+    lv = np.zeros((out.shape[0], _NL) if levels else (out.shape[0], 0))
+    _noise_rows(out, _resets(out.shape[0], starts), np.zeros(N_NOISE_STATE), r, lv)
+    return (out, lv) if levels else out
+
+
 @njit(cache=True)
 def _history_rows(feats, reset, h):  # pragma: no cover - numba
     for k in range(feats.shape[0]):
         history_row(feats[k], h, reset[k])
 
 
-def history_features(step: np.ndarray, starts: np.ndarray) -> np.ndarray:
+def noise_reference(ref: np.ndarray | None) -> np.ndarray:
+    """``ref`` as :func:`noise_row` takes it: float64 ``(len(NOISE_LEVELS),)``, or empty
+    for no scaling (``None``).
+
+    Raises:
+        ValueError: another length, or a level that is not finite and positive.
+    """
+    if ref is None:
+        return np.zeros(0)
+    r = np.asarray(ref, dtype=np.float64).reshape(-1)
+    if r.shape != (_NL,) or not np.all(np.isfinite(r) & (r > 0.0)):
+        raise ValueError(f"noise reference levels {r.tolist()}: expected {_NL} finite "
+                         f"positive values, one per feature of {NOISE_LEVELS}")
+    return r
+
+
+def history_features(step: np.ndarray, starts: np.ndarray,
+                     noise_ref: np.ndarray | None = None) -> np.ndarray:
     """All :data:`FEATURES` of stored episodes from their per-step features.
 
     Args:
         step: ``(N, len(STEP_FEATURES))`` float32 (:func:`feature_matrix`), episodes
             one after the other.
         starts: Row offsets of the episodes' first samples (``(E,)`` or ``(E + 1,)``).
+        noise_ref: The noise scaling's reference levels (:func:`noise_row`), applied to
+            the per-step features first; ``None``: none.
 
     Returns:
         ``(N, len(FEATURES))`` float32.
@@ -236,20 +386,22 @@ def history_features(step: np.ndarray, starts: np.ndarray) -> np.ndarray:
                          f"(N, {_F0})")
     out = np.zeros((step.shape[0], len(FEATURES)), dtype=np.float32)
     out[:, :_F0] = step
-    reset = np.zeros(step.shape[0], dtype=np.bool_)
-    st = np.asarray(starts, dtype=np.int64)
-    reset[st[(st >= 0) & (st < step.shape[0])]] = True
-    if reset.size:
-        reset[0] = True
+    reset = _resets(step.shape[0], starts)
+    if noise_ref is not None:
+        _noise_rows(out, reset, np.zeros(N_NOISE_STATE), noise_reference(noise_ref),
+                    np.zeros((out.shape[0], 0)))
     _history_rows(out, reset, np.zeros(N_HISTORY_STATE))
     return out
 
 
 class History:
-    """The history recursion for ``n`` envs stepped one sample at a time (the loop)."""
+    """The history recursion (after the noise scaling, where ``noise_ref`` is given:
+    :func:`noise_row`) for ``n`` envs stepped one sample at a time (the loop)."""
 
-    def __init__(self, n: int = 0) -> None:
+    def __init__(self, n: int = 0, noise_ref: np.ndarray | None = None) -> None:
         self.h = np.zeros((n, N_HISTORY_STATE))
+        self.ns = np.zeros((n, N_NOISE_STATE))
+        self.noise_ref = None if noise_ref is None else noise_reference(noise_ref)
 
     def step(self, step: np.ndarray, start: np.ndarray) -> np.ndarray:
         """All :data:`FEATURES` ``(n, F)`` from this sample's per-step features ``(n, F0)``;
@@ -259,10 +411,13 @@ class History:
         start = np.asarray(start, dtype=bool)
         if self.h.shape[0] != n:
             self.h = np.zeros((n, N_HISTORY_STATE))
+            self.ns = np.zeros((n, N_NOISE_STATE))
             start = np.ones(n, dtype=bool)
         out = np.zeros((n, len(FEATURES)), dtype=np.float32)
         out[:, :_F0] = step
         for j in range(n):
+            if self.noise_ref is not None:
+                noise_row(out[j], self.ns[j], bool(start[j]), self.noise_ref)
             history_row(out[j], self.h[j], bool(start[j]))
         return out
 

@@ -27,7 +27,7 @@ from maglev_gym.faults import FAULT_TYPE_IDS
 from maglev_gym.io import atomic_path, write_json
 from training.fdi.dataset import LagWindows, Normaliser, SplitArrays
 from training.fdi.decision import DecisionRule
-from training.fdi.features import CLASSES, FEATURES, SENSORS, History
+from training.fdi.features import CLASSES, FEATURES, NOISE_LEVELS, SENSORS, History, noise_reference
 from training.fdi.models import MLPDetector, ModelError, build_model
 
 __all__ = ["SHIPPED", "DetectorBundle", "class_codes", "load_detector", "save_detector",
@@ -54,6 +54,28 @@ class DetectorBundle:
         self.card: dict[str, Any] | None = None  # the model card, when loaded from a folder
         self.classes = tuple(classes)
         self.class_codes = class_codes(self.classes)
+        self.noise_ref = bundle_noise_reference(config)
+
+
+def bundle_noise_reference(config: dict[str, Any]) -> np.ndarray | None:
+    """The noise scaling's reference levels of a detector's configuration
+    (``config["noise_reference"]``: ``{"features": NOISE_LEVELS, "levels": [...]}``), or
+    ``None`` where it has none (:func:`~training.fdi.features.noise_row`).
+
+    Raises:
+        ModelError: other features, or levels that are not finite and positive.
+    """
+    nr = config.get("noise_reference")
+    if nr is None:
+        return None
+    if not isinstance(nr, dict) or list(nr.get("features") or []) != list(NOISE_LEVELS):
+        got = nr.get("features") if isinstance(nr, dict) else nr
+        raise ModelError(f"noise reference for features {got}; this version scales "
+                         f"{list(NOISE_LEVELS)}")
+    try:
+        return noise_reference(nr.get("levels"))
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"bad noise reference: {exc}") from exc
 
 
 def class_codes(classes: tuple[str, ...] | list[str], where: str = "detector") -> np.ndarray:
@@ -146,6 +168,7 @@ def predict_episodes(bundle_or_model: Any, arrays: SplitArrays, norm: Normaliser
     """Class probabilities ``(T_e, S, C)`` of every episode of ``arrays`` (causal)."""
     if isinstance(bundle_or_model, DetectorBundle):
         model, norm = bundle_or_model.model, bundle_or_model.norm
+        arrays = arrays.with_noise_reference(bundle_or_model.noise_ref)
     else:
         model = bundle_or_model
     assert norm is not None
@@ -221,7 +244,7 @@ class StreamingDetector:
         self.std = torch.from_numpy(bundle.norm.std)
         self.state: Any = None
         self.n = 0
-        self.history = History(0)
+        self.history = History(0, bundle.noise_ref)
         self._restart = np.ones(0, dtype=bool)
 
     def reset(self, n: int, rows: np.ndarray | None = None) -> None:
@@ -229,7 +252,7 @@ class StreamingDetector:
         fresh = self.model.stream_init(n)
         if rows is None or self.state is None or self.n != n:
             self.state, self.n = fresh, n
-            self.history = History(n)
+            self.history = History(n, self.bundle.noise_ref)
             self._restart = np.ones(n, dtype=bool)
             return
         self._restart[np.asarray(rows, dtype=bool)] = True

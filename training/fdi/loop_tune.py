@@ -89,8 +89,7 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
 
     path = Path(model)
     bundle = load_detector(path)
-    stored = detector_episodes(bundle.model, load_arrays(data, split, max_data_episodes),
-                               bundle.norm)
+    stored = detector_episodes(bundle, load_arrays(data, split, max_data_episodes))
     base = bundle.rule
     cands = [base] + [replace(base, evidence_offset=float(o), evidence_threshold=float(h))
                       for o in offsets for h in thresholds]

@@ -112,7 +112,8 @@ class ClassifierFTC:
         if compiled and isinstance(self.bundle.model, MLPDetector):
             self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
                                                 self.bundle.norm.std, self.rule, self.params,
-                                                self.bundle.class_codes)
+                                                self.bundle.class_codes,
+                                                self.bundle.noise_ref)
             self.compiled.layout(_U_PREV, self._g0, self._nc)
 
     def reset(self) -> None:

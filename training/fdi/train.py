@@ -173,8 +173,10 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
 
 def detector_episodes(model: Any, arrays: SplitArrays, norm: Normaliser | None = None
                       ) -> list[dict[str, Any]]:
-    """The detector's per-episode probabilities on ``arrays``, with the labels and
-    invalid readings :func:`~training.fdi.decision.tune_rule` scores them by."""
+    """The detector's (a model with ``norm``, or a loaded
+    :class:`~training.fdi.inference.DetectorBundle`) per-episode probabilities on
+    ``arrays``, with the labels and invalid readings
+    :func:`~training.fdi.decision.tune_rule` scores them by."""
     probs = predict_episodes(model, arrays, norm)
     out = []
     from maglev_gym.sensors import SensorSpec
