@@ -1,7 +1,7 @@
 """Speed of the learned FDI: data generation and inference, each beside its anchor.
 
 ``python benchmarks/fdi_speed.py [--model shipped|DIR] [--episodes 256] [--chunks 4]
-[--data-only] [--blocks 16,32,64,128,256]``
+[--data-only | --inference-only] [--profile] [--blocks 16,32,64,128,256]``
 
 * **Data generation**: labelled env-steps/s of :func:`training.fdi.data.generate`
   (``--chunks`` parts of ``--episodes`` 3 s training episodes each, serial), from the
@@ -124,16 +124,25 @@ def main() -> None:
                          "on a busy machine 2 threads can cost several times 1 thread's CPU")
     ap.add_argument("--data-only", action="store_true",
                     help="the data-generation figures alone (written only with --result)")
+    ap.add_argument("--inference-only", action="store_true",
+                    help="the inference figures alone (written only with --result)")
     ap.add_argument("--blocks", default="",
                     help="comma-separated episodes per compiled call to time the fused loop "
                          "at (printed, not written), e.g. 16,32,64,128,256")
     sr.add_result_arg(ap, "fdi_speed")
     ap.set_defaults(result=None)
     a = ap.parse_args()
+    if a.data_only and a.inference_only:
+        ap.error("--data-only and --inference-only exclude each other")
     if a.result is None:
-        a.result = "" if a.data_only else str(sr.RESULTS / "fdi_speed.json")
+        a.result = "" if a.data_only or a.inference_only else str(sr.RESULTS / "fdi_speed.json")
     load0 = os.getloadavg()[0]
     figs = [] if a.data_only else _inference(a)
+    if a.inference_only:
+        path = sr.write("fdi_speed", figs, a.result, load0, {"torch_threads": _torch_threads()})
+        if path:
+            print(f"figures: {path}")
+        return
     d = _gen(a.episodes, a.chunks)
     (g, g_cpu), (anchor, a_cpu) = d["generate"], d["anchor"]
     met = g >= 1e6

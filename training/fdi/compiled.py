@@ -24,6 +24,8 @@ Only the MLP family is compiled; the GRU and TCN run through torch
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from numba import njit
@@ -66,7 +68,7 @@ assert STEP_FEATURES == ("r_me", "r_mc", "r_ec", "s_me", "s_mc", "s_ec", "s_u", 
                     "gap", "flux", "current", "u", "dR")  # the order _features writes
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _features(gs, flux, current, u_prev, kc, out):  # pragma: no cover - numba
     """The :data:`STEP_FEATURES` of one env from its FDI row ``gs`` (feature_matrix's formulas)."""
     mm = 1e3
@@ -89,7 +91,7 @@ def _features(gs, flux, current, u_prev, kc, out):  # pragma: no cover - numba
     out[13] = f32_clip(gs[_RHAT] - kc[_K_R])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _mlp_row(x, w1, b1, w2, b2, w3, b3, h1, h2, logits):  # pragma: no cover - numba
     """The MLP's logits for one lag window ``x`` (flattened ``(n_lags * F,)``)."""
     H1 = b1.shape[0]
@@ -117,23 +119,29 @@ def _mlp_row(x, w1, b1, w2, b2, w3, b3, h1, h2, logits):  # pragma: no cover - n
                 logits[o] += v * w3[i, o]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _softmax(logits, s, nc, probs):  # pragma: no cover - numba
     """Softmax of sensor ``s``'s ``nc`` logits into ``probs`` (float32)."""
     m = logits[s * nc]
     for c in range(1, nc):
         if logits[s * nc + c] > m:
             m = logits[s * nc + c]
+    for c in range(nc):
+        probs[c] = np.float32(np.exp(logits[s * nc + c] - m))
+    _normalise(probs, 0, nc, probs)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _normalise(z, o, nc, probs):  # pragma: no cover - numba
+    """The softmax's last step: ``probs[c] = z[o + c] / sum(z[o:o + nc])`` (float32)."""
     tot = np.float32(0.0)
     for c in range(nc):
-        z = np.float32(np.exp(logits[s * nc + c] - m))
-        probs[c] = z
-        tot += z
+        tot += z[o + c]
     for c in range(nc):
-        probs[c] = probs[c] / tot
+        probs[c] = z[o + c] / tot
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _push_window(x, refill, buf, k, fresh, lags, j, window):  # pragma: no cover - numba
     """Write env ``j``'s features ``x`` into its ring buffer at row ``k`` (the whole buffer
     where it is empty: the stream's clamping at an episode's start) and gather its lag
@@ -143,6 +151,11 @@ def _push_window(x, refill, buf, k, fresh, lags, j, window):  # pragma: no cover
     ``n_lags`` contiguous blocks instead of ``n_lags`` scattered rows per env."""
     nf = buf.shape[2]
     L = buf.shape[0]
+    if L == 1:  # no lags: the window is the sample (the buffer is never read)
+        for f in range(nf):
+            window[f] = x[f]
+        fresh[j] = False
+        return
     if refill or fresh[j]:
         for r in range(L):
             for f in range(nf):
@@ -157,7 +170,7 @@ def _push_window(x, refill, buf, k, fresh, lags, j, window):  # pragma: no cover
             window[li * nf + f] = buf[slot, j, f]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  # pragma: no cover
     """:meth:`MLPDetector.stream_step` and the softmax for normalised features ``x (n, F)``.
 
@@ -179,7 +192,7 @@ def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  
             _softmax(logits, s, nc, probs[j, s])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags, j,
                feat, window):  # pragma: no cover - numba
     """Env ``j``'s features (per-step, then the history recursion on ``hist[j]``),
@@ -192,21 +205,35 @@ def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fr
     _push_window(feat, start[j], buf, k, fresh, lags, j, window)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j, probs,
                 best, p_out, codes):  # pragma: no cover - numba
-    """Env ``j``'s softmax, decision rule and isolation from its ``logits (S * C,)``;
-    ``codes (C,)`` the env's fault type code of each output class; ``rule_p``
+    """Env ``j``'s softmax of its ``logits (S * C,)``, then :func:`_rule_row`."""
+    nc = probs.shape[1]
+    for s in range(p_out.shape[1]):
+        _softmax(logits, s, nc, probs[s])
+    bits = _rule_row(probs, prev, start, new, gs0, run0, thr, persistence, rule_p, j, best,
+                     p_out, codes)
+    if bits:
+        isolate_row(new[j, gs0:], bits)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rule_row(probs, prev, start, new, gs0, run0, thr, persistence, rule_p, j, best, p_out,
+              codes):  # pragma: no cover - numba
+    """Env ``j``'s decision rule from its probabilities ``probs (S, C)``: the sensors to
+    isolate now (a bit set for :func:`~baselines.fdi.kernel.isolate_row`, which the caller
+    applies; their types are written); ``codes (C,)`` the env's fault type code of each
+    output class; ``rule_p``
     ``[evidence_offset, evidence_threshold, second_isolation]`` (the evidence path's, its
     statistic at ``run0 + 2 S``; ``second_isolation`` 1.0 or 0.0:
     :class:`~training.fdi.decision.DecisionRule`)."""
-    S = p_out.shape[1]
+    S = _S  # a constant: the loops over the sensors unroll
     nc = probs.shape[1]
     st = start[j]
     mask = int(np.rint(new[j, gs0 + _MASK]))
     rule0 = False
     for s in range(S):
-        _softmax(logits, s, nc, probs[s])
         p = np.float32(1.0) - probs[s, 0]
         p_out[j, s] = p
         run = 0.0 if st else prev[j, run0 + s]
@@ -215,7 +242,12 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j
         # the evidence path: CUSUM of the fault logit (decision.fault_logit's clipping)
         q = min(max(np.float64(p), 1e-9), 1.0 - 1e-9)
         g = 0.0 if st else prev[j, run0 + 2 * S + s]
-        new[j, run0 + 2 * S + s] = max(0.0, g + (np.log(q) - np.log1p(-q)) - rule_p[0])
+        if q < 0.25 and g <= rule_p[0] + 1.0:
+            # the logit is below log(1/3) < -1: the sum is negative and the statistic 0,
+            # as below, without the two logarithms (the healthy path's usual case)
+            new[j, run0 + 2 * S + s] = 0.0
+        else:
+            new[j, run0 + 2 * S + s] = max(0.0, g + (np.log(q) - np.log1p(-q)) - rule_p[0])
         ty = 0.0 if st else prev[j, run0 + S + s]
         new[j, run0 + S + s] = ty
         if (mask >> s) & 1 and ty <= 0.0:
@@ -226,9 +258,9 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j
                 b = c
         best[s] = b
     if rule0:
-        return
+        return 0
     if mask != 0 and rule_p[2] < 0.5:
-        return  # one sensor isolated and no second isolation by the rule
+        return 0  # one sensor isolated and no second isolation by the rule
     bits = 0
     for s in range(S):
         if (mask >> s) & 1:
@@ -237,11 +269,10 @@ def _decide_row(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, j
                 or new[j, run0 + 2 * S + s] > rule_p[1]:
             bits |= 1 << s
             new[j, run0 + S + s] = float(codes[best[s]])
-    if bits:
-        isolate_row(new[j, gs0:], bits)
+    return bits
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist, buf, kpos,
               fresh, lags, w1, b1, w2, b2, w3, b3, thr, persistence, rule_p, codes
               ):  # pragma: no cover - numba
@@ -274,28 +305,59 @@ def _clf_step(obs, prev, start, new, p_out, ucol, gs0, run0, mean, std, kc, hist
                     best, p_out, codes)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos, fresh, lags,
                 windows):  # pragma: no cover - numba
     """The batched path's first half: every env's lag window into ``windows (n, n_lags * F)``."""
     k = (kpos[0] + 1) % buf.shape[0]
     kpos[0] = k
     feat = np.empty(mean.shape[0], dtype=np.float32)
+    one = buf.shape[0] == 1  # no lags: each env's features go to its window directly
     for j in range(obs.shape[0]):
+        w = windows[j]
         _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
-                   j, feat, windows[j])
+                   j, w if one else feat, w)
 
 
-@njit(cache=True)
-def _clf_decide(logits, prev, start, new, gs0, run0, thr, persistence, rule_p, p_out,
-                codes):  # pragma: no cover - numba
-    """The batched path's second half: the rule and the isolation from ``logits (n, S * C)``."""
-    S = p_out.shape[1]
-    probs = np.empty((S, logits.shape[1] // S), dtype=np.float32)
-    best = np.empty(S, dtype=np.int64)
+@njit(cache=True, error_model="numpy")
+def _clf_shift(logits, S):  # pragma: no cover - numba
+    """The batched softmax's first step, in place on ``logits (n, S * C)``: each sensor's
+    logits minus their maximum (:func:`_softmax`'s; their ``exp``, one vectorised call over
+    all envs, are the numerators :func:`_clf_decide` normalises)."""
+    nc = logits.shape[1] // S
     for j in range(logits.shape[0]):
-        _decide_row(logits[j], prev, start, new, gs0, run0, thr, persistence, rule_p, j,
-                    probs, best, p_out, codes)
+        for s in range(S):
+            o = s * nc
+            m = logits[j, o]
+            for c in range(1, nc):
+                if logits[j, o + c] > m:
+                    m = logits[j, o + c]
+            for c in range(nc):
+                logits[j, o + c] = logits[j, o + c] - m
+
+
+@njit(cache=True, error_model="numpy")
+def _clf_decide(z, prev, start, new, gs0, run0, thr, persistence, rule_p, p_out,
+                codes):  # pragma: no cover - numba
+    """The batched path's last step: each env's probabilities from the softmax numerators
+    ``z (n, S * C)`` (``exp`` of :func:`_clf_shift`'s), the rule and the isolation."""
+    S = p_out.shape[1]
+    nc = z.shape[1] // S
+    probs = np.empty((S, nc), dtype=np.float32)
+    best = np.empty(S, dtype=np.int64)
+    bits = np.zeros(z.shape[0], dtype=np.int64)
+    any_bits = False
+    for j in range(z.shape[0]):
+        zj = z[j]
+        for s in range(S):
+            _normalise(zj, s * nc, nc, probs[s])
+        bits[j] = _rule_row(probs, prev, start, new, gs0, run0, thr, persistence, rule_p, j,
+                            best, p_out, codes)
+        any_bits |= bits[j] != 0
+    if any_bits:  # the isolations after the rule's loop, which then stays free of calls
+        for j in range(z.shape[0]):
+            if bits[j]:
+                isolate_row(new[j, gs0:], bits[j])
 
 
 def _mlp_weights(model: MLPDetector) -> tuple[np.ndarray, ...]:
@@ -313,7 +375,8 @@ class CompiledMLPDetector:
     """``clf-ftc``'s per-sample detector for an :class:`MLPDetector`, compiled (module docstring).
 
     From :attr:`BATCH` envs on, the network's three products run batched through torch
-    (the same ``addmm`` calls as the torch path), the rest compiled.
+    (the same ``addmm`` calls as the torch path, into buffers kept from call to call) and
+    the softmax's ``exp`` through one vectorised numpy call, the rest compiled.
 
     Args:
         model: The trained MLP (its weights are copied).
@@ -355,8 +418,8 @@ class CompiledMLPDetector:
         self.hist = np.zeros((0, N_HISTORY_STATE))
         self.kpos = np.zeros(1, dtype=np.int64)
         self.fresh = np.ones(0, dtype=bool)
-        self._windows = np.empty((0, self.weights[0].shape[0]), dtype=np.float32)
         self._torch = tuple(torch.from_numpy(w) for w in self.weights)
+        self._batch: tuple[Any, ...] = ()
         self._layout = (0, 0, 0)
         self._bind()
 
@@ -390,29 +453,39 @@ class CompiledMLPDetector:
                       self.kpos, self.fresh, self.lags, *self.weights, self.thr, self.persistence,
                       self.rule_p, self.codes)
 
+    def _batch_buffers(self, n: int) -> tuple[Any, ...]:
+        """The batched path's arrays for ``n`` envs: lag windows, the two hidden layers
+        and the logits (float32, numpy and the torch tensors sharing their memory)."""
+        arrs = [np.empty((n, w.shape[0]), dtype=np.float32) for w in self.weights[1::2]]
+        arrs.insert(0, np.empty((n, self.weights[0].shape[0]), dtype=np.float32))
+        return (*arrs, *(torch.from_numpy(a) for a in arrs))
+
     def step(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
              p_out: np.ndarray) -> None:
         """One sample for every env in place on ``new`` (see :func:`_clf_step`; the layout
         set by :meth:`layout`); unchecked.
 
         Below :attr:`BATCH` envs one compiled call does it all; from there on the three
-        matrix products run batched through torch (its BLAS beats a per-env loop), between
-        two compiled calls that build the lag windows and apply the rule.
+        matrix products run batched through torch (its BLAS beats a per-env loop) and the
+        softmax's ``exp`` through numpy (vectorised), between compiled calls that build the
+        lag windows (:func:`_clf_inputs`), shift the logits (:func:`_clf_shift`) and
+        normalise them and apply the rule (:func:`_clf_decide`).
         """
-        if obs.shape[0] < self.BATCH:
+        n = obs.shape[0]
+        if n < self.BATCH:
             _clf_step(obs, prev, start, new, p_out, *self._args)
             return
+        if not self._batch or self._batch[0].shape[0] != n:
+            self._batch = self._batch_buffers(n)
+        win, _, _, z, t_win, t_h1, t_h2, t_z = self._batch
         ucol, gs0, run0 = self._layout
-        win = self._windows
-        if win.shape[0] != obs.shape[0]:
-            win = self._windows = np.empty((obs.shape[0], self.weights[0].shape[0]),
-                                           dtype=np.float32)
         _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.hist,
                     self.buf, self.kpos, self.fresh, self.lags, win)
-        w1, b1, w2, b2, w3, b3 = self._torch
-        with torch.inference_mode():
-            h = torch.relu(torch.addmm(b1, torch.from_numpy(win), w1))
-            h = torch.relu(torch.addmm(b2, h, w2))
-            logits = torch.addmm(b3, h, w3).numpy()
-        _clf_decide(logits, prev, start, new, gs0, run0, self.thr, self.persistence,
-                    self.rule_p, p_out, self.codes)
+        w1, b1, w2, b2, w3, b3 = self._torch  # no autograd: none of them requires grad
+        torch.addmm(b1, t_win, w1, out=t_h1).relu_()
+        torch.addmm(b2, t_h1, w2, out=t_h2).relu_()
+        torch.addmm(b3, t_h2, w3, out=t_z)
+        _clf_shift(z, _S)
+        np.exp(z, out=z)
+        _clf_decide(z, prev, start, new, gs0, run0, self.thr, self.persistence, self.rule_p,
+                    p_out, self.codes)
