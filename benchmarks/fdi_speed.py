@@ -25,6 +25,9 @@
   that time the other processes of a shared machine take is not counted. Goals: <= 3x
   ``paper-ftc`` at one env, <= 1 us per env-step at 1024 envs. The torch path
   (``compiled=False``) is printed beside for reference. ``--data-only`` skips them.
+  ``--profile`` prints what one ``predict()`` at 1024 envs spends in each stage of the
+  compiled detector's batched path (:meth:`training.fdi.compiled.CompiledMLPDetector.step`)
+  and in the cascade (controller and FDI) before it, in the same CPU time, best of rounds.
 
 Each line prints the figure, its anchor and their ratio (the data figures in wall
 time, with the process's CPU time beside: on a shared machine other processes take
@@ -126,6 +129,8 @@ def main() -> None:
                     help="the data-generation figures alone (written only with --result)")
     ap.add_argument("--inference-only", action="store_true",
                     help="the inference figures alone (written only with --result)")
+    ap.add_argument("--profile", action="store_true",
+                    help="print the inference's per-stage CPU time at 1024 envs")
     ap.add_argument("--blocks", default="",
                     help="comma-separated episodes per compiled call to time the fused loop "
                          "at (printed, not written), e.g. 16,32,64,128,256")
@@ -138,6 +143,8 @@ def main() -> None:
         a.result = "" if a.data_only or a.inference_only else str(sr.RESULTS / "fdi_speed.json")
     load0 = os.getloadavg()[0]
     figs = [] if a.data_only else _inference(a)
+    if a.profile and not a.data_only:
+        _profile(a)
     if a.inference_only:
         path = sr.write("fdi_speed", figs, a.result, load0, {"torch_threads": _torch_threads()})
         if path:
@@ -203,6 +210,57 @@ def _inference(a: argparse.Namespace) -> list[dict[str, Any]]:
         figs.append(sr.figure(f"clf-ftc predict(), {n} env(s), torch path", tor, unit,
                               "paper-ftc", ftc, tor / ftc, "cost / anchor's"))
     return figs
+
+
+def _profile(a: argparse.Namespace, n: int = 1024, reps: int = 20) -> None:
+    """Per-stage CPU time of ``clf-ftc``'s ``predict()`` at ``n`` envs (module docstring)."""
+    import numpy as np
+
+    from training.fdi.features import SENSORS
+    from training.fdi.inference import SHIPPED
+    from training.fdi.policy import ClassifierFTC
+
+    pol = ClassifierFTC(SHIPPED if a.model == "shipped" else Path(a.model))
+    cd = pol.compiled
+    if cd is None or n < cd.BATCH:
+        print("profile: the model has no compiled batched path")
+        return
+    obs = np.tile([0.015, 1.0, 10.0], (n, 1))
+    pol.reset()
+    _, st = pol.predict(obs)
+    _, st = pol.predict(obs, st)
+    nc = pol.ctrl.n_states
+    start = np.zeros(n, dtype=bool)
+    new = st.copy()
+    p = np.empty((n, len(SENSORS)), dtype=np.float32)
+    stages = {
+        "cascade: controller and FDI step": lambda: pol.ctrl.predict(obs, st[:, :nc], start),
+        "features, history, normalisation, windows": lambda: cd.batch_inputs(obs, st, start,
+                                                                               new),
+        "three products (torch addmm, ReLU)": cd.batch_products,
+        "softmax numerators (shift, np.exp)": cd.batch_softmax,
+        "probabilities, rule, isolation": lambda: cd.batch_rule(st, start, new, p),
+    }
+
+    def timer(fn: Any) -> Any:
+        def run() -> float:
+            t = time.process_time()
+            for _ in range(reps):
+                fn()
+            return (time.process_time() - t) / reps / n
+
+        return run
+
+    t = sr.best_of({"predict": timer(lambda: pol.predict(obs, st)),
+                    **{k: timer(f) for k, f in stages.items()}}, max(a.rounds, 9))
+    whole = t.pop("predict")
+    print(f"profile of clf-ftc predict() at {n} envs (CPU us per env-step, best of rounds): "
+          f"{whole * 1e6:.3f} in all")
+    for k, v in t.items():
+        print(f"  {k:44s} {v * 1e6:6.3f}  ({v / whole:5.1%})")
+    rest = whole - sum(t.values())
+    name = "the rest (policy glue, state copies)"
+    print(f"  {name:44s} {rest * 1e6:6.3f}  ({rest / whole:5.1%})")
 
 
 if __name__ == "__main__":

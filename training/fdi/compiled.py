@@ -195,14 +195,27 @@ def mlp_stream_step(x, buf, kpos, fresh, lags, w1, b1, w2, b2, w3, b3, probs):  
 @njit(cache=True, error_model="numpy", inline="always")
 def _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags, j,
                feat, window):  # pragma: no cover - numba
-    """Env ``j``'s features (per-step, then the history recursion on ``hist[j]``),
-    normalised, into its ring buffer, its lag window into ``window``."""
+    """Env ``j``'s features (:func:`_raw_row`), normalised, into its ring buffer, its lag
+    window into ``window``."""
+    _raw_row(obs, prev, start, new, ucol, gs0, kc, hist, fresh, j, feat)
+    _standardise(feat, mean, std)
+    _push_window(feat, start[j], buf, k, fresh, lags, j, window)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _raw_row(obs, prev, start, new, ucol, gs0, kc, hist, fresh, j, feat):  # pragma: no cover
+    """Env ``j``'s features before the normalisation: per-step, then the history recursion
+    on ``hist[j]`` (restarted at an episode's first sample or an empty buffer)."""
     u_prev = kc[_K_UO] if start[j] else prev[j, ucol]
     _features(new[j, gs0:], obs[j, 1], obs[j, 2], u_prev, kc, feat)
     history_row(feat, hist[j], start[j] or fresh[j])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _standardise(feat, mean, std):  # pragma: no cover - numba
+    """The training split's normalisation ``(x - mean) / std``, in place."""
     for f in range(feat.shape[0]):
         feat[f] = (feat[f] - mean[f]) / std[f]
-    _push_window(feat, start[j], buf, k, fresh, lags, j, window)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -311,12 +324,17 @@ def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos
     """The batched path's first half: every env's lag window into ``windows (n, n_lags * F)``."""
     k = (kpos[0] + 1) % buf.shape[0]
     kpos[0] = k
+    if buf.shape[0] == 1:  # no lags: each env's window is its features (_input_row's)
+        for j in range(obs.shape[0]):
+            w = windows[j]
+            _raw_row(obs, prev, start, new, ucol, gs0, kc, hist, fresh, j, w)
+            _standardise(w, mean, std)
+            fresh[j] = False
+        return
     feat = np.empty(mean.shape[0], dtype=np.float32)
-    one = buf.shape[0] == 1  # no lags: each env's features go to its window directly
     for j in range(obs.shape[0]):
-        w = windows[j]
         _input_row(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, k, fresh, lags,
-                   j, w if one else feat, w)
+                   j, feat, windows[j])
 
 
 @njit(cache=True, error_model="numpy")
@@ -471,21 +489,42 @@ class CompiledMLPDetector:
         lag windows (:func:`_clf_inputs`), shift the logits (:func:`_clf_shift`) and
         normalise them and apply the rule (:func:`_clf_decide`).
         """
-        n = obs.shape[0]
-        if n < self.BATCH:
+        if obs.shape[0] < self.BATCH:
             _clf_step(obs, prev, start, new, p_out, *self._args)
             return
+        self.batch_inputs(obs, prev, start, new)
+        self.batch_products()
+        self.batch_softmax()
+        self.batch_rule(prev, start, new, p_out)
+
+    # the batched path's stages, in order (:meth:`step`; apart so that a profile can time
+    # each, ``benchmarks/fdi_speed.py --profile``)
+    def batch_inputs(self, obs: np.ndarray, prev: np.ndarray, start: np.ndarray,
+                     new: np.ndarray) -> None:
+        """Features, history, normalisation and lag windows of every env (:func:`_clf_inputs`)."""
+        n = obs.shape[0]
         if not self._batch or self._batch[0].shape[0] != n:
             self._batch = self._batch_buffers(n)
-        win, _, _, z, t_win, t_h1, t_h2, t_z = self._batch
-        ucol, gs0, run0 = self._layout
-        _clf_inputs(obs, prev, start, new, ucol, gs0, self.mean, self.std, self.kc, self.hist,
-                    self.buf, self.kpos, self.fresh, self.lags, win)
+        _clf_inputs(obs, prev, start, new, self._layout[0], self._layout[1], self.mean,
+                    self.std, self.kc, self.hist, self.buf, self.kpos, self.fresh, self.lags,
+                    self._batch[0])
+
+    def batch_products(self) -> None:
+        """The network's three layers on the lag windows (torch's ``addmm``, ReLU in place)."""
+        _, _, _, _, t_win, t_h1, t_h2, t_z = self._batch
         w1, b1, w2, b2, w3, b3 = self._torch  # no autograd: none of them requires grad
         torch.addmm(b1, t_win, w1, out=t_h1).relu_()
         torch.addmm(b2, t_h1, w2, out=t_h2).relu_()
         torch.addmm(b3, t_h2, w3, out=t_z)
+
+    def batch_softmax(self) -> None:
+        """The softmax's numerators in place on the logits (:func:`_clf_shift`, ``np.exp``)."""
+        z = self._batch[3]
         _clf_shift(z, _S)
         np.exp(z, out=z)
-        _clf_decide(z, prev, start, new, gs0, run0, self.thr, self.persistence, self.rule_p,
-                    p_out, self.codes)
+
+    def batch_rule(self, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
+                   p_out: np.ndarray) -> None:
+        """Probabilities, decision rule and isolation of every env (:func:`_clf_decide`)."""
+        _clf_decide(self._batch[3], prev, start, new, self._layout[1], self._layout[2],
+                    self.thr, self.persistence, self.rule_p, p_out, self.codes)
