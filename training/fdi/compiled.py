@@ -338,11 +338,11 @@ def _clf_inputs(obs, prev, start, new, ucol, gs0, mean, std, kc, hist, buf, kpos
 
 
 @njit(cache=True, error_model="numpy")
-def _clf_shift(logits, S):  # pragma: no cover - numba
-    """The batched softmax's first step, in place on ``logits (n, S * C)``: each sensor's
-    logits minus their maximum (:func:`_softmax`'s; their ``exp``, one vectorised call over
-    all envs, are the numerators :func:`_clf_decide` normalises)."""
-    nc = logits.shape[1] // S
+def _clf_shift(logits, S, nc):  # pragma: no cover - numba
+    """The batched softmax's first step, in place on ``logits (n, >= S * nc)``: each sensor's
+    ``nc`` logits minus their maximum (:func:`_softmax`'s; their ``exp``, one vectorised call
+    over all envs, are the numerators :func:`_clf_decide` normalises); columns from
+    ``S * nc`` on (padding) are set to 0."""
     for j in range(logits.shape[0]):
         for s in range(S):
             o = s * nc
@@ -352,15 +352,18 @@ def _clf_shift(logits, S):  # pragma: no cover - numba
                     m = logits[j, o + c]
             for c in range(nc):
                 logits[j, o + c] = logits[j, o + c] - m
+        for c in range(S * nc, logits.shape[1]):
+            logits[j, c] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
 def _clf_decide(z, prev, start, new, gs0, run0, thr, persistence, rule_p, p_out,
                 codes):  # pragma: no cover - numba
     """The batched path's last step: each env's probabilities from the softmax numerators
-    ``z (n, S * C)`` (``exp`` of :func:`_clf_shift`'s), the rule and the isolation."""
+    ``z (n, >= S * C)`` (``exp`` of :func:`_clf_shift`'s; ``C = len(codes)``, the columns
+    after ``S * C`` are padding), the rule and the isolation."""
     S = p_out.shape[1]
-    nc = z.shape[1] // S
+    nc = codes.shape[0]
     probs = np.empty((S, nc), dtype=np.float32)
     best = np.empty(S, dtype=np.int64)
     bits = np.zeros(z.shape[0], dtype=np.int64)
@@ -436,7 +439,15 @@ class CompiledMLPDetector:
         self.hist = np.zeros((0, N_HISTORY_STATE))
         self.kpos = np.zeros(1, dtype=np.int64)
         self.fresh = np.ones(0, dtype=bool)
-        self._torch = tuple(torch.from_numpy(w) for w in self.weights)
+        # the batched products' weights: the output layer padded with zero columns to a
+        # multiple of 16 (BLAS runs 32 outputs faster than 27; the padding is never read)
+        w3, b3 = self.weights[4:]
+        n_pad = -(-w3.shape[1] // 16) * 16
+        w3p = np.zeros((w3.shape[0], n_pad), dtype=np.float32)
+        w3p[:, : w3.shape[1]] = w3
+        b3p = np.zeros(n_pad, dtype=np.float32)
+        b3p[: b3.shape[0]] = b3
+        self._torch = tuple(torch.from_numpy(w) for w in (*self.weights[:4], w3p, b3p))
         self._batch: tuple[Any, ...] = ()
         self._layout = (0, 0, 0)
         self._bind()
@@ -474,7 +485,7 @@ class CompiledMLPDetector:
     def _batch_buffers(self, n: int) -> tuple[Any, ...]:
         """The batched path's arrays for ``n`` envs: lag windows, the two hidden layers
         and the logits (float32, numpy and the torch tensors sharing their memory)."""
-        arrs = [np.empty((n, w.shape[0]), dtype=np.float32) for w in self.weights[1::2]]
+        arrs = [np.empty((n, w.shape[0]), dtype=np.float32) for w in self._torch[1::2]]
         arrs.insert(0, np.empty((n, self.weights[0].shape[0]), dtype=np.float32))
         return (*arrs, *(torch.from_numpy(a) for a in arrs))
 
@@ -520,7 +531,7 @@ class CompiledMLPDetector:
     def batch_softmax(self) -> None:
         """The softmax's numerators in place on the logits (:func:`_clf_shift`, ``np.exp``)."""
         z = self._batch[3]
-        _clf_shift(z, _S)
+        _clf_shift(z, _S, self.codes.shape[0])
         np.exp(z, out=z)
 
     def batch_rule(self, prev: np.ndarray, start: np.ndarray, new: np.ndarray,
