@@ -109,11 +109,14 @@ def test_compiled_loop_takes_the_torch_paths_decisions(batch_at):
     assert isolated_any  # the episodes exercise the isolation, not only the healthy path
 
 
-def test_compiled_predict_state_equals_torch_with_episode_starts():
+@pytest.mark.parametrize("batch_at", [None, 1])  # one fused call; the batched stages
+def test_compiled_predict_state_equals_torch_with_episode_starts(batch_at):
     rec = rollout_vector(ClassifierFTC(compiled=False), "bias-current", [0])[0]
     obs = np.repeat(rec.obs[:, None, :], 3, axis=1)  # (T, 3 envs, 3)
     obs[:, 1] *= 1.0 + 1e-3  # different rows per env
     ref, fast = ClassifierFTC(compiled=False), ClassifierFTC()
+    if batch_at is not None:
+        fast.compiled.BATCH = batch_at
     sr = sf = None
     T = min(len(obs), 1600)
     for k in range(T):
@@ -126,6 +129,78 @@ def test_compiled_predict_state_equals_torch_with_episode_starts():
         assert np.allclose(sr[:, -3:], sf[:, -3:], rtol=1e-3, atol=1e-3), k
     assert ref.diagnosis().isolated.tolist() == fast.diagnosis().isolated.tolist()
     assert (fast.diagnosis().isolated >= 0).any()
+
+
+def test_batched_rule_evidence_equals_the_cusum_formula_incl_where_it_skips_the_logs():
+    """The batched rule's evidence statistic against ``max(0, g + fault_logit(p) - offset)``
+    in numpy, on a grid of probabilities and previous statistics around the compiled
+    rule's shortcut (no logarithms where the statistic stays 0) and for offsets of
+    either sign; exactly 0 where the formula gives 0, equal within rounding elsewhere."""
+    from baselines.fdi.kernel import STATE_INDEX
+    from training.fdi.compiled import _clf_decide
+    from training.fdi.decision import fault_logit
+
+    S, C = len(SENSORS), N_CLASSES
+    p_target = np.concatenate([np.linspace(0.2, 0.3, 81), [1e-12, 0.01, 0.6, 0.9, 0.999999]])
+    checked_zero = checked_pos = 0
+    for off in (1.5, 0.0, -0.5, 3.0):
+        g_prev = np.array([0.0, max(off, 0.0), off + 0.5, off + 0.999, off + 1.0, off + 1.001,
+                           off + 1.05, off + 1.1, off + 1.15, off + 1.3, off + 2.0, 7.5])
+        g_prev = g_prev[g_prev >= 0.0]  # the statistic is never negative
+        pp, gg = np.meshgrid(p_target, g_prev, indexing="ij")
+        pp, gg = pp.ravel(), gg.ravel()
+        n = pp.size
+        gs0, run0 = 0, len(STATE_INDEX)
+        m = run0 + 3 * S
+        prev = np.zeros((n, m))
+        prev[:, gs0 + STATE_INDEX["isolated"]] = -1.0
+        prev[:, run0 + 2 * S:] = gg[:, None]
+        new = prev.copy()
+        # softmax numerators: healthy 1, each fault class r / (C - 1): P(healthy) = 1 / (1 + r)
+        r = pp / (1.0 - pp)
+        z = np.zeros((n, 32), dtype=np.float32)  # padded as the batched path's buffer
+        for s in range(S):
+            z[:, s * C] = 1.0
+            z[:, s * C + 1:(s + 1) * C] = (r / (C - 1))[:, None].astype(np.float32)
+        p_out = np.empty((n, S), dtype=np.float32)
+        thr = np.array([2.0, 2.0], dtype=np.float32)  # nothing isolates
+        rule_p = np.array([off, np.inf, 1.0])
+        _clf_decide(z, prev, np.zeros(n, dtype=bool), new, gs0, run0, thr, 1e9, rule_p, p_out,
+                    np.arange(C, dtype=np.int64))
+        got = new[:, run0 + 2 * S:]
+        ref = np.maximum(0.0, gg[:, None] + fault_logit(p_out) - off)
+        assert np.array_equal(got == 0.0, ref == 0.0), off
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+        checked_zero += int((ref == 0.0).sum())
+        checked_pos += int((ref > 0.0).sum())
+        assert np.all(new[:, run0:run0 + S] == 0.0)  # run lengths: nothing above thr
+    assert checked_zero > 100 and checked_pos > 100  # both sides of the shortcut are hit
+
+
+def test_compiled_lag_windows_take_the_torch_paths_decisions(tmp_path):
+    """A lagged MLP (ring buffer, lag windows) of another width: the fused per-env call
+    and the batched stages equal the torch path in the loop."""
+    from training.fdi.inference import load_detector, save_detector
+
+    torch.manual_seed(3)
+    m = build_model("mlp", lags=(0, 2, 5), hidden=24).eval()
+    b = load_detector()
+    save_detector(tmp_path, m, "mlp", {"lags": [0, 2, 5], "hidden": 24}, b.norm, b.rule, {})
+    scen, seeds = ["bias-flux", "nominal-rough"], [0, 1]
+    ref = rollout_vector(ClassifierFTC(tmp_path, compiled=False), scen, seeds)
+    for batch_at in (None, 1):
+        pol = ClassifierFTC(tmp_path)
+        assert pol.compiled is not None and pol.compiled.L == 6
+        if batch_at is not None:
+            pol.compiled.BATCH = batch_at
+        fast = rollout_vector(pol, scen, seeds)
+        for a, c in zip(ref, fast, strict=True):
+            assert np.array_equal(a.action, c.action)
+            assert np.array_equal(a.isolated_mask, c.isolated_mask)
+            assert np.array_equal(a.fault_type, c.fault_type)
+            for s in SENSORS:
+                assert np.allclose(a.signals[f"p_fault_{s}"], c.signals[f"p_fault_{s}"],
+                                   atol=1e-5, rtol=0.0)
 
 
 def test_other_families_keep_the_torch_path(tmp_path):
