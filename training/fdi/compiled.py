@@ -14,6 +14,16 @@ training path and the reference: the tests check this step against
 :meth:`MLPDetector.stream_step` (probabilities within 1e-5) and the loop's
 isolations and actions against the torch path's on stored rollouts.
 
+From :attr:`CompiledMLPDetector.BATCH` envs on, the same sample runs in stages over all
+envs (:meth:`CompiledMLPDetector.step`): one compiled call builds every env's input row
+(:func:`_clf_inputs`: features, history, normalisation, lag window, in that order per
+env), the three products run batched through torch's BLAS into buffers kept from call
+to call, the softmax's ``exp`` runs as one vectorised numpy call between a compiled
+shift (:func:`_clf_shift`) and a compiled normalisation, rule and isolation
+(:func:`_clf_decide`). The per-env helpers are inlined into these calls, and the kernels
+divide under IEEE rules (``error_model="numpy"``: no per-division zero check, so the
+normalisation vectorises; no divisor here is 0).
+
 The kernel reads the FDI's state rows through :data:`baselines.fdi.kernel.STATE_INDEX`
 and the decision state (run lengths, types) from the ``clf-ftc`` state row's
 columns after the controller's and the FDI's.
