@@ -121,6 +121,7 @@ def test_compiled_predict_state_equals_torch_with_episode_starts(batch_at):
     T = min(len(obs), 1600)
     for k in range(T):
         es = np.array([k == 1200, False, k == 900])
+        es = es if es.any() or k % 2 else None  # no flags at all: the path without starts
         ar, sr = ref.predict(obs[k], sr, es)
         af, sf = fast.predict(obs[k], sf, es)
         # the controller's and FDI's rows, run lengths and types exactly; the evidence

@@ -108,6 +108,7 @@ class ClassifierFTC:
         self.n_states = self._nc + 3 * _S  # controller rows, run lengths, types, evidence
         self._state: np.ndarray | None = None
         self._last_p: np.ndarray | None = None
+        self._no_start = np.zeros(0, dtype=bool)
         self.compiled: CompiledMLPDetector | None = None
         if compiled and isinstance(self.bundle.model, MLPDetector):
             self.compiled = CompiledMLPDetector(self.bundle.model, self.bundle.norm.mean,
@@ -134,9 +135,12 @@ class ClassifierFTC:
             st = np.zeros((n, self.n_states))
             st[:, : self._nc] = self.ctrl.initial_state(n)
             start = np.ones(n, dtype=bool)
+        elif episode_start is None:
+            start = self._no_start
+            if start.shape[0] != n:  # no episode starts: one array per batch size, which
+                start = self._no_start = np.zeros(n, dtype=bool)  # nothing writes
         else:
-            start = (np.zeros(n, dtype=bool) if episode_start is None
-                     else np.asarray(episode_start, dtype=bool).reshape(-1))
+            start = np.asarray(episode_start, dtype=bool).reshape(-1)
         if self.compiled is not None:
             return self._predict_compiled(obs2, single, st, start)
         if self.detector.state is None or self.detector.n != n:
@@ -186,7 +190,9 @@ class ClassifierFTC:
         if cd.n != n:
             cd.reset(n)
             start = np.ones(n, dtype=bool)
-        action, cs = self.ctrl.predict(obs2, st[:, : self._nc], start)
+        # no episode starts: the controller's own check of the flags is skipped
+        action, cs = self.ctrl.predict(obs2, st[:, : self._nc],
+                                       None if start is self._no_start else start)
         new = np.empty((n, self.n_states))
         new[:, : self._nc] = cs
         p = self._last_p
