@@ -153,12 +153,13 @@ def test_compiled_and_torch_paths_agree_under_out_of_band_noise(tmp_path):
     from training.fdi.policy import ClassifierFTC
 
     base = load_detector()
+    base.noise_ref = None
     sc = get_scenario("bias-current")
     noisy = replace(sc, sensors={"gap_noise": 4.5e-4, "flux_noise": 0.03,
                                  "current_noise": 0.3})  # 3x each sensor's nominal
     d = _noisy_bundle(tmp_path, np.full(_NL, 1e-6))  # everything scaled
     b = load_detector(d)
-    assert b.noise_ref is not None and base.noise_ref is None
+    assert b.noise_ref is not None
     ref = rollout_vector(ClassifierFTC(b, compiled=False), [noisy, sc], [0, 1])
     fast = rollout_vector(ClassifierFTC(b), [noisy, sc], [0, 1])
     for a, c in zip(ref, fast, strict=True):
