@@ -90,6 +90,13 @@ def ship(model: str | Path, eval_json: str | Path, out: str | Path = SHIPPED,
         card["loop_tuning"] = {"command": f"python -m training.fdi tune-loop --model <model> "
                                           f"{data}--episodes {lt['episodes']}",
                                "chosen": lt["chosen"]}
+    nt = cfg.get("noise_tuning")
+    nr = cfg.get("noise_reference")
+    if nt:
+        card["noise_tuning"] = {"command": f"python -m training.fdi tune-noise --model <model> "
+                                           f"--data {nt['data']} --episodes {nt['episodes']}",
+                                "chosen": nt["chosen"],
+                                "reference": nr}
     if loop_json is not None:
         card["loop"] = read_json_object(loop_json, "loop figures", ModelError)
     lines = [f"# Model card: clf-ftc ({b.kind})", "",
@@ -97,6 +104,9 @@ def ship(model: str | Path, eval_json: str | Path, out: str | Path = SHIPPED,
              f"    {cmd}", "",
              *([f"then its rule's evidence path chosen in the loop on val: "
                 f"`{card['loop_tuning']['command']}`", ""] if lt else []),
+             *([f"then its noise scaling's reference fitted on train, its quantile chosen "
+                f"in the loop on val: `{card['noise_tuning']['command']}` (quantile "
+                f"{nt['chosen']}; none: no scaling)", ""] if nt else []),
              f"Training {card['train_wall_s']:.0f} s on 2 CPU cores, seed {card['seed']}; "
              f"decision rule tuned on val: {b.rule.to_dict()}. `clf-ftc` (paper-ftc's "
              "cascade) and `clf-i-ftc` (paper-i-ftc's) fly the same detector.", "",
