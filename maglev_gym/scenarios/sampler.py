@@ -317,8 +317,23 @@ class ScenarioSampler:
             name = f"sampled-{self.split}-{self._count:06d}"
         else:
             name = f"sampled-{self.split}-{_state_tag(rng)}"
+        return Scenario(name, 1, **self.draw(rng))
+
+    def draw(self, rng: np.random.Generator | None = None) -> dict[str, Any]:
+        """Draw the next scenario's content, unvalidated: what :meth:`sample` validates.
+
+        The same draws from ``rng`` as :meth:`sample` (``Scenario(name, 1, **fields)`` is
+        the scenario it returns), without building the :class:`Scenario`: for a caller
+        that builds one scenario of its own from the draw and more (the classifier
+        dataset's episodes), so that it is validated once.
+
+        Returns:
+            ``{"description", "track", "faults", "params", "sensors", "duration"}``.
+        """
+        if rng is None:
+            rng = self._rng
         if self.split == OOD:
-            return self._sample_ood(rng, name)
+            return self._draw_ood(rng)
         mode = _TRACK_MODES[int(rng.integers(len(_TRACK_MODES)))]
         speed = float(rng.uniform(*_SPEED_RANGE))
         roughness = float(10.0 ** rng.uniform(*_LOG10_ROUGHNESS_RANGE))
@@ -332,9 +347,10 @@ class ScenarioSampler:
         self._count += 1
         desc = (f"Sampled ({self.split} split, seed {self.seed}): {what}; track {mode}, "
                 f"{speed:.2f} m/s, A_r {roughness:.3g} m, gradient {gradient:+.4f}.")
-        return Scenario(name, 1, desc, track, faults, duration=self.duration)
+        return {"description": desc, "track": track, "faults": faults, "params": {},
+                "sensors": {}, "duration": self.duration}
 
-    def _sample_ood(self, rng: np.random.Generator, name: str) -> Scenario:
+    def _draw_ood(self, rng: np.random.Generator) -> dict[str, Any]:
         """One ``ood`` scenario (:data:`OOD_RANGES`); the other splits' draws are untouched."""
         from maglev_gym.sensors import SensorSpec
 
@@ -368,8 +384,9 @@ class ScenarioSampler:
                 f"{speed:.2f} m/s, A_r {roughness:.3g} m, gradient {gradient:+.4f}; noise x "
                 f"{noise[0]:.2f}/{noise[1]:.2f}/{noise[2]:.2f} (gap/flux/current); R_factor "
                 f"{r_factor:.3f}.")
-        return Scenario(name, 1, desc, track, tuple(faults), params={"R_factor": r_factor},
-                        sensors=sensors, duration=self.duration)
+        return {"description": desc, "track": track, "faults": tuple(faults),
+                "params": {"R_factor": r_factor}, "sensors": sensors,
+                "duration": self.duration}
 
     def __call__(self, rng: np.random.Generator | None = None) -> Scenario:
         """Same as :meth:`sample`, so the sampler is an env ``scenario_sampler``."""

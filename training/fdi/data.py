@@ -74,7 +74,7 @@ from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
 
-__all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part", "LOOPS",
+__all__ = ["GenerateConfig", "generate", "fly_chunk", "start_chunk", "write_part", "LOOPS",
            "ColumnBuffers", "SIGNALS", "STEP_SCHEMA", "load_split"]
 
 LOOPS = ("fused", "reference")
@@ -209,8 +209,38 @@ class _Collector:
                      self.delays, self.dt, self.cols, self.active, self.label)
 
 
+def _check_chunk(specs: Sequence[EpisodeSpec], loop: str) -> None:
+    if loop not in LOOPS:
+        raise DataError(f"loop = {loop!r} unknown; allowed: {LOOPS}")
+    if not specs:
+        raise DataError("a chunk needs at least one episode")
+    seeds = [s.env_seed for s in specs]
+    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+        raise DataError("a chunk's env seeds must be consecutive")
+
+
+def start_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
+                loop: str = "fused") -> tuple[Any, Any] | None:
+    """The vector env of a chunk's fused loop, built and reset
+    (:func:`training.fdi.fused.start_oracle`), for :func:`fly_chunk`'s ``started``;
+    ``None`` where the chunk takes the reference loop (a detector flyer, or
+    ``loop="reference"``). Python work alone: the serial data loop runs it for the next
+    chunk on another thread while a chunk flies.
+
+    Raises:
+        DataError: as :func:`fly_chunk`.
+    """
+    _check_chunk(specs, loop)
+    if flyer != "oracle" or loop != "fused":
+        return None
+    from training.fdi import fused
+
+    return fused.start_oracle([s.scenario for s in specs], [s.env_seed for s in specs], dt)
+
+
 def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
-              buffers: ColumnBuffers | None = None, loop: str = "fused") -> tuple[Any, Any]:
+              buffers: ColumnBuffers | None = None, loop: str = "fused",
+              started: tuple[Any, Any] | None = None) -> tuple[Any, Any]:
     """Fly one chunk of episodes (consecutive env seeds) and build its two tables.
 
     Args:
@@ -225,6 +255,8 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
             stepped in Python, take the reference loop. ``"reference"``: the benchmark's
             :func:`~maglev_gym.evaluation.rollout.run_vector` with one compiled
             collection call per sample. Both give the same tables, bit for bit.
+        started: :func:`start_chunk` of the same ``specs``, ``dt``, ``flyer`` and
+            ``loop`` (its env is closed here); ``None``: the env is started here.
 
     Returns:
         ``(steps, episodes)`` as :class:`pyarrow.Table`.
@@ -232,33 +264,45 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     Raises:
         DataError: no episodes, env seeds not consecutive, or an unknown ``loop``.
     """
+    return _tables(specs, *_fly_arrays(specs, dt, flyer, buffers, loop, started))
+
+
+def _fly_arrays(specs: Sequence[EpisodeSpec], dt: float, flyer: str,
+                buffers: ColumnBuffers | None, loop: str, started: tuple[Any, Any] | None
+                ) -> tuple[np.ndarray, ...]:
+    """:func:`fly_chunk`'s flight: ``(lengths, lost, floats, active, label)``, the
+    columns in row order (views of ``buffers``)."""
     from baselines.fdi import paper_ftc
 
-    if loop not in LOOPS:
-        raise DataError(f"loop = {loop!r} unknown; allowed: {LOOPS}")
-    if not specs:
-        raise DataError("a chunk needs at least one episode")
-    seeds = [s.env_seed for s in specs]
-    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
-        raise DataError("a chunk's env seeds must be consecutive")
-    if flyer == "oracle":
-        ctrl = paper_ftc(dt=dt, external_isolation=True)
-    else:
-        from training.fdi.policy import ClassifierFTC
+    fuse = flyer == "oracle" and loop == "fused"
+    try:
+        _check_chunk(specs, loop)
+        if flyer == "oracle":
+            ctrl = paper_ftc(dt=dt, external_isolation=True)
+        else:
+            from training.fdi.policy import ClassifierFTC
 
-        ctrl = ClassifierFTC(flyer, dt=dt)
+            ctrl = ClassifierFTC(flyer, dt=dt)
+    except BaseException:
+        if started is not None:
+            started[0].close()
+        raise
+    if started is not None and not fuse:  # not this loop's env
+        started[0].close()
+        started = None
+    seeds = [s.env_seed for s in specs]
     buffers = buffers or ColumnBuffers()
     n = len(specs)
     steps = max(int(round(s.scenario.duration / dt)) for s in specs) + 1
     delays = np.array([s.oracle_delay for s in specs])
     scenarios = [s.scenario for s in specs]
     flown = None
-    if flyer == "oracle" and loop == "fused":
+    if fuse:
         from training.fdi import fused
 
         floats, active, label = buffers.padded(n * steps)
         flown = fused.fly_oracle(ctrl, scenarios, seeds, delays, dt, floats, active, label,
-                                 steps, fused.BLOCK)
+                                 steps, fused.BLOCK, started)
     if flown is not None:
         lengths, lost = flown
         rows = int(lengths.sum())
@@ -275,7 +319,7 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         floats, active, label = buffers.output(int(offsets[-1]), n * steps)
         compact(col.cols, col.active, col.label, offsets, floats, active, label)
-    return _tables(specs, lengths, lost, floats, active, label)
+    return lengths, lost, floats, active, label
 
 
 def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
@@ -292,8 +336,8 @@ def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
         data[f"fault_active_{sname}"] = active[j]
     for j, sname in enumerate(SENSORS):
         data[f"fault_label_{sname}"] = label[j]
-    schema = pa.schema([(n, pa.bool_() if t == "bool" else getattr(pa, t)())
-                        for n, t in STEP_SCHEMA])
+    schema = pa.schema([pa.field(n, pa.bool_() if t == "bool" else getattr(pa, t)(),
+                                 nullable=False) for n, t in STEP_SCHEMA])
     step_table = pa.table(data, schema=schema)
     rows = [s.row() | {"steps": int(m), "lost": bool(x)}
             for s, m, x in zip(specs, lengths, lost, strict=True)]
@@ -301,13 +345,30 @@ def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
 
 
 def write_parquet(table: Any, path: Path) -> None:
+    """Write ``table`` to ``path`` atomically (zstd, one row group up to 2^20 rows).
+
+    Encoder settings, each measured on a 256-episode part (729 k rows; CPU time of the
+    write): no dictionary encoding (on noisy float columns it costs about 90 % of the
+    write and makes the file larger); min/max statistics of the integer columns alone
+    (the float ones' cost about 10 % of the write, and no reader filters on them); data
+    pages of up to 8 MB instead of 1 MB (about 10 % less); the steps table's columns
+    non-nullable (:func:`_tables`: no definition levels, about 25 % less); the float
+    columns byte-stream-split (each value's four bytes in four streams: the exponent
+    bytes compress) under zstd level -1: together 45.8 MB and about 440 ms with zstd's
+    default level and none of these, 40.4 MB and about 200 ms with them. The values
+    read back are the same either way (:func:`~training.fdi.parquet.load_split` reads
+    both).
+    """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    # no dictionary encoding: on noisy float columns it costs about 90 % of the write
-    # and makes the file larger (measured on a 64-episode part: 17.1 MB, 10.9 MB without)
+    stats = [f.name for f in table.schema if pa.types.is_integer(f.type)]
+    split = [f.name for f in table.schema if pa.types.is_floating(f.type)]
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", row_group_size=1 << 20,
-                       use_dictionary=False)
+        pq.write_table(table, tmp, compression="zstd", compression_level=-1,
+                       row_group_size=1 << 20, use_dictionary=False,
+                       write_statistics=stats or False, data_page_size=8 << 20,
+                       use_byte_stream_split=split or False)
 
 
 def _sha256(path: Path) -> str:
@@ -347,10 +408,17 @@ def _part_specs(part: _Part) -> list[EpisodeSpec]:
     return [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
 
 
+def _start_part(part: _Part) -> tuple[list[EpisodeSpec], tuple[Any, Any] | None]:
+    """A part's episodes and its fused loop's env, started (:func:`start_chunk`)."""
+    specs = _part_specs(part)
+    return specs, start_chunk(specs, part.dt, part.flyer)
+
+
 def _fly_part(part: _Part, buffers: ColumnBuffers | None = None,
-              specs: list[EpisodeSpec] | None = None) -> tuple[Any, Any]:
+              specs: list[EpisodeSpec] | None = None,
+              started: tuple[Any, Any] | None = None) -> tuple[Any, Any]:
     return fly_chunk(_part_specs(part) if specs is None else specs, part.dt, part.flyer,
-                     buffers)
+                     buffers, started=started)
 
 
 def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
@@ -365,6 +433,11 @@ def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
     return hashes
 
 
+def _build_and_write(part: _Part, specs: Sequence[EpisodeSpec],
+                     flown: tuple[np.ndarray, ...]) -> dict[str, str]:
+    return _write_tables(part, *_tables(specs, *flown))
+
+
 class _WriteBehind:
     """:func:`write_part` for the serial backend with the writing off the stepping thread.
 
@@ -375,8 +448,9 @@ class _WriteBehind:
     :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
     relative to the dataset), so that the manifest need not read them again.
 
-    The episodes of the part after the one called for (the next of ``parts``) are drawn
-    on another thread while this one flies (the compiled loop releases the GIL).
+    The episodes of the part after the one called for (the next of ``parts``) are drawn,
+    and its vector env built and reset (:func:`start_chunk`), on another thread while
+    this one flies (the compiled loop releases the GIL).
     """
 
     def __init__(self, parts: Sequence[_Part] = ()) -> None:
@@ -385,21 +459,24 @@ class _WriteBehind:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
         self._draw = ThreadPoolExecutor(1, thread_name_prefix="dataset-episodes")
         self._parts = list(parts)
-        self._specs: dict[int, Any] = {}  # drawing, by position in parts
+        self._next: dict[int, Any] = {}  # (specs, started env) drawing, by position in parts
         self._pending: Any = None
         self._buffers = ColumnBuffers(before_reuse=self._wait)
         self.hashes: dict[str, str] = {}
 
     def __call__(self, part: _Part) -> int:
         i = next((j for j, p in enumerate(self._parts) if p is part), -1)
-        drawn = self._specs.pop(i, None)
-        specs = drawn.result() if drawn is not None else None
-        if 0 <= i < len(self._parts) - 1 and i + 1 not in self._specs:
-            self._specs[i + 1] = self._draw.submit(_part_specs, self._parts[i + 1])
-        tables = _fly_part(part, self._buffers, specs)
+        drawn = self._next.pop(i, None)
+        specs, started = drawn.result() if drawn is not None else (None, None)
+        if 0 <= i < len(self._parts) - 1 and i + 1 not in self._next:
+            self._next[i + 1] = self._draw.submit(_start_part, self._parts[i + 1])
+        if specs is None:
+            specs = _part_specs(part)
+        flown = _fly_arrays(specs, part.dt, part.flyer, self._buffers, "fused", started)
         self._wait()
-        self._pending = self._pool.submit(_write_tables, part, *tables)
-        return int(tables[0].num_rows)
+        # the tables (views of the columns; the episode rows' JSON) built on the writer
+        self._pending = self._pool.submit(_build_and_write, part, specs, flown)
+        return int(flown[0].sum())
 
     def _wait(self) -> None:
         if self._pending is not None:
@@ -412,6 +489,12 @@ class _WriteBehind:
         finally:
             self._pool.shutdown(wait=True)
             self._draw.shutdown(wait=True, cancel_futures=True)
+            for drawn in self._next.values():  # a part never flown: its env closed
+                if drawn.done() and not drawn.cancelled() and drawn.exception() is None:
+                    started = drawn.result()[1]
+                    if started is not None:
+                        started[0].close()
+            self._next.clear()
 
 
 def generate(out: str | Path, config: GenerateConfig | None = None, progress: bool = True,

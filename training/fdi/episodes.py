@@ -149,7 +149,7 @@ class EpisodeSpec:
 def _sampler(split: str, seed: int, fault_prob: float, duration: float,
              fault_types: tuple[str, ...] | None,
              sensors: tuple[str, ...] | None = None) -> ScenarioSampler:
-    """The scenario sampler of one configuration, built once: :meth:`ScenarioSampler.sample`
+    """The scenario sampler of one configuration, built once: :meth:`ScenarioSampler.draw`
     with a given generator draws from that generator alone (its own state is unused)."""
     kw: dict[str, Any] = {} if fault_types is None else {"fault_types": fault_types}
     if sensors is not None:
@@ -179,13 +179,13 @@ def episode_spec(split: str, index: int, config: EpisodeConfig) -> EpisodeSpec:
     duration = float(config.duration.get(split, 5.0))
     types = None if config.fault_types is None else tuple(config.fault_types)
     sampler = _sampler(split, config.seed, config.fault_prob, duration, types)
-    sc = sampler.sample(rng)
-    faults = list(sc.faults)
+    sc = sampler.draw(rng)  # validated once, in the episode's own scenario below
+    faults = list(sc["faults"])
     if faults and rng.random() < config.double_share:
         first = faults[0]
         others = tuple(s for s in ("gap", "flux", "current") if s != first["sensor"])
         second_sampler = _sampler(split, config.seed, 1.0, duration, types, others)
-        second = dict(second_sampler.sample(rng).faults[0])
+        second = dict(second_sampler.draw(rng)["faults"][0])
         second["onset"] = float(first["onset"] + rng.uniform(0.2, 1.0))
         if second["onset"] < duration - 0.2:
             faults.append(second)
@@ -198,7 +198,7 @@ def episode_spec(split: str, index: int, config: EpisodeConfig) -> EpisodeSpec:
                "current_noise": base.current_noise * scales[2]}
     delay = float(rng.uniform(*config.oracle_delay))
     name = f"{split}-{config.seed}-{index:06d}"
-    scenario = Scenario(name, 1, sc.description, sc.track, tuple(faults),
+    scenario = Scenario(name, 1, sc["description"], sc["track"], tuple(faults),
                         params={"R_factor": r_factor, "payload": payload}, sensors=sensors,
                         duration=duration)
     env_seed = SPLIT_OFFSETS[split] + config.seed * 1_000_000 + index

@@ -47,7 +47,7 @@ from training.fdi.collect import FLOATS, SIG_COLS, collect_row, compact_padded, 
 from training.fdi.episodes import DataError
 from training.fdi.features import SENSORS
 
-__all__ = ["BLOCK", "fly_oracle"]
+__all__ = ["BLOCK", "fly_oracle", "start_oracle"]
 
 BLOCK = 64
 """Episodes per compiled call: each call's working set (the env's and controller's
@@ -140,9 +140,41 @@ def _cols(a: np.ndarray, a0: int, a1: int) -> np.ndarray:
     return np.ascontiguousarray(a[..., a0:a1])
 
 
+def _check_buffers(block: Any, n: int, stride: int, floats: Any, active: Any,
+                   label: Any) -> None:
+    """:func:`fly_oracle`'s ``block`` and buffers for ``n`` episodes of ``stride`` rows."""
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise DataError(f"block = {block!r} must be an integer >= 1 (episodes per call)")
+    for name, buf, rows, dtype in (("floats", floats, len(FLOATS), np.float32),
+                                   ("active", active, len(SENSORS), np.bool_),
+                                   ("label", label, len(SENSORS), np.int8)):
+        if not isinstance(buf, np.ndarray) or buf.dtype != dtype or buf.ndim != 2 \
+                or buf.shape[0] != rows or buf.shape[1] < n * stride:
+            raise DataError(f"{name} buffer must be a {np.dtype(dtype).name} array of shape "
+                            f"({rows}, >= {n * stride}), got "
+                            f"{getattr(buf, 'dtype', type(buf).__name__)} "
+                            f"{getattr(buf, 'shape', '')}")
+
+
+def start_oracle(scenarios: Sequence[Any], seeds: Sequence[int], dt: float
+                 ) -> tuple[Any, Any]:
+    """The vector env of :func:`fly_oracle`, built and reset as ``run_vector`` starts its
+    loop (:func:`~maglev_gym.evaluation.rollout.start_vector`): ``(venv, obs)``.
+
+    Python work only (scenario configurations, seeds, fault slots), so that the data
+    loop can start the next chunk's env on another thread while a chunk flies; pass the
+    result to :func:`fly_oracle` as ``started`` (which closes the env).
+    """
+    from maglev_gym.evaluation.rollout import start_vector
+
+    venv, obs0, _ = start_vector(list(scenarios), list(seeds), {"dt": dt})
+    return venv, obs0
+
+
 def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
                delays: np.ndarray, dt: float, floats: np.ndarray, active: np.ndarray,
-               label: np.ndarray, stride: int, block: int = BLOCK
+               label: np.ndarray, stride: int, block: int = BLOCK,
+               started: tuple[Any, Any] | None = None
                ) -> tuple[np.ndarray, np.ndarray] | None:
     """Fly one episode per seed with the oracle-isolated FTC ``ctrl`` (module docstring).
 
@@ -155,6 +187,8 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
             ``n stride`` rows; episode ``i``'s samples start at row ``i stride``.
         stride: Rows per episode in the buffers (>= the longest episode's samples).
         block: Episodes per compiled call.
+        started: :func:`start_oracle` of the same ``scenarios``, ``seeds`` and ``dt``
+            (closed here, whatever happens); ``None``: started here.
 
     Returns:
         ``(lengths, terminated)`` per episode, ``(n,)`` int64 and bool; ``None`` (nothing
@@ -164,23 +198,15 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
         DataError: ``block`` not an integer >= 1, buffers of the wrong types or too few
             rows, or an episode longer than ``stride`` samples (or without a time limit).
     """
-    from maglev_gym.evaluation.rollout import start_vector
-
-    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
-        raise DataError(f"block = {block!r} must be an integer >= 1 (episodes per call)")
     n = len(seeds)
-    for name, buf, rows, dtype in (("floats", floats, len(FLOATS), np.float32),
-                                   ("active", active, len(SENSORS), np.bool_),
-                                   ("label", label, len(SENSORS), np.int8)):
-        if not isinstance(buf, np.ndarray) or buf.dtype != dtype or buf.ndim != 2 \
-                or buf.shape[0] != rows or buf.shape[1] < n * stride:
-            raise DataError(f"{name} buffer must be a {np.dtype(dtype).name} array of shape "
-                            f"({rows}, >= {n * stride}), got "
-                            f"{getattr(buf, 'dtype', type(buf).__name__)} "
-                            f"{getattr(buf, 'shape', '')}")
-    venv, obs0, _ = start_vector(list(scenarios), list(seeds), {"dt": dt})
     try:
+        _check_buffers(block, n, stride, floats, active, label)
+        if started is None:
+            started = start_oracle(scenarios, seeds, dt)
+        venv, obs0 = started
         env = venv.unwrapped
+        if env.num_envs != n:
+            raise DataError(f"started env of {env.num_envs} episodes for {n} seeds")
         eng = env.engine  # the env's own arrays, stepped by the env's own kernels below
         limits = env.episode_limits
         if limits.min() < 0 or limits.max() + 1 > stride:
@@ -220,4 +246,5 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
         assert n_rows == int(lengths.sum())
         return lengths, lost
     finally:
-        venv.close()
+        if started is not None:
+            started[0].close()

@@ -15,6 +15,10 @@ def load_split(root: str | Path, split: str, columns: Sequence[str] | None = Non
                ) -> tuple[Any, Any]:
     """The steps and episodes tables of one split (``pyarrow.Table``), episodes in order.
 
+    Parts whose columns differ in nullability alone read together (the columns are
+    nullable then): :func:`~training.fdi.data.write_parquet` declares the steps table's
+    columns non-nullable, other writers need not.
+
     Raises:
         DataError: no such split in ``root``.
     """
@@ -28,6 +32,6 @@ def load_split(root: str | Path, split: str, columns: Sequence[str] | None = Non
         raise DataError(f"no complete split {split!r} under {root} (run `python -m training.fdi "
                         "generate` first)")
     st = pa.concat_tables([pq.read_table(p, columns=list(columns) if columns else None)
-                           for p in steps])
-    ep = pa.concat_tables([pq.read_table(p) for p in eps])
+                           for p in steps], promote_options="default")
+    ep = pa.concat_tables([pq.read_table(p) for p in eps], promote_options="default")
     return st, ep
