@@ -85,6 +85,47 @@ def test_fused_buffers_are_reused_in_turn_and_tables_stay_valid(mixed):
     _assert_same_tables(ref, third)
 
 
+def test_a_chunk_started_beforehand_flies_the_same_tables(mixed):
+    specs, ref = mixed
+    started = data.start_chunk(specs)
+    _assert_same_tables(ref, fly_chunk(specs, started=started))
+    assert started[0].closed  # closed by fly_chunk
+    assert data.start_chunk(specs, loop="reference") is None
+    other = data.start_chunk(specs[:3])
+    with pytest.raises(DataError, match="started env of 3 episodes for 26 seeds"):
+        fly_chunk(specs, started=other)
+    assert other[0].closed
+    with pytest.raises(DataError, match="consecutive"):
+        data.start_chunk([specs[1], specs[0]])
+
+
+def test_parquet_parts_read_back_bit_for_bit_with_nullable_ones(mixed, tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from training.fdi.parquet import load_split
+
+    _, (steps_t, eps_t) = mixed
+    assert not any(f.nullable for f in steps_t.schema)
+    (tmp_path / "train").mkdir()
+    data.write_parquet(steps_t, tmp_path / "train" / "steps-00000.parquet")
+    data.write_parquet(eps_t, tmp_path / "train" / "episodes-00000.parquet")
+    back = load_split(tmp_path, "train")
+    _assert_same_tables((steps_t, eps_t), back)
+    # a part written with pyarrow's defaults (nullable columns) beside it
+    nullable = pa.schema([f.with_nullable(True) for f in steps_t.schema])
+    pq.write_table(steps_t.cast(nullable), tmp_path / "train" / "steps-00001.parquet")
+    pq.write_table(eps_t, tmp_path / "train" / "episodes-00001.parquet")
+    st, ep = load_split(tmp_path, "train")
+    assert st.num_rows == 2 * steps_t.num_rows and ep.num_rows == 2 * eps_t.num_rows
+    for name in steps_t.column_names:
+        a = steps_t.column(name).to_numpy()
+        b = st.column(name).to_numpy()
+        if a.dtype.kind == "f":
+            a, b = a.view(np.uint32), b.view(np.uint32)
+        assert np.array_equal(np.concatenate([a, a]), b), name
+
+
 def test_generate_writes_the_reference_loops_tables(tmp_path):
     cfg = GenerateConfig({"train": 5, "val": 2}, chunk_size=2)
     m = generate(tmp_path / "d", cfg, progress=False)

@@ -187,6 +187,20 @@ def test_sampler_with_external_rng_and_as_callable():
 
 
 @pytest.mark.parametrize("split", SPLITS)
+def test_draw_is_the_content_sample_validates(split):
+    sampler = ScenarioSampler(split, fault_prob=0.9)
+    r1, r2 = np.random.default_rng(7), np.random.default_rng(7)
+    for _ in range(60):
+        sc = sampler.sample(r1)
+        fields = sampler.draw(r2)
+        assert Scenario(sc.name, 1, **fields) == sc
+    assert r1.bit_generator.state == r2.bit_generator.state  # the same draws
+    # plain data, validated where it becomes a scenario
+    with pytest.raises(ScenarioError, match="duration = -1.0 must be a finite number > 0"):
+        Scenario("x", 1, **(fields | {"duration": -1.0}))
+
+
+@pytest.mark.parametrize("split", SPLITS)
 def test_sampled_scenarios_follow_split_ranges(split):
     scs = fixed_split(split, 300)
     n_fault = 0
