@@ -7,9 +7,10 @@
   (``--chunks`` parts of ``--episodes`` 3 s training episodes each, serial), from the
   start of ``generate`` to its manifest: every part flown by the fused loop
   (:mod:`training.fdi.fused`: the oracle-isolated FTC, the env's step and the column
-  writes of a block of episodes in one compiled call), its columns compacted in place
-  and written to Parquet (zstd) and hashed on a writer thread while the next part
-  flies; the next part's episodes are drawn on a third thread meanwhile. Beside it,
+  writes of a block of episodes in one compiled call), its columns compacted in place,
+  its tables built, written to Parquet (zstd) and hashed on a writer thread while the
+  next part flies; the next part's episodes are drawn and its vector env built and
+  reset on a third thread meanwhile. Beside it,
   the anchor: the same episodes flown by the same controller through the benchmark's
   own loop (:func:`maglev_gym.evaluation.rollout.run_vector`) keeping nothing. Goal:
   >= 1 M labelled env-steps/s including the write. Also one part flown then written

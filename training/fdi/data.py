@@ -41,14 +41,16 @@ onset, severity, the second fault, plant and noise draws, seeds, oracle delay,
 length, whether it was lost.
 
 **Files.** ``DIR/<split>/steps-<chunk>.parquet`` and
-``DIR/<split>/episodes-<chunk>.parquet`` (zstd, float32 signals), each written
+``DIR/<split>/episodes-<chunk>.parquet`` (zstd, float32 signals; encoder settings:
+:func:`write_parquet`), each written
 atomically; ``DIR/config.json`` (written first: a rerun with another
 configuration into the same folder is refused); ``DIR/manifest.json`` last
 (schema, catalogue version, splits, seeds, package versions, a SHA-256 per
 file and of all of them). A killed generation resumes: finished chunks are
 kept, the rest generated. The same configuration gives the same bytes. Serially,
-while a part flies, the previous one is written and hashed on a writer thread and the
-next one's episodes are drawn on another.
+while a part flies, the previous one's tables are built, written and hashed on a writer
+thread, and the next one's episodes are drawn and its vector env built and reset on
+another (:class:`_WriteBehind`).
 """
 
 from __future__ import annotations
