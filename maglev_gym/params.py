@@ -16,6 +16,7 @@ column each.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -212,7 +213,7 @@ class EMSParams:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EMSParams:
         """Build from a dict of field values, rejecting unknown keys."""
-        return cls().replace(**dict(data))
+        return _defaults(cls).replace(**dict(data))
 
     @property
     def flux_linkage_gain(self) -> float:
@@ -232,6 +233,12 @@ class EMSParams:
     def as_array(self) -> np.ndarray:
         """Flat ``float64`` kernel vector: :data:`PARAM_FIELDS` then :data:`DERIVED_FIELDS`."""
         return np.array([getattr(self, n) for n in KERNEL_FIELDS], dtype=np.float64)
+
+
+@functools.cache
+def _defaults(cls: type[EMSParams]) -> EMSParams:
+    """``cls()``, built once (frozen: :meth:`EMSParams.from_dict` starts from it)."""
+    return cls()
 
 
 PARAM_FIELDS: tuple[str, ...] = tuple(

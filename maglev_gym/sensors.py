@@ -132,8 +132,9 @@ class SensorSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-friendly)."""
-        return {k: (list(v) if isinstance(v, tuple) else v)
-                for k, v in dataclasses.asdict(self).items()}
+        # every field is a scalar or a tuple of floats: no recursive copy (dataclasses.asdict)
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | SensorSpec | None) -> SensorSpec:

@@ -133,7 +133,8 @@ class TrackSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-friendly)."""
-        return dataclasses.asdict(self)
+        # every field is a scalar: no recursive copy (dataclasses.asdict)
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | TrackSpec | None) -> TrackSpec:
