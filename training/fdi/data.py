@@ -55,6 +55,7 @@ another (:class:`_WriteBehind`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import time
@@ -274,17 +275,10 @@ def _fly_arrays(specs: Sequence[EpisodeSpec], dt: float, flyer: str,
                 ) -> tuple[np.ndarray, ...]:
     """:func:`fly_chunk`'s flight: ``(lengths, lost, floats, active, label)``, the
     columns in row order (views of ``buffers``)."""
-    from baselines.fdi import paper_ftc
-
     fuse = flyer == "oracle" and loop == "fused"
     try:
         _check_chunk(specs, loop)
-        if flyer == "oracle":
-            ctrl = paper_ftc(dt=dt, external_isolation=True)
-        else:
-            from training.fdi.policy import ClassifierFTC
-
-            ctrl = ClassifierFTC(flyer, dt=dt)
+        ftc = _oracle_ftc(float(dt)) if fuse else None
     except BaseException:
         if started is not None:
             started[0].close()
@@ -303,13 +297,21 @@ def _fly_arrays(specs: Sequence[EpisodeSpec], dt: float, flyer: str,
         from training.fdi import fused
 
         floats, active, label = buffers.padded(n * steps)
-        flown = fused.fly_oracle(ctrl, scenarios, seeds, delays, dt, floats, active, label,
+        flown = fused.fly_oracle(ftc, scenarios, seeds, delays, dt, floats, active, label,
                                  steps, fused.BLOCK, started)
     if flown is not None:
         lengths, lost = flown
         rows = int(lengths.sum())
         floats, active, label = floats[:, :rows], active[:, :rows], label[:, :rows]
     else:
+        if flyer == "oracle":
+            from baselines.fdi import paper_ftc
+
+            ctrl = paper_ftc(dt=dt, external_isolation=True)
+        else:
+            from training.fdi.policy import ClassifierFTC
+
+            ctrl = ClassifierFTC(flyer, dt=dt)
         u_span = ctrl.u_span if flyer == "oracle" else ctrl.ctrl.u_span
         # the FDI's columns of the flyer's state rows (the controller's own columns first)
         col = _Collector(n, steps, ctrl.params.u_o, u_span, delays, dt, len(CTRL_FIELDS),
@@ -322,6 +324,17 @@ def _fly_arrays(specs: Sequence[EpisodeSpec], dt: float, flyer: str,
         floats, active, label = buffers.output(int(offsets[-1]), n * steps)
         compact(col.cols, col.active, col.label, offsets, floats, active, label)
     return lengths, lost, floats, active, label
+
+
+@functools.lru_cache(maxsize=4)
+def _oracle_ftc(dt: float) -> Any:
+    """The fused loop's FTC (:func:`~baselines.fdi.paper_ftc` with ``external_isolation``),
+    built once per control period: the loop reads its constants and initial state rows
+    alone (the reference loop, which steps a policy object, builds its own), and building
+    it solves the Kalman filter's Riccati equation."""
+    from baselines.fdi import paper_ftc
+
+    return paper_ftc(dt=dt, external_isolation=True)
 
 
 def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
