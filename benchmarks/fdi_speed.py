@@ -19,7 +19,10 @@
   collection call per sample, what every part took before the fused loop) then
   written. ``--blocks`` prints the fused loop's CPU time per env-step (one part, no
   write) for each number of episodes per compiled call (:data:`training.fdi.fused.BLOCK`
-  is chosen from it).
+  is chosen from it). ``--stages`` runs ``generate`` once more with a CPU timer around
+  each stage (drawing the episodes, starting the vector env, the compiled loop, the
+  compaction, the tables, the Parquet write, the hashes) and prints each stage's CPU
+  time per env-step and the thread it ran on: where the time goes.
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
   1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run, best
   of interleaved rounds, in CPU time of this process (torch runs on one thread), so
@@ -91,6 +94,51 @@ def _gen(episodes: int, chunks: int) -> dict[str, tuple[float, float]]:
     return out
 
 
+def _stages(episodes: int, chunks: int) -> None:
+    """One more ``generate`` run with a CPU timer (of the calling thread) around each of
+    its stages; prints each stage's CPU time per env-step and the thread it ran on."""
+    import collections
+    import threading
+
+    from training.fdi import data, fused
+
+    spent: dict[tuple[str, str], float] = collections.defaultdict(float)
+    stages = ((data, "_part_specs", "draw the episodes"),
+              (fused, "start_oracle", "build and reset the vector env"),
+              (fused, "_fly_block", "compiled loop (controller, oracle, env, columns)"),
+              (fused, "compact_padded", "compact the columns"),
+              (data, "_tables", "build the Arrow tables"),
+              (data, "write_parquet", "Parquet encode, compress and write"),
+              (data, "_sha256", "hash the files"))
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in stages]
+
+    def timed(fn: Any, what: str) -> Any:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            c = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[(what, threading.current_thread().name.split("_")[0])] += (
+                    time.thread_time() - c)
+        return call
+
+    try:
+        for mod, name, what in stages:
+            setattr(mod, name, timed(getattr(mod, name), what))
+        with tempfile.TemporaryDirectory() as d:
+            cfg = data.GenerateConfig({"train": episodes * chunks}, chunk_size=episodes)
+            t, c = time.perf_counter(), time.process_time()
+            n = data.generate(Path(d) / "data", cfg, progress=False)["generated_steps_this_run"]
+            wall, cpu = time.perf_counter() - t, time.process_time() - c
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+    print(f"  stages of one generate run ({n:,} env-steps, {n / wall:,.0f} env-steps/s wall, "
+          f"{cpu / n * 1e9:.0f} ns CPU per env-step in all), CPU ns per env-step:")
+    for (what, thread), sec in sorted(spent.items(), key=lambda kv: -kv[1]):
+        print(f"    {sec / n * 1e9:6.0f}  {what} [{thread}]")
+
+
 def _blocks(episodes: int, blocks: list[int]) -> None:
     """The fused loop's CPU time per env-step for each block size (one part, no write)."""
     from training.fdi import fused
@@ -125,6 +173,9 @@ def main() -> None:
                          "on a busy machine 2 threads can cost several times 1 thread's CPU")
     ap.add_argument("--data-only", action="store_true",
                     help="the data-generation figures alone (written only with --result)")
+    ap.add_argument("--stages", action="store_true",
+                    help="one more generate run with each stage's CPU time per env-step "
+                         "printed (printed, not written)")
     ap.add_argument("--blocks", default="",
                     help="comma-separated episodes per compiled call to time the fused loop "
                          "at (printed, not written), e.g. 16,32,64,128,256")
@@ -153,6 +204,8 @@ def main() -> None:
         figs.append(sr.figure(f"labelled FDI data, {what}", v, "env-steps/s",
                               "the same loop keeping nothing", anchor, v / anchor,
                               "speed / anchor's"))
+    if a.stages:
+        _stages(a.episodes, a.chunks)
     if a.blocks:
         _blocks(a.episodes, [int(b) for b in a.blocks.split(",")])
     extra = {} if a.data_only else {"torch_threads": _torch_threads()}
