@@ -456,9 +456,10 @@ def _build_and_write(part: _Part, specs: Sequence[EpisodeSpec],
 class _WriteBehind:
     """:func:`write_part` for the serial backend with the writing off the stepping thread.
 
-    Each part is flown on the caller's thread and handed to one writer thread (pyarrow
-    releases the GIL while it encodes and compresses), which writes it while the next
-    part is flown; at most one part waits to be written. :meth:`close` waits for the
+    Each part is flown on the caller's thread and its columns handed to one writer
+    thread (pyarrow releases the GIL while it encodes and compresses), which builds its
+    tables and writes them while the next part is flown; at most one part waits to be
+    written. :meth:`close` waits for the
     last one (and raises what the writer raised). The files are those of
     :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
     relative to the dataset), so that the manifest need not read them again.
