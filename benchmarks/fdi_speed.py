@@ -21,7 +21,7 @@
   write) for each number of episodes per compiled call (:data:`training.fdi.fused.BLOCK`
   is chosen from it). ``--stages`` runs ``generate`` once more with a CPU timer around
   each stage (drawing the episodes, starting the vector env, the compiled loop, the
-  compaction, the tables, the Parquet write, the hashes) and prints each stage's CPU
+  compaction, the tables, the Parquet write and hash) and prints each stage's CPU
   time per env-step and the thread it ran on: where the time goes.
 * **Inference**: ``clf-ftc``'s ``predict()`` per call at one env and per env-step at
   1024 envs, beside ``paper-ftc``'s (the anchor), same observations, same run, best
@@ -108,8 +108,7 @@ def _stages(episodes: int, chunks: int) -> None:
               (fused, "_fly_block", "compiled loop (controller, oracle, env, columns)"),
               (fused, "compact_padded", "compact the columns"),
               (data, "_tables", "build the Arrow tables"),
-              (data, "write_parquet", "Parquet encode, compress and write"),
-              (data, "_sha256", "hash the files"))
+              (data, "write_parquet", "Parquet encode, compress, hash and write"))
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in stages]
 
     def timed(fn: Any, what: str) -> Any:

@@ -359,8 +359,9 @@ def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
     return step_table, pa.Table.from_pylist(rows)
 
 
-def write_parquet(table: Any, path: Path) -> None:
-    """Write ``table`` to ``path`` atomically (zstd, one row group up to 2^20 rows).
+def write_parquet(table: Any, path: Path) -> str:
+    """Write ``table`` to ``path`` atomically (zstd, one row group up to 2^20 rows);
+    returns the file's SHA-256 (hex), hashed from the encoded bytes in memory.
 
     Encoder settings, each measured on a 256-episode part (729 k rows; CPU time of the
     write): no dictionary encoding (on noisy float columns it costs about 90 % of the
@@ -379,11 +380,16 @@ def write_parquet(table: Any, path: Path) -> None:
 
     stats = [f.name for f in table.schema if pa.types.is_integer(f.type)]
     split = [f.name for f in table.schema if pa.types.is_floating(f.type)]
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", compression_level=-1,
-                       row_group_size=1 << 20, use_dictionary=False,
-                       write_statistics=stats or False, data_page_size=8 << 20,
-                       use_byte_stream_split=split or False)
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd", compression_level=-1,
+                   row_group_size=1 << 20, use_dictionary=False,
+                   write_statistics=stats or False, data_page_size=8 << 20,
+                   use_byte_stream_split=split or False)
+    encoded = sink.getvalue()
+    digest = hashlib.sha256(encoded).hexdigest()
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(encoded)
+    return digest
 
 
 def _sha256(path: Path) -> str:
@@ -443,8 +449,7 @@ def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
     hashes = {}
     for name, table in ((f"steps-{part.index:05d}.parquet", steps_t),
                         (f"episodes-{part.index:05d}.parquet", eps_t)):
-        write_parquet(table, stem / name)
-        hashes[str(Path(part.split) / name)] = _sha256(stem / name)  # while the next part flies
+        hashes[str(Path(part.split) / name)] = write_parquet(table, stem / name)
     return hashes
 
 
@@ -461,8 +466,9 @@ class _WriteBehind:
     tables and writes them while the next part is flown; at most one part waits to be
     written. :meth:`close` waits for the
     last one (and raises what the writer raised). The files are those of
-    :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
-    relative to the dataset), so that the manifest need not read them again.
+    :func:`write_part`; their hashes (:attr:`hashes`, sha256 by path relative to the
+    dataset) are taken from the encoded bytes as they are written, so that the manifest
+    need not read the files again.
 
     The episodes of the part after the one called for (the next of ``parts``) are drawn,
     and its vector env built and reset (:func:`start_chunk`), on another thread while
