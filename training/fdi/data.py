@@ -370,10 +370,11 @@ def write_parquet(table: Any, path: Path) -> str:
     pages of up to 8 MB instead of 1 MB (about 10 % less); the steps table's columns
     non-nullable (:func:`_tables`: no definition levels, about 25 % less); the float
     columns byte-stream-split (each value's four bytes in four streams: the exponent
-    bytes compress) under zstd level -1: together 45.8 MB and about 440 ms with zstd's
-    default level and none of these, 40.4 MB and about 200 ms with them. The values
-    read back are the same either way (:func:`~training.fdi.parquet.load_split` reads
-    both).
+    bytes compress, the noisy low bytes are left as they are) under zstd's fast level
+    -5. Together: zstd at its default level with none of these, 45.8 MB in about
+    440 ms; these settings, 41.0 MB in about 150 ms (level -1: 40.4 MB, about 180 ms;
+    LZ4, whose Parquet codec fewer readers take: 41.4 MB, about 120 ms). Any of them
+    reads back the same values (:func:`~training.fdi.parquet.load_split`).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -381,7 +382,7 @@ def write_parquet(table: Any, path: Path) -> str:
     stats = [f.name for f in table.schema if pa.types.is_integer(f.type)]
     split = [f.name for f in table.schema if pa.types.is_floating(f.type)]
     sink = pa.BufferOutputStream()
-    pq.write_table(table, sink, compression="zstd", compression_level=-1,
+    pq.write_table(table, sink, compression="zstd", compression_level=-5,
                    row_group_size=1 << 20, use_dictionary=False,
                    write_statistics=stats or False, data_page_size=8 << 20,
                    use_byte_stream_split=split or False)
