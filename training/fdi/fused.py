@@ -196,7 +196,8 @@ def fly_oracle(ctrl: Any, scenarios: Sequence[Any], seeds: Sequence[int],
 
     Raises:
         DataError: ``block`` not an integer >= 1, buffers of the wrong types or too few
-            rows, or an episode longer than ``stride`` samples (or without a time limit).
+            rows, an episode longer than ``stride`` samples (or without a time limit),
+            or a ``started`` env of another number of episodes.
     """
     n = len(seeds)
     try:
