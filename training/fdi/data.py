@@ -361,7 +361,7 @@ def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
 
 def write_parquet(table: Any, path: Path) -> str:
     """Write ``table`` to ``path`` atomically (zstd, one row group up to 2^20 rows);
-    returns the file's SHA-256 (hex), hashed from the encoded bytes in memory.
+    returns the file's SHA-256 (hex).
 
     Encoder settings, each measured on a 256-episode part (729 k rows; CPU time of the
     write): no dictionary encoding (on noisy float columns it costs about 90 % of the
@@ -381,16 +381,13 @@ def write_parquet(table: Any, path: Path) -> str:
 
     stats = [f.name for f in table.schema if pa.types.is_integer(f.type)]
     split = [f.name for f in table.schema if pa.types.is_floating(f.type)]
-    sink = pa.BufferOutputStream()
-    pq.write_table(table, sink, compression="zstd", compression_level=-5,
-                   row_group_size=1 << 20, use_dictionary=False,
-                   write_statistics=stats or False, data_page_size=8 << 20,
-                   use_byte_stream_split=split or False)
-    encoded = sink.getvalue()
-    digest = hashlib.sha256(encoded).hexdigest()
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(encoded)
-    return digest
+    with atomic_path(path) as tmp:  # (encoded into memory first it costs 2-3x: the
+        # growing buffer's copies and fresh pages)
+        pq.write_table(table, tmp, compression="zstd", compression_level=-5,
+                       row_group_size=1 << 20, use_dictionary=False,
+                       write_statistics=stats or False, data_page_size=8 << 20,
+                       use_byte_stream_split=split or False)
+        return _sha256(tmp)
 
 
 def _sha256(path: Path) -> str:
@@ -467,9 +464,8 @@ class _WriteBehind:
     tables and writes them while the next part is flown; at most one part waits to be
     written. :meth:`close` waits for the
     last one (and raises what the writer raised). The files are those of
-    :func:`write_part`; their hashes (:attr:`hashes`, sha256 by path relative to the
-    dataset) are taken from the encoded bytes as they are written, so that the manifest
-    need not read the files again.
+    :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
+    relative to the dataset), so that the manifest need not read them again.
 
     The episodes of the part after the one called for (the next of ``parts``) are drawn,
     and its vector env built and reset (:func:`start_chunk`), on another thread while
