@@ -371,10 +371,11 @@ def write_parquet(table: Any, path: Path) -> str:
     non-nullable (:func:`_tables`: no definition levels, about 25 % less); the float
     columns byte-stream-split (each value's four bytes in four streams: the exponent
     bytes compress, the noisy low bytes are left as they are) under zstd's fast level
-    -5. Together: zstd at its default level with none of these, 45.8 MB in about
-    440 ms; these settings, 41.0 MB in about 150 ms (level -1: 40.4 MB, about 180 ms;
-    LZ4, whose Parquet codec fewer readers take: 41.4 MB, about 120 ms). Any of them
-    reads back the same values (:func:`~training.fdi.parquet.load_split`).
+    -5. Together, written to the file: zstd at its default level with none of these,
+    45.8 MB in about 440 ms; these settings, 41.0 MB in about 200 ms (level -1:
+    40.4 MB, about 30 ms more; LZ4, whose Parquet codec fewer readers take: 41.4 MB,
+    about 30 ms less). Any of them reads back the same values
+    (:func:`~training.fdi.parquet.load_split`).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
