@@ -41,18 +41,21 @@ onset, severity, the second fault, plant and noise draws, seeds, oracle delay,
 length, whether it was lost.
 
 **Files.** ``DIR/<split>/steps-<chunk>.parquet`` and
-``DIR/<split>/episodes-<chunk>.parquet`` (zstd, float32 signals), each written
+``DIR/<split>/episodes-<chunk>.parquet`` (zstd, float32 signals; encoder settings:
+:func:`write_parquet`), each written
 atomically; ``DIR/config.json`` (written first: a rerun with another
 configuration into the same folder is refused); ``DIR/manifest.json`` last
 (schema, catalogue version, splits, seeds, package versions, a SHA-256 per
 file and of all of them). A killed generation resumes: finished chunks are
 kept, the rest generated. The same configuration gives the same bytes. Serially,
-while a part flies, the previous one is written and hashed on a writer thread and the
-next one's episodes are drawn on another.
+while a part flies, the previous one's tables are built, written and hashed on a writer
+thread, and the next one's episodes are drawn and its vector env built and reset on
+another (:class:`_WriteBehind`).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import time
@@ -74,7 +77,7 @@ from training.fdi.episodes import DataError, EpisodeConfig, EpisodeSpec, episode
 from training.fdi.features import SENSORS
 from training.fdi.parquet import load_split
 
-__all__ = ["GenerateConfig", "generate", "fly_chunk", "write_part", "LOOPS",
+__all__ = ["GenerateConfig", "generate", "fly_chunk", "start_chunk", "write_part", "LOOPS",
            "ColumnBuffers", "SIGNALS", "STEP_SCHEMA", "load_split"]
 
 LOOPS = ("fused", "reference")
@@ -209,8 +212,38 @@ class _Collector:
                      self.delays, self.dt, self.cols, self.active, self.label)
 
 
+def _check_chunk(specs: Sequence[EpisodeSpec], loop: str) -> None:
+    if loop not in LOOPS:
+        raise DataError(f"loop = {loop!r} unknown; allowed: {LOOPS}")
+    if not specs:
+        raise DataError("a chunk needs at least one episode")
+    seeds = [s.env_seed for s in specs]
+    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+        raise DataError("a chunk's env seeds must be consecutive")
+
+
+def start_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
+                loop: str = "fused") -> tuple[Any, Any] | None:
+    """The vector env of a chunk's fused loop, built and reset
+    (:func:`training.fdi.fused.start_oracle`), for :func:`fly_chunk`'s ``started``;
+    ``None`` where the chunk takes the reference loop (a detector flyer, or
+    ``loop="reference"``). Python work alone: the serial data loop runs it for the next
+    chunk on another thread while a chunk flies.
+
+    Raises:
+        DataError: as :func:`fly_chunk`.
+    """
+    _check_chunk(specs, loop)
+    if flyer != "oracle" or loop != "fused":
+        return None
+    from training.fdi import fused
+
+    return fused.start_oracle([s.scenario for s in specs], [s.env_seed for s in specs], dt)
+
+
 def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "oracle",
-              buffers: ColumnBuffers | None = None, loop: str = "fused") -> tuple[Any, Any]:
+              buffers: ColumnBuffers | None = None, loop: str = "fused",
+              started: tuple[Any, Any] | None = None) -> tuple[Any, Any]:
     """Fly one chunk of episodes (consecutive env seeds) and build its two tables.
 
     Args:
@@ -225,6 +258,8 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
             stepped in Python, take the reference loop. ``"reference"``: the benchmark's
             :func:`~maglev_gym.evaluation.rollout.run_vector` with one compiled
             collection call per sample. Both give the same tables, bit for bit.
+        started: :func:`start_chunk` of the same ``specs``, ``dt``, ``flyer`` and
+            ``loop`` (its env is closed here); ``None``: the env is started here.
 
     Returns:
         ``(steps, episodes)`` as :class:`pyarrow.Table`.
@@ -232,38 +267,51 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
     Raises:
         DataError: no episodes, env seeds not consecutive, or an unknown ``loop``.
     """
-    from baselines.fdi import paper_ftc
+    return _tables(specs, *_fly_arrays(specs, dt, flyer, buffers, loop, started))
 
-    if loop not in LOOPS:
-        raise DataError(f"loop = {loop!r} unknown; allowed: {LOOPS}")
-    if not specs:
-        raise DataError("a chunk needs at least one episode")
+
+def _fly_arrays(specs: Sequence[EpisodeSpec], dt: float, flyer: str,
+                buffers: ColumnBuffers | None, loop: str, started: tuple[Any, Any] | None
+                ) -> tuple[np.ndarray, ...]:
+    """:func:`fly_chunk`'s flight: ``(lengths, lost, floats, active, label)``, the
+    columns in row order (views of ``buffers``)."""
+    fuse = flyer == "oracle" and loop == "fused"
+    try:
+        _check_chunk(specs, loop)
+        ftc = _oracle_ftc(float(dt)) if fuse else None
+    except BaseException:
+        if started is not None:
+            started[0].close()
+        raise
+    if started is not None and not fuse:  # not this loop's env
+        started[0].close()
+        started = None
     seeds = [s.env_seed for s in specs]
-    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
-        raise DataError("a chunk's env seeds must be consecutive")
-    if flyer == "oracle":
-        ctrl = paper_ftc(dt=dt, external_isolation=True)
-    else:
-        from training.fdi.policy import ClassifierFTC
-
-        ctrl = ClassifierFTC(flyer, dt=dt)
     buffers = buffers or ColumnBuffers()
     n = len(specs)
     steps = max(int(round(s.scenario.duration / dt)) for s in specs) + 1
     delays = np.array([s.oracle_delay for s in specs])
     scenarios = [s.scenario for s in specs]
     flown = None
-    if flyer == "oracle" and loop == "fused":
+    if fuse:
         from training.fdi import fused
 
         floats, active, label = buffers.padded(n * steps)
-        flown = fused.fly_oracle(ctrl, scenarios, seeds, delays, dt, floats, active, label,
-                                 steps, fused.BLOCK)
+        flown = fused.fly_oracle(ftc, scenarios, seeds, delays, dt, floats, active, label,
+                                 steps, fused.BLOCK, started)
     if flown is not None:
         lengths, lost = flown
         rows = int(lengths.sum())
         floats, active, label = floats[:, :rows], active[:, :rows], label[:, :rows]
     else:
+        if flyer == "oracle":
+            from baselines.fdi import paper_ftc
+
+            ctrl = paper_ftc(dt=dt, external_isolation=True)
+        else:
+            from training.fdi.policy import ClassifierFTC
+
+            ctrl = ClassifierFTC(flyer, dt=dt)
         u_span = ctrl.u_span if flyer == "oracle" else ctrl.ctrl.u_span
         # the FDI's columns of the flyer's state rows (the controller's own columns first)
         col = _Collector(n, steps, ctrl.params.u_o, u_span, delays, dt, len(CTRL_FIELDS),
@@ -275,7 +323,18 @@ def fly_chunk(specs: Sequence[EpisodeSpec], dt: float = 1e-3, flyer: str = "orac
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         floats, active, label = buffers.output(int(offsets[-1]), n * steps)
         compact(col.cols, col.active, col.label, offsets, floats, active, label)
-    return _tables(specs, lengths, lost, floats, active, label)
+    return lengths, lost, floats, active, label
+
+
+@functools.lru_cache(maxsize=4)
+def _oracle_ftc(dt: float) -> Any:
+    """The fused loop's FTC (:func:`~baselines.fdi.paper_ftc` with ``external_isolation``),
+    built once per control period: the loop reads its constants and initial state rows
+    alone (the reference loop, which steps a policy object, builds its own), and building
+    it solves the Kalman filter's Riccati equation."""
+    from baselines.fdi import paper_ftc
+
+    return paper_ftc(dt=dt, external_isolation=True)
 
 
 def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
@@ -292,22 +351,44 @@ def _tables(specs: Sequence[EpisodeSpec], lengths: np.ndarray, lost: np.ndarray,
         data[f"fault_active_{sname}"] = active[j]
     for j, sname in enumerate(SENSORS):
         data[f"fault_label_{sname}"] = label[j]
-    schema = pa.schema([(n, pa.bool_() if t == "bool" else getattr(pa, t)())
-                        for n, t in STEP_SCHEMA])
+    schema = pa.schema([pa.field(n, pa.bool_() if t == "bool" else getattr(pa, t)(),
+                                 nullable=False) for n, t in STEP_SCHEMA])
     step_table = pa.table(data, schema=schema)
     rows = [s.row() | {"steps": int(m), "lost": bool(x)}
             for s, m, x in zip(specs, lengths, lost, strict=True)]
     return step_table, pa.Table.from_pylist(rows)
 
 
-def write_parquet(table: Any, path: Path) -> None:
+def write_parquet(table: Any, path: Path) -> str:
+    """Write ``table`` to ``path`` atomically (zstd, one row group up to 2^20 rows);
+    returns the file's SHA-256 (hex).
+
+    Encoder settings, each measured on a 256-episode part (729 k rows; CPU time of the
+    write): no dictionary encoding (on noisy float columns it costs about 90 % of the
+    write and makes the file larger); min/max statistics of the integer columns alone
+    (the float ones' cost about 10 % of the write, and no reader filters on them); data
+    pages of up to 8 MB instead of 1 MB (about 10 % less); the steps table's columns
+    non-nullable (:func:`_tables`: no definition levels, about 25 % less); the float
+    columns byte-stream-split (each value's four bytes in four streams: the exponent
+    bytes compress, the noisy low bytes are left as they are) under zstd's fast level
+    -5. Together, written to the file: zstd at its default level with none of these,
+    45.8 MB in about 440 ms; these settings, 41.0 MB in about 200 ms (level -1:
+    40.4 MB, about 30 ms more; LZ4, whose Parquet codec fewer readers take: 41.4 MB,
+    about 30 ms less). Any of them reads back the same values
+    (:func:`~training.fdi.parquet.load_split`).
+    """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    # no dictionary encoding: on noisy float columns it costs about 90 % of the write
-    # and makes the file larger (measured on a 64-episode part: 17.1 MB, 10.9 MB without)
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", row_group_size=1 << 20,
-                       use_dictionary=False)
+    stats = [f.name for f in table.schema if pa.types.is_integer(f.type)]
+    split = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+    with atomic_path(path) as tmp:  # (encoded into memory first it costs 2-3x: the
+        # growing buffer's copies and fresh pages)
+        pq.write_table(table, tmp, compression="zstd", compression_level=-5,
+                       row_group_size=1 << 20, use_dictionary=False,
+                       write_statistics=stats or False, data_page_size=8 << 20,
+                       use_byte_stream_split=split or False)
+        return _sha256(tmp)
 
 
 def _sha256(path: Path) -> str:
@@ -347,10 +428,17 @@ def _part_specs(part: _Part) -> list[EpisodeSpec]:
     return [episode_spec(part.split, i, part.episode) for i in range(part.a, part.b)]
 
 
+def _start_part(part: _Part) -> tuple[list[EpisodeSpec], tuple[Any, Any] | None]:
+    """A part's episodes and its fused loop's env, started (:func:`start_chunk`)."""
+    specs = _part_specs(part)
+    return specs, start_chunk(specs, part.dt, part.flyer)
+
+
 def _fly_part(part: _Part, buffers: ColumnBuffers | None = None,
-              specs: list[EpisodeSpec] | None = None) -> tuple[Any, Any]:
+              specs: list[EpisodeSpec] | None = None,
+              started: tuple[Any, Any] | None = None) -> tuple[Any, Any]:
     return fly_chunk(_part_specs(part) if specs is None else specs, part.dt, part.flyer,
-                     buffers)
+                     buffers, started=started)
 
 
 def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
@@ -360,23 +448,29 @@ def _write_tables(part: _Part, steps_t: Any, eps_t: Any) -> dict[str, str]:
     hashes = {}
     for name, table in ((f"steps-{part.index:05d}.parquet", steps_t),
                         (f"episodes-{part.index:05d}.parquet", eps_t)):
-        write_parquet(table, stem / name)
-        hashes[str(Path(part.split) / name)] = _sha256(stem / name)  # while the next part flies
+        hashes[str(Path(part.split) / name)] = write_parquet(table, stem / name)
     return hashes
+
+
+def _build_and_write(part: _Part, specs: Sequence[EpisodeSpec],
+                     flown: tuple[np.ndarray, ...]) -> dict[str, str]:
+    return _write_tables(part, *_tables(specs, *flown))
 
 
 class _WriteBehind:
     """:func:`write_part` for the serial backend with the writing off the stepping thread.
 
-    Each part is flown on the caller's thread and handed to one writer thread (pyarrow
-    releases the GIL while it encodes and compresses), which writes it while the next
-    part is flown; at most one part waits to be written. :meth:`close` waits for the
+    Each part is flown on the caller's thread and its columns handed to one writer
+    thread (pyarrow releases the GIL while it encodes and compresses), which builds its
+    tables and writes them while the next part is flown; at most one part waits to be
+    written. :meth:`close` waits for the
     last one (and raises what the writer raised). The files are those of
     :func:`write_part`; the writer also hashes them (:attr:`hashes`, sha256 by path
     relative to the dataset), so that the manifest need not read them again.
 
-    The episodes of the part after the one called for (the next of ``parts``) are drawn
-    on another thread while this one flies (the compiled loop releases the GIL).
+    The episodes of the part after the one called for (the next of ``parts``) are drawn,
+    and its vector env built and reset (:func:`start_chunk`), on another thread while
+    this one flies (the compiled loop releases the GIL).
     """
 
     def __init__(self, parts: Sequence[_Part] = ()) -> None:
@@ -385,21 +479,24 @@ class _WriteBehind:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="parquet-writer")
         self._draw = ThreadPoolExecutor(1, thread_name_prefix="dataset-episodes")
         self._parts = list(parts)
-        self._specs: dict[int, Any] = {}  # drawing, by position in parts
+        self._next: dict[int, Any] = {}  # (specs, started env) drawing, by position in parts
         self._pending: Any = None
         self._buffers = ColumnBuffers(before_reuse=self._wait)
         self.hashes: dict[str, str] = {}
 
     def __call__(self, part: _Part) -> int:
         i = next((j for j, p in enumerate(self._parts) if p is part), -1)
-        drawn = self._specs.pop(i, None)
-        specs = drawn.result() if drawn is not None else None
-        if 0 <= i < len(self._parts) - 1 and i + 1 not in self._specs:
-            self._specs[i + 1] = self._draw.submit(_part_specs, self._parts[i + 1])
-        tables = _fly_part(part, self._buffers, specs)
+        drawn = self._next.pop(i, None)
+        specs, started = drawn.result() if drawn is not None else (None, None)
+        if 0 <= i < len(self._parts) - 1 and i + 1 not in self._next:
+            self._next[i + 1] = self._draw.submit(_start_part, self._parts[i + 1])
+        if specs is None:
+            specs = _part_specs(part)
+        flown = _fly_arrays(specs, part.dt, part.flyer, self._buffers, "fused", started)
         self._wait()
-        self._pending = self._pool.submit(_write_tables, part, *tables)
-        return int(tables[0].num_rows)
+        # the tables (views of the columns; the episode rows' JSON) built on the writer
+        self._pending = self._pool.submit(_build_and_write, part, specs, flown)
+        return int(flown[0].sum())
 
     def _wait(self) -> None:
         if self._pending is not None:
@@ -412,6 +509,12 @@ class _WriteBehind:
         finally:
             self._pool.shutdown(wait=True)
             self._draw.shutdown(wait=True, cancel_futures=True)
+            for drawn in self._next.values():  # a part never flown: its env closed
+                if drawn.done() and not drawn.cancelled() and drawn.exception() is None:
+                    started = drawn.result()[1]
+                    if started is not None:
+                        started[0].close()
+            self._next.clear()
 
 
 def generate(out: str | Path, config: GenerateConfig | None = None, progress: bool = True,
