@@ -245,8 +245,10 @@ _LV = np.array([STEP_FEATURES.index(x) for x in NOISE_LEVELS], dtype=np.int64)
 _SC = np.array([STEP_FEATURES.index(x) for x in NOISE_SCALED], dtype=np.int64)
 _SC_SRC = np.array([[NOISE_LEVELS.index(v) for v in srcs] + [-1] * (2 - len(srcs))
                     for srcs in NOISE_SCALED.values()], dtype=np.int64)
-N_NOISE_STATE = 2 * _NL + 1
-"""Float64 state values per env of the noise scaling (previous values, levels, count)."""
+_NSC = len(NOISE_SCALED)
+N_NOISE_STATE = 2 * _NL + 2 + _NSC
+"""Float64 state values per env of the noise scaling (previous values, levels, count,
+whether any factor is above 1, the factors)."""
 
 
 @njit(cache=True)
@@ -270,8 +272,7 @@ def noise_row(feat, ns, reset, ref):  # pragma: no cover - numba
 
     Args:
         feat: ``(>= len(STEP_FEATURES),)`` float32 per-step features, scaled in place.
-        ns: ``(N_NOISE_STATE,)`` float64 state of this env (previous values, levels,
-            count), updated.
+        ns: ``(N_NOISE_STATE,)`` float64 state of this env, updated.
         reset: The episode's first sample (the state starts here; factors 1).
         ref: ``(len(NOISE_LEVELS),)`` float64 reference levels (a level 0: no factor;
             :func:`noise_scale` computes the levels a reference is fitted on so); empty:
@@ -279,11 +280,13 @@ def noise_row(feat, ns, reset, ref):  # pragma: no cover - numba
     """
     if ref.shape[0] == 0:
         return
+    f0 = 2 * _NL + 2  # the factors, kept once the window is full
     if reset:
         for i in range(_NL):
             ns[i] = feat[_LV[i]]
             ns[_NL + i] = 0.0
         ns[2 * _NL] = 0.0
+        ns[2 * _NL + 1] = 0.0
         return
     n = ns[2 * _NL]
     if n < NOISE_WINDOW_SAMPLES:
@@ -298,17 +301,25 @@ def noise_row(feat, ns, reset, ref):  # pragma: no cover - numba
             if n > _CAP_AFTER and d2 > NOISE_CAP * v:
                 d2 = NOISE_CAP * v
             ns[_NL + i] = v + (d2 - v) / n
-    w = n / (NOISE_PRIOR_SAMPLES + n)
-    for k in range(_SC.shape[0]):
-        c = 1.0
-        for m in range(_SC_SRC.shape[1]):
-            i = _SC_SRC[k, m]
-            if i >= 0 and ref[i] > 0.0:
-                v = (1.0 - w) * ref[i] + w * ns[_NL + i]
-                if v > ref[i]:
-                    c = max(c, math.sqrt(v / ref[i]))
-        if c > 1.0:
-            feat[_SC[k]] = np.float32(np.float64(feat[_SC[k]]) / c)
+        w = n / (NOISE_PRIOR_SAMPLES + n)
+        anyc = 0.0
+        for k in range(_NSC):
+            c = 1.0
+            for m in range(_SC_SRC.shape[1]):
+                i = _SC_SRC[k, m]
+                if i >= 0 and ref[i] > 0.0:
+                    v = (1.0 - w) * ref[i] + w * ns[_NL + i]
+                    if v > ref[i]:
+                        c = max(c, math.sqrt(v / ref[i]))
+            ns[f0 + k] = c
+            if c > 1.0:
+                anyc = 1.0
+        ns[2 * _NL + 1] = anyc
+    if ns[2 * _NL + 1] > 0.0:
+        for k in range(_NSC):
+            c = ns[f0 + k]
+            if c > 1.0:
+                feat[_SC[k]] = np.float32(np.float64(feat[_SC[k]]) / c)
 
 
 @njit(cache=True)
