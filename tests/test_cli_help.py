@@ -35,7 +35,8 @@ def test_training_fdi_lists_its_subcommands(capsys):
 
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    names = ("generate", "train", "tune-loop", "tune-noise", "evaluate", "tune-cusum", "ship", "minari")
+    names = ("generate", "train", "tune-loop", "tune-noise", "evaluate", "tune-cusum", "ship",
+             "minari")
     for name in names:
         line = next(ln for ln in out.splitlines() if ln.strip().startswith(name + " "))
         assert len(line.split(None, 1)[1]) > 10  # a one-line summary

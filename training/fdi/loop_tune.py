@@ -50,7 +50,7 @@ from training.fdi.decision import score_rule
 from training.fdi.inference import load_detector
 from training.fdi.models import ModelError
 
-__all__ = ["tune_loop", "main"]
+__all__ = ["CONTROLLERS", "fly_loops", "tune_loop", "main"]
 
 CONTROLLERS: dict[str, str] = {"clf-ftc": "paper", "clf-i-ftc": "paper-i"}
 """The policies the detector's rule is shipped in, flown per candidate (their cascades)."""
@@ -58,6 +58,25 @@ OFFSETS: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0)
 """Candidate evidence offsets [logit]."""
 THRESHOLDS: tuple[float, ...] = (20.0, 50.0, 100.0)
 """Candidate evidence thresholds [logit * samples]."""
+
+
+_FIGURES = ("survived", "false_alarms", "isolation_correct")
+
+
+def fly_loops(bundle: Any, split: str, episodes: int) -> dict[str, Any]:
+    """``bundle`` flown in every loop of :data:`CONTROLLERS` over the first ``episodes``
+    fixed scenarios of ``split``: ``{"survived", "false_alarms", "isolation_correct"}``
+    (the mean over the loops), ``"episodes"`` and ``"per_policy"`` (each loop's)."""
+    from maglev_gym.evaluation.evaluate import evaluate_split
+    from training.fdi.policy import ClassifierFTC
+
+    per = {}
+    for name, ctrl in CONTROLLERS.items():  # the loops the detector ships in
+        res, _ = evaluate_split(ClassifierFTC(bundle, controller=ctrl), split, episodes,
+                                vector=True)
+        per[name] = {k: res["metrics"][k] for k in _FIGURES}
+    return {**{k: sum((v[k] or 0.0) for v in per.values()) / len(per) for k in _FIGURES},
+            "episodes": episodes, "per_policy": per}
 
 
 def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: str = "val",
@@ -83,8 +102,6 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
         raise ModelError(f"split = {split!r}: the rule is selected on 'val' only")
     if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= 5000:
         raise ModelError(f"episodes = {episodes!r} must be an integer in [1, 5000]")
-    from maglev_gym.evaluation.evaluate import evaluate_split
-    from training.fdi.policy import ClassifierFTC
     from training.fdi.train import detector_episodes
 
     path = Path(model)
@@ -103,15 +120,7 @@ def tune_loop(model: str | Path, data: str | Path, episodes: int = 200, split: s
                                "offline_episodes": len(stored)}
         if i == 0 or off["false_alarm_events"] == 0:
             bundle.rule = rule
-            per = {}
-            for name, ctrl in CONTROLLERS.items():  # the loops the detector ships in
-                res, _ = evaluate_split(ClassifierFTC(bundle, controller=ctrl), split,
-                                        episodes, vector=True)
-                per[name] = {k: res["metrics"][k]
-                             for k in ("survived", "false_alarms", "isolation_correct")}
-            row.update({k: sum((v[k] or 0.0) for v in per.values()) / len(per)
-                        for k in ("survived", "false_alarms", "isolation_correct")})
-            row.update({"episodes": episodes, "per_policy": per})
+            row.update(fly_loops(bundle, split, episodes))
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)
         if progress:

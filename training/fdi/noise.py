@@ -145,10 +145,8 @@ def tune_noise(model: str | Path, data: str | Path, quantiles: Sequence[float] =
     qs = sorted({_check_quantile(q) for q in quantiles})
     if not qs:
         raise ModelError("quantiles: at least one candidate quantile in (0, 1]")
-    from maglev_gym.evaluation.evaluate import evaluate_split
     from training.fdi.inference import load_detector
-    from training.fdi.loop_tune import CONTROLLERS
-    from training.fdi.policy import ClassifierFTC
+    from training.fdi.loop_tune import fly_loops
     from training.fdi.train import detector_episodes
 
     path = Path(model)
@@ -162,19 +160,11 @@ def tune_noise(model: str | Path, data: str | Path, quantiles: Sequence[float] =
         t0 = time.perf_counter()
         bundle.noise_ref = ref
         off = score_rule(detector_episodes(bundle, val), bundle.rule)
-        per = {}
-        for name, ctrl in CONTROLLERS.items():
-            res, _ = evaluate_split(ClassifierFTC(bundle, controller=ctrl), split, episodes,
-                                    vector=True)
-            per[name] = {k: res["metrics"][k]
-                         for k in ("survived", "false_alarms", "isolation_correct")}
         row: dict[str, Any] = {
             "quantile": q, "offline_false_alarm_events": off["false_alarm_events"],
             "offline_correct_diagnosis_rate": off["correct_diagnosis_rate"],
-            "offline_episodes": val.n_episodes, "episodes": episodes, "per_policy": per,
-            **{k: sum((v[k] or 0.0) for v in per.values()) / len(per)
-               for k in ("survived", "false_alarms", "isolation_correct")},
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "offline_episodes": val.n_episodes, **fly_loops(bundle, split, episodes)}
+        row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)
         if progress:
             print(f"[{i + 1}/{len(cands)}] {row}", file=sys.stderr)
