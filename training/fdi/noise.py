@@ -64,7 +64,7 @@ from training.fdi.models import ModelError
 
 __all__ = ["QUANTILES", "fit_noise_reference", "training_levels", "tune_noise", "main"]
 
-QUANTILES: tuple[float, ...] = (0.5, 0.9, 0.99, 1.0)
+QUANTILES: tuple[float, ...] = (0.5, 0.75, 0.9, 0.99, 1.0)
 """Candidate quantiles of the training levels (1.0: their maximum)."""
 
 
