@@ -1,7 +1,7 @@
 """The detector's noise scaling: its reference levels fitted on train, their quantile chosen on val.
 
-``python -m training.fdi tune-noise --model DIR --data DIR[,DIR...] [--quantiles 0.5,0.9,0.99,1]
-[--episodes 300]``
+``python -m training.fdi tune-noise --model DIR --data DIR[,DIR...]
+[--quantiles 0.5,0.75,0.9,0.99,1] [--episodes 300]``
 
 A detector trained on the sensor noise of its data (each sensor's noise 0.5-2x
 nominal) sees, under more noise, features it never saw, and isolates healthy
