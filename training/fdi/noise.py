@@ -153,10 +153,10 @@ def tune_noise(model: str | Path, data: str | Path, quantiles: Sequence[float] =
     bundle = load_detector(path)
     levels = training_levels(load_arrays(data, "train", max_data_episodes))
     val = load_arrays(data, split, max_data_episodes)
-    cands: list[tuple[float | None, np.ndarray | None]] = [(None, None)]
-    cands += [(q, np.quantile(levels, q, axis=0)) for q in qs]
+    cands: dict[float | None, np.ndarray | None] = {None: None}
+    cands.update({q: np.quantile(levels, q, axis=0) for q in qs})
     rows: list[dict[str, Any]] = []
-    for i, (q, ref) in enumerate(cands):
+    for i, (q, ref) in enumerate(cands.items()):
         t0 = time.perf_counter()
         bundle.noise_ref = ref
         off = score_rule(detector_episodes(bundle, val), bundle.rule)
@@ -177,7 +177,7 @@ def tune_noise(model: str | Path, data: str | Path, quantiles: Sequence[float] =
     if best["quantile"] is None:
         cfg.pop("noise_reference", None)
     else:
-        ref = cands[[r["quantile"] for r in rows].index(best["quantile"])][1]
+        ref = cands[best["quantile"]]
         assert ref is not None
         cfg["noise_reference"] = reference_config(ref, best["quantile"], str(data))
     cfg["noise_tuning"] = {"split": split, "episodes": episodes, "data": str(data),
